@@ -1,0 +1,118 @@
+"""Numerical propagation of a mechanism's ODE: CVODES or a fixed-step RK4 in CasADi.
+
+A :class:`Propagator` integrates ``x' = f(x, p, c)`` on a uniform output grid and advances a
+state by an arbitrary time (used to locate landings). Both methods share that interface, so
+the simulation never knows which one runs.
+
+CVODES runs on normalized time s in [0, 1] with the duration as a parameter,
+``dx/ds = T f(x, p, c)``, so that one integrator object serves every duration. Adams with
+functional iteration is the default: the throws are not stiff, and it is faster and more
+accurate than BDF/Newton there (DESIGN.md sec. 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from .mechanics import Mechanism
+
+METHODS = ("cvodes", "rk")
+
+
+@dataclass(frozen=True)
+class IntegratorOptions:
+    """How to integrate.
+
+    Attributes
+    ----------
+    method
+        ``cvodes`` (variable step, error-controlled) or ``rk`` (classical RK4, fixed step).
+    rtol, atol
+        CVODES tolerances.
+    step
+        RK4 step (time units); also the output spacing of CVODES grids.
+    max_flight_time
+        Give up on a landing after this long in flight.
+    """
+
+    method: Literal["cvodes", "rk"] = "cvodes"
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    step: float = 1e-3
+    max_flight_time: float = 120.0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"unknown integrator {self.method!r}; expected one of {METHODS}")
+        if not (self.step > 0 and self.rtol > 0 and self.atol > 0 and self.max_flight_time > 0):
+            raise ValueError("integrator step, tolerances and max_flight_time must be positive")
+
+
+class Propagator:
+    """Integrates one mechanism's ODE under one drag law with one method."""
+
+    def __init__(self, mechanism: Mechanism, law: str, options: IntegratorOptions):
+        self.options = options
+        self.f = mechanism.ode(law)
+        x, p, c = (ca.SX.sym(n, self.f.size1_in(i)) for i, n in enumerate(("x", "p", "c")))
+        T = ca.SX.sym("T")
+        self._x, self._params = x, ca.vertcat(p, c, T)
+        self._scaled = T * self.f(x, p, c)
+        self._cvodes: dict[int, ca.Function] = {}
+        if options.method == "rk":
+            h = T
+            k1 = self.f(x, p, c)
+            k2 = self.f(x + h / 2 * k1, p, c)
+            k3 = self.f(x + h / 2 * k2, p, c)
+            k4 = self.f(x + h * k3, p, c)
+            self._rk4 = ca.Function("rk4_step", [x, p, c, T], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+            self._rk_grids: dict[int, ca.Function] = {}
+
+    def _cvodes_grid(self, n: int) -> ca.Function:
+        if n not in self._cvodes:
+            opts = dict(
+                abstol=self.options.atol,
+                reltol=self.options.rtol,
+                max_num_steps=1_000_000,
+                linear_multistep_method="adams",
+                nonlinear_solver_iteration="functional",
+            )
+            dae = {"x": self._x, "p": self._params, "ode": self._scaled}
+            grid = np.linspace(0.0, 1.0, n + 1)[1:]
+            self._cvodes[n] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
+        return self._cvodes[n]
+
+    def _rk_grid(self, n: int) -> ca.Function:
+        if n not in self._rk_grids:
+            self._rk_grids[n] = self._rk4.mapaccum(n)
+        return self._rk_grids[n]
+
+    def samples(self, duration: float) -> int:
+        """Number of output intervals for a span of this duration (at least 1)."""
+        return max(1, int(np.ceil(duration / self.options.step - 1e-9)))
+
+    def grid(self, x0, p, c, duration: float, n: int | None = None) -> np.ndarray:
+        """States at ``n + 1`` evenly spaced times over ``[0, duration]``, shape (n+1, nx)."""
+        n = self.samples(duration) if n is None else n
+        x0 = np.asarray(x0, dtype=float).ravel()
+        if self.options.method == "cvodes":
+            out = self._cvodes_grid(n)(x0=x0, p=np.concatenate([p, c, [duration]]))["xf"]
+        else:
+            out = self._rk_grid(n)(x0, p, c, duration / n)
+        states = np.asarray(out).T
+        return np.vstack([x0, states])
+
+    def advance(self, x0, p, c, dt: float) -> np.ndarray:
+        """The state after a time ``dt`` (for ``rk``: steps of at most ``step``)."""
+        if dt == 0.0:
+            return np.asarray(x0, dtype=float).ravel()
+        n = 1 if self.options.method == "cvodes" else None
+        return self.grid(x0, p, c, dt, n)[-1]
+
+    def rate(self, x, p, c) -> np.ndarray:
+        """The right-hand side f(x, p, c)."""
+        return np.asarray(self.f(x, p, c)).ravel()

@@ -1,0 +1,220 @@
+"""Lagrangian mechanics in CasADi SX: from massive points to equations of motion.
+
+A planar mechanism is declared by its generalized coordinates ``q``, its parameters ``p``
+and a set of named points whose positions and masses are SX expressions of ``q`` and ``p``
+(plus optional extra kinetic and potential terms). Everything else is derived here:
+
+* kinetic energy ``T = sum 0.5 m_i |dr_i/dq q'|^2 + T_extra`` and potential
+  ``V = sum m_i g y_i + V_extra``, Lagrangian ``L = T - V``;
+* the mass matrix ``M(q) = d2T/dq'2``;
+* the equations of motion ``M q'' = dL/dq - (d2L/dq' dq) q' + Q`` with generalized forces
+  ``Q = sum (dr_i/dq)^T F_i`` from point forces (drag), solved numerically with ``ca.solve``;
+* the explicit first-order ODE ``x' = f(x, p, c)`` with ``x = [q; q']``;
+* the total energy and the impulse map ``M(q0) dq = sum_k (dr_k/dq)^T J_k``.
+
+Nothing is typed in by hand per model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Mapping, Sequence
+
+import casadi as ca
+
+#: Drag laws understood by :meth:`Mechanism.ode`.
+DRAG_LAWS = ("none", "linear", "quadratic")
+
+#: Prefix of the symbol of a coordinate's rate: the rate of ``u`` is ``Du`` (Maple's notation,
+#: as in the seed paper's ``Du(0)``).
+RATE_PREFIX = "D"
+
+
+@dataclass(frozen=True)
+class Point:
+    """A point mass of a mechanism: position ``(x, y)`` and mass as SX expressions."""
+
+    name: str
+    position: ca.SX  # 2x1, function of q and p
+    mass: ca.SX  # scalar, function of p
+
+
+class Symbols:
+    """The SX symbols of a mechanism being declared: coordinates, rates and parameters.
+
+    Parameters
+    ----------
+    coordinates
+        Names of the generalized coordinates, e.g. ``("u", "v", "w")``.
+    parameters
+        Names of the parameters (lengths, masses, ...). ``g`` is always added.
+    """
+
+    def __init__(self, coordinates: Sequence[str], parameters: Sequence[str]):
+        names = list(coordinates) + [RATE_PREFIX + c for c in coordinates] + list(parameters)
+        if len(set(names)) != len(names):
+            raise ValueError(f"coordinate, rate and parameter names must be distinct: {names}")
+        self.coordinates = tuple(coordinates)
+        self.parameters = tuple(p for p in parameters if p != "g") + ("g",)
+        self.q = {c: ca.SX.sym(c) for c in self.coordinates}
+        self.qdot = {c: ca.SX.sym(RATE_PREFIX + c) for c in self.coordinates}
+        self.p = {n: ca.SX.sym(n) for n in self.parameters}
+
+    def namespace(self) -> dict[str, ca.SX]:
+        """All symbols by name: coordinates, rates (``Du``) and parameters."""
+        rates = {RATE_PREFIX + c: s for c, s in self.qdot.items()}
+        return {**self.q, **rates, **self.p}
+
+
+class Mechanism:
+    """A planar mechanism and everything derived from its Lagrangian.
+
+    Parameters
+    ----------
+    name
+        Name of the mechanism.
+    symbols
+        The coordinates, rates and parameters the expressions below are written in.
+    points
+        Massive points; each position is a 2-vector of SX expressions.
+    kinetic_extra, potential_extra
+        Extra terms added to T and V (e.g. the Floating-Arm Trebuchet's beam).
+    markers
+        Massless named points (pivots, arm ends) used only to draw the mechanism.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        symbols: Symbols,
+        points: Sequence[Point],
+        kinetic_extra: ca.SX | float = 0.0,
+        potential_extra: ca.SX | float = 0.0,
+        markers: Sequence[tuple[str, ca.SX]] = (),
+    ):
+        if not points:
+            raise ValueError(f"mechanism {name!r} has no points")
+        self.name = name
+        self.symbols = symbols
+        self.points = tuple(points)
+        self.markers = tuple(markers)
+        self.coordinates = symbols.coordinates
+        self.parameters = symbols.parameters
+        self.q = ca.vertcat(*symbols.q.values())
+        self.qdot = ca.vertcat(*symbols.qdot.values())
+        self.p = ca.vertcat(*symbols.p.values())
+        self.state = ca.vertcat(self.q, self.qdot)
+        self.nq = self.q.numel()
+        g = symbols.p["g"]
+
+        self.jacobians = [ca.jacobian(pt.position, self.q) for pt in self.points]
+        self.velocities = [jac @ self.qdot for jac in self.jacobians]
+        self.total_mass = sum(pt.mass for pt in self.points)
+        self.T = sum(0.5 * pt.mass * ca.dot(v, v) for pt, v in zip(self.points, self.velocities))
+        self.T = self.T + kinetic_extra
+        self.V = sum(pt.mass * g * pt.position[1] for pt in self.points) + potential_extra
+        self.L = self.T - self.V
+        self.mass_matrix = ca.hessian(self.T, self.qdot)[0]
+        dL_dqdot = ca.gradient(self.L, self.qdot)
+        # dL/dq - (d2L/dq'dq) q': the forcing of the free (force-free) equations
+        self.forcing = ca.gradient(self.L, self.q) - ca.jacobian(dL_dqdot, self.q) @ self.qdot
+        # One drag coefficient per point, used by the drag laws of ode().
+        self.c = ca.SX.sym("c", len(self.points))
+        self._ode_cache: dict[str, ca.Function] = {}
+
+    # -- derived symbolic quantities ------------------------------------------------------
+
+    def point(self, name: str) -> int:
+        """Index of the point called ``name``."""
+        for i, pt in enumerate(self.points):
+            if pt.name == name:
+                return i
+        raise KeyError(f"mechanism {self.name!r} has no point {name!r}")
+
+    def generalized_force(self, forces: Sequence[ca.SX]) -> ca.SX:
+        """``Q = sum (dr_i/dq)^T F_i`` for one 2-vector force per point."""
+        return sum((jac.T @ f for jac, f in zip(self.jacobians, forces)), ca.SX.zeros(self.nq))
+
+    def drag_forces(self, law: str) -> list[ca.SX]:
+        """Drag force on each point in terms of the coefficients ``c`` (law: linear/quadratic)."""
+        if law not in DRAG_LAWS:
+            raise ValueError(f"unknown drag law {law!r}; expected one of {DRAG_LAWS}")
+        if law == "none":
+            return [ca.SX.zeros(2) for _ in self.points]
+        if law == "linear":
+            return [-self.c[i] * v for i, v in enumerate(self.velocities)]
+        # |v| v, smoothed at v = 0 so that derivatives stay finite
+        return [-self.c[i] * ca.sqrt(ca.dot(v, v) + 1e-30) * v for i, v in enumerate(self.velocities)]
+
+    def accelerations(self, law: str = "none") -> ca.SX:
+        """Generalized accelerations ``q'' = M^-1 (dL/dq - (d2L/dq'dq) q' + Q)``."""
+        rhs = self.forcing + self.generalized_force(self.drag_forces(law))
+        return ca.solve(self.mass_matrix, rhs)
+
+    # -- casadi Functions -----------------------------------------------------------------
+
+    def ode(self, law: str = "none") -> ca.Function:
+        """Explicit first-order ODE ``xdot = f(x, p, c)``, ``x = [q; q']``.
+
+        ``c`` holds one drag coefficient per point (unused when ``law == "none"``).
+        """
+        if law not in self._ode_cache:
+            xdot = ca.vertcat(self.qdot, self.accelerations(law))
+            self._ode_cache[law] = ca.Function(
+                f"{self.name}_ode_{law}", [self.state, self.p, self.c], [xdot], ["x", "p", "c"], ["xdot"]
+            )
+        return self._ode_cache[law]
+
+    @cached_property
+    def energy(self) -> ca.Function:
+        """Total mechanical energy ``E(x, p) = T + V``."""
+        return ca.Function(f"{self.name}_energy", [self.state, self.p], [self.T + self.V], ["x", "p"], ["E"])
+
+    @cached_property
+    def mass_matrix_function(self) -> ca.Function:
+        """Mass matrix ``M(q, p)``."""
+        return ca.Function(f"{self.name}_M", [self.q, self.p], [self.mass_matrix], ["q", "p"], ["M"])
+
+    @cached_property
+    def kinematics(self) -> ca.Function:
+        """Positions and velocities of all points, each a 2 x n_points matrix."""
+        pos = ca.horzcat(*[pt.position for pt in self.points])
+        vel = ca.horzcat(*self.velocities)
+        return ca.Function(f"{self.name}_kinematics", [self.state, self.p], [pos, vel], ["x", "p"], ["r", "v"])
+
+    @cached_property
+    def drawing(self) -> ca.Function:
+        """Positions of points then markers (2 x n), in the order of :attr:`drawing_names`."""
+        pos = ca.horzcat(*[pt.position for pt in self.points], *[r for _, r in self.markers])
+        return ca.Function(f"{self.name}_drawing", [self.q, self.p], [pos], ["q", "p"], ["r"])
+
+    @property
+    def drawing_names(self) -> tuple[str, ...]:
+        """Names of the columns of :attr:`drawing`."""
+        return tuple(pt.name for pt in self.points) + tuple(n for n, _ in self.markers)
+
+    @cached_property
+    def centre_of_mass(self) -> ca.Function:
+        """Position and velocity of the centre of mass (2-vectors)."""
+        rc = sum(pt.mass * pt.position for pt in self.points) / self.total_mass
+        vc = sum(pt.mass * v for pt, v in zip(self.points, self.velocities)) / self.total_mass
+        return ca.Function(f"{self.name}_com", [self.state, self.p], [rc, vc], ["x", "p"], ["rc", "vc"])
+
+    @cached_property
+    def impulse_map(self) -> ca.Function:
+        """Change of rates from point impulses: ``dq = M(q)^-1 sum_k (dr_k/dq)^T J_k``.
+
+        Inputs ``q``, ``p`` and ``J`` (2 x n_points, one impulse vector per point).
+        """
+        J = ca.SX.sym("J", 2, len(self.points))
+        generalized = self.generalized_force([J[:, i] for i in range(len(self.points))])
+        dq = ca.solve(self.mass_matrix, generalized)
+        return ca.Function(f"{self.name}_impulse", [self.q, self.p, J], [dq], ["q", "p", "J"], ["dq"])
+
+    def parameter_vector(self, values: Mapping[str, float]) -> list[float]:
+        """Order a name -> value mapping as the parameter vector ``p``."""
+        missing = [n for n in self.parameters if n not in values]
+        if missing:
+            raise KeyError(f"mechanism {self.name!r} needs values for {missing}")
+        return [float(values[n]) for n in self.parameters]

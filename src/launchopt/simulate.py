@@ -1,0 +1,350 @@
+"""Simulate a throw: launch -> release -> free flight with drag -> landing.
+
+A trebuchet is integrated from its initial state up to the release time; the payload then
+flies as a point mass from its position and velocity at release. A free body (dumbbell) is
+started by two pulses (or given initial rates) and flies whole, with drag on each load.
+Landing is the first descending crossing of the ground height by the payload (or the
+centre of mass), bracketed on the output grid and then located by a safeguarded Newton
+iteration on the integrated state, so its time is exact to the integrator's accuracy, not to
+the grid spacing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, Mapping
+
+import casadi as ca
+import numpy as np
+
+from . import models
+from .flight import Drag, descending_crossing, revolutions
+from .integrators import IntegratorOptions, Propagator
+from .mechanics import RATE_PREFIX, Mechanism
+from .models import Model
+from .trajectory import Phase, State, Trajectory
+
+#: Length of one window of flight integration, in time units.
+FLIGHT_WINDOW = 10.0
+
+
+class SimulationError(RuntimeError):
+    """A throw that cannot be completed (never lands, bad launch settings...)."""
+
+
+@dataclass(frozen=True)
+class Release:
+    """Trebuchet launch: run the machine from its initial state, release at ``t_release``."""
+
+    t_release: float
+
+
+@dataclass(frozen=True)
+class Pulses:
+    """Free-body launch by pyro pulses.
+
+    Attributes
+    ----------
+    convention
+        ``paper``: each pulse is the initial rate of a coordinate (Px = Dx(0), Py = Dw(0)),
+        the other rates zero. ``impulse``: each pulse is a physical impulse on a point,
+        turned into rates through the mass matrix.
+    values
+        Pulse name -> value (``Px``, ``Py`` or ``J1``, ``J2`` for the dumbbell).
+    directions
+        ``impulse`` only: impulse name -> direction angle from +x (radians), overriding the
+        launcher's default geometry.
+    """
+
+    convention: Literal["paper", "impulse"]
+    values: Mapping[str, float]
+    directions: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Throw:
+    """Everything that defines one throw.
+
+    Attributes
+    ----------
+    model
+        The mechanism (see :mod:`launchopt.models`).
+    parameters
+        Overrides of the model's parameter defaults.
+    initial
+        Overrides of the initial coordinates and rates (rates named ``Du``; default 0).
+    launch
+        :class:`Release` for trebuchets; :class:`Pulses` or None (initial rates as given) for
+        free bodies.
+    drag
+        Drag in flight.
+    ground
+        Landing height; None uses the model's rule (DESIGN.md sec. 2).
+    """
+
+    model: Model
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    initial: Mapping[str, float] = field(default_factory=dict)
+    launch: Release | Pulses | None = None
+    drag: Drag = field(default_factory=Drag)
+    ground: float | None = None
+
+
+def initial_state(model: Model, initial: Mapping[str, float]) -> np.ndarray:
+    """The state ``[q; q']`` from the model's initial values updated with ``initial``."""
+    coords = model.mechanism.coordinates
+    known = set(coords) | {RATE_PREFIX + c for c in coords}
+    unknown = sorted(set(initial) - known)
+    if unknown:
+        raise SimulationError(f"model {model.name!r} has no coordinate or rate {unknown}; known: {sorted(known)}")
+    values = {**model.initial, **initial}
+    q = [float(values.get(c, 0.0)) for c in coords]
+    qdot = [float(values.get(RATE_PREFIX + c, 0.0)) for c in coords]
+    return np.array(q + qdot)
+
+
+def pulse_rates(model: Model, q0: np.ndarray, p: list[float], pulses: Pulses) -> np.ndarray:
+    """Initial generalized rates produced by the pulses, from rest."""
+    scheme = model.pulses
+    if scheme is None:
+        raise SimulationError(f"model {model.name!r} is not launched by pulses")
+    mech = model.mechanism
+    expected = scheme.paper if pulses.convention == "paper" else scheme.impulse
+    if set(pulses.values) != set(expected):
+        raise SimulationError(
+            f"{pulses.convention} pulses of {model.name!r} are {sorted(expected)}, got {sorted(pulses.values)}"
+        )
+    if pulses.convention == "paper":
+        rates = np.zeros(mech.nq)
+        for name, coordinate in scheme.paper.items():
+            rates[mech.coordinates.index(coordinate)] = pulses.values[name]
+        return rates
+    if pulses.convention != "impulse":
+        raise SimulationError(f"unknown pulse convention {pulses.convention!r}; expected paper or impulse")
+    unknown = sorted(set(pulses.directions) - set(scheme.impulse))
+    if unknown:
+        raise SimulationError(f"no impulse {unknown} to direct; impulses: {sorted(scheme.impulse)}")
+    J = np.zeros((2, len(mech.points)))
+    for name, (point, angle) in scheme.impulse.items():
+        angle = pulses.directions.get(name, angle)
+        J[:, mech.point(point)] += pulses.values[name] * np.array([math.cos(angle), math.sin(angle)])
+    return np.asarray(mech.impulse_map(q0, p, J)).ravel()
+
+
+class _Evaluator:
+    """Vectorized evaluation of a mechanism's kinematics, centre of mass and energy."""
+
+    def __init__(self, mechanism: Mechanism, p: list[float]):
+        self.mech, self.p = mechanism, p
+
+    def com(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rc, vc = self.mech.centre_of_mass.map(X.shape[0])(X.T, self.p)
+        return np.asarray(rc).T, np.asarray(vc).T
+
+    def phase(self, name: str, t: np.ndarray, X: np.ndarray, rename: Mapping[str, str] | None = None) -> Phase:
+        n, nq = X.shape[0], self.mech.nq
+        drawing = np.asarray(self.mech.drawing.map(n)(X[:, :nq].T, self.p))
+        names = [(rename or {}).get(k, k) for k in self.mech.drawing_names]
+        points = {name: drawing[:, i::len(names)].T.copy() for i, name in enumerate(names)}
+        return Phase(
+            name=name,
+            t=t,
+            coordinates=self.mech.coordinates,
+            q=X[:, :nq].copy(),
+            qdot=X[:, nq:].copy(),
+            points=points,
+            com=self.com(X)[0],
+            energy=np.asarray(self.mech.energy.map(n)(X.T, self.p)).ravel(),
+        )
+
+
+def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, dt: float, ground: float):
+    """Time after ``xa`` (height above ground > 0) at which the height reaches ``ground``.
+
+    The crossing lies within ``(0, dt]``. Newton steps on the height (its rate is the
+    vertical velocity), kept inside the shrinking bracket; bisection when Newton leaves it.
+    """
+    p = ev.p
+
+    def height(x):
+        rc, vc = ev.mech.centre_of_mass(x, p)
+        return float(rc[1]) - ground, float(vc[1])
+
+    a, b = 0.0, dt
+    ha = height(xa)[0]
+    xb = prop.advance(xa, p, c, dt)
+    hb = height(xb)[0]
+    tau = dt * ha / (ha - hb) if ha != hb else dt
+    for _ in range(100):
+        x = prop.advance(xa, p, c, tau)
+        h, vy = height(x)
+        if h > 0:
+            a = tau
+        else:
+            b = tau
+        new = tau - h / vy if vy != 0 else 0.5 * (a + b)
+        if not (a <= new <= b):
+            new = 0.5 * (a + b)
+        if abs(new - tau) <= 1e-15 * max(1.0, dt) or b - a <= 1e-15:
+            tau = new
+            break
+        tau = new
+    return tau, prop.advance(xa, p, c, tau)
+
+
+def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground: float, options: IntegratorOptions):
+    """Integrate the flight from ``x0`` at ``t0`` to the first descending crossing of ``ground``."""
+    times, states = [np.array([t0])], [x0[None, :]]
+    rc0, vc0 = ev.com(x0[None, :])
+    if rc0[0, 1] - ground <= 0 and vc0[0, 1] <= 0:  # starts on (or below) the ground, going down
+        return np.array([t0]), x0[None, :]
+    t_start, x_start = t0, x0
+    while t_start - t0 < options.max_flight_time:
+        n = prop.samples(FLIGHT_WINDOW)
+        X = prop.grid(x_start, ev.p, c, FLIGHT_WINDOW, n)
+        t = t_start + np.linspace(0.0, FLIGHT_WINDOW, n + 1)
+        if not np.all(np.isfinite(X)):
+            raise SimulationError(f"the integration blew up in flight near t = {t_start:.6g}")
+        k = descending_crossing(ev.com(X)[0][:, 1] - ground)
+        if k is not None:
+            tau, x_land = _locate_landing(prop, ev, c, X[k - 1], t[k] - t[k - 1], ground)
+            times.append(np.append(t[1:k], t[k - 1] + tau))
+            states.append(np.vstack([X[1:k], x_land]))
+            return np.concatenate(times), np.vstack(states)
+        times.append(t[1:])
+        states.append(X[1:])
+        t_start, x_start = t[-1], X[-1]
+    raise SimulationError(
+        f"never lands within the time limit: still above the ground height {ground:.6g} "
+        f"after {options.max_flight_time:.6g} time units of flight"
+    )
+
+
+def _flight_state(t: float, rc: np.ndarray, vc: np.ndarray) -> State:
+    return State(float(t), float(rc[0]), float(rc[1]), float(vc[0]), float(vc[1]))
+
+
+def simulate(throw: Throw, options: IntegratorOptions | None = None) -> Trajectory:
+    """Simulate one throw.
+
+    Parameters
+    ----------
+    throw
+        Model, parameters, initial state, launch, drag and ground.
+    options
+        Integrator and tolerances (default: CVODES, rtol = atol = 1e-10).
+
+    Returns
+    -------
+    Trajectory
+        Phases, release and landing states, range, flight time, revolutions, ...
+
+    Raises
+    ------
+    SimulationError
+        When the throw cannot be completed (e.g. never lands within the time limit).
+    """
+    options = options or IntegratorOptions()
+    model = throw.model
+    try:
+        params = model.parameters(throw.parameters)
+    except KeyError as err:
+        raise SimulationError(str(err.args[0])) from None
+    mech = model.mechanism
+    p = mech.parameter_vector(params)
+    x0 = initial_state(model, throw.initial)
+    if model.kind == "trebuchet":
+        return _simulate_trebuchet(throw, options, params, p, x0)
+    return _simulate_body(throw, options, params, p, x0)
+
+
+def _drag_info(drag: Drag) -> dict:
+    return {"law": drag.law, "K": float(drag.K), "split": drag.split}
+
+
+def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
+    model, mech = throw.model, throw.model.mechanism
+    if not isinstance(throw.launch, Release):
+        raise SimulationError(f"trebuchet {model.name!r} needs a release time (launch: release)")
+    t_r = float(throw.launch.t_release)
+    if not t_r > 0:
+        raise SimulationError(f"the release time must be positive, got {t_r}")
+    ev = _Evaluator(mech, p)
+    prop = Propagator(mech, "none", options)
+    n = prop.samples(t_r)
+    X = prop.grid(x0, p, [0.0] * len(mech.points), t_r, n)
+    launch_phase = ev.phase("launch", np.linspace(0.0, t_r, n + 1), X)
+
+    i = mech.point(model.payload)
+    r, v = (np.asarray(a) for a in mech.kinematics(X[-1], p))
+    release = State(t_r, float(r[0, i]), float(r[1, i]), float(v[0, i]), float(v[1, i]))
+    r_start = np.asarray(mech.kinematics(x0, p)[0])[:, i]
+    ground = throw.ground if throw.ground is not None else (model.ground(params) if model.ground else r_start[1])
+
+    payload = models.get("point_mass")
+    fp = payload.mechanism.parameter_vector({"m": params[model.payload_mass], "g": params["g"]})
+    fev = _Evaluator(payload.mechanism, fp)
+    fprop = Propagator(payload.mechanism, throw.drag.ode_law, options)
+    c = throw.drag.coefficients([params[model.payload_mass]])
+    xf0 = np.array([release.x, release.y, release.vx, release.vy])
+    t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options)
+    flight = fev.phase("flight", t, Xf, rename={"body": model.payload})
+    landing = State(float(t[-1]), *map(float, Xf[-1]))
+    return Trajectory(
+        model=model.name,
+        kind=model.kind,
+        parameters=params,
+        phases=(launch_phase, flight),
+        links=model.links,
+        release=release,
+        launch=release,
+        landing=landing,
+        ground=float(ground),
+        origin=0.0,
+        range=landing.x,
+        flight_time=landing.t - t_r,
+        revolutions=0.0,
+        spin_rate=0.0,
+        max_height=float(flight.com[:, 1].max()),
+        drag=_drag_info(throw.drag),
+    )
+
+
+def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
+    model, mech = throw.model, throw.model.mechanism
+    nq = mech.nq
+    if isinstance(throw.launch, Pulses):
+        x0 = np.concatenate([x0[:nq], pulse_rates(model, x0[:nq], p, throw.launch)])
+    elif throw.launch is not None:
+        raise SimulationError(f"{model.name!r} is a free body: launch it by pulses or initial rates, not a release")
+    ev = _Evaluator(mech, p)
+    rc0, vc0 = (a[0] for a in ev.com(x0[None, :]))
+    ground = throw.ground if throw.ground is not None else (model.ground(params) if model.ground else rc0[1])
+    masses = [float(ca.evalf(ca.substitute(pt.mass, mech.p, ca.DM(p)))) for pt in mech.points]
+    c = throw.drag.coefficients(masses)
+    prop = Propagator(mech, throw.drag.ode_law, options)
+    t, X = _fly(prop, ev, c, x0, 0.0, ground, options)
+    flight = ev.phase("flight", t, X)
+    rc, vc = ev.com(X[-1:])
+    landing = _flight_state(t[-1], rc[0], vc[0])
+    origin = float(rc0[0]) if model.range_from == "launch" else 0.0
+    spin = mech.coordinates.index(model.spin) if model.spin else None
+    return Trajectory(
+        model=model.name,
+        kind=model.kind,
+        parameters=params,
+        phases=(flight,),
+        links=model.links,
+        release=None,
+        launch=_flight_state(0.0, rc0, vc0),
+        landing=landing,
+        ground=float(ground),
+        origin=origin,
+        range=landing.x - origin,
+        flight_time=float(t[-1]),
+        revolutions=revolutions(X[0, spin], X[-1, spin]) if spin is not None else 0.0,
+        spin_rate=float(X[-1, nq + spin]) if spin is not None else 0.0,
+        max_height=float(flight.com[:, 1].max()),
+        drag=_drag_info(throw.drag),
+    )

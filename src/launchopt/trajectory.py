@@ -1,0 +1,247 @@
+"""The result of a simulated throw: named, frozen, savable (JSON) and reloadable.
+
+Field names follow scipy's ``OdeResult`` where they overlap (``t``); everything a reader
+needs to judge a throw is a plain attribute: the phases' time grids, coordinates, rates,
+point and centre-of-mass paths and energies, the release, launch and landing states, range,
+flight time, revolutions, departure and impact speeds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class State:
+    """Position and velocity of the flying body (payload or centre of mass) at time t."""
+
+    t: float
+    x: float
+    y: float
+    vx: float
+    vy: float
+
+    @property
+    def speed(self) -> float:
+        """|v|."""
+        return math.hypot(self.vx, self.vy)
+
+    @property
+    def angle(self) -> float:
+        """Direction of the velocity above the horizontal, radians."""
+        return math.atan2(self.vy, self.vx)
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain floats by name."""
+        return {k: float(getattr(self, k)) for k in ("t", "x", "y", "vx", "vy")}
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of a throw (``launch`` of a trebuchet, or ``flight``).
+
+    Attributes
+    ----------
+    t
+        Time grid, shape (N,), absolute (flight starts at the release time).
+    coordinates
+        Names of the columns of ``q`` and ``qdot``.
+    q, qdot
+        Generalized coordinates and rates, shape (N, nq).
+    points
+        Path of every named point (loads and drawing markers), each shape (N, 2).
+    com
+        Path of the centre of mass, shape (N, 2).
+    energy
+        Total mechanical energy T + V, shape (N,).
+    """
+
+    name: str
+    t: np.ndarray
+    coordinates: tuple[str, ...]
+    q: np.ndarray
+    qdot: np.ndarray
+    points: Mapping[str, np.ndarray]
+    com: np.ndarray
+    energy: np.ndarray
+
+    def coordinate(self, name: str) -> np.ndarray:
+        """Column of ``q`` for the coordinate ``name``."""
+        return self.q[:, self.coordinates.index(name)]
+
+    def rate(self, name: str) -> np.ndarray:
+        """Column of ``qdot`` for the coordinate ``name``."""
+        return self.qdot[:, self.coordinates.index(name)]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary (arrays as lists)."""
+        return {
+            "name": self.name,
+            "t": self.t.tolist(),
+            "coordinates": list(self.coordinates),
+            "q": self.q.tolist(),
+            "qdot": self.qdot.tolist(),
+            "points": {k: v.tolist() for k, v in self.points.items()},
+            "com": self.com.tolist(),
+            "energy": self.energy.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Phase":
+        """Inverse of :meth:`to_dict`."""
+        nq = len(d["coordinates"])
+        arr = lambda v, *shape: np.asarray(v, dtype=float).reshape(*shape)  # noqa: E731
+        return cls(
+            name=d["name"],
+            t=arr(d["t"], -1),
+            coordinates=tuple(d["coordinates"]),
+            q=arr(d["q"], -1, nq),
+            qdot=arr(d["qdot"], -1, nq),
+            points={k: arr(v, -1, 2) for k, v in d["points"].items()},
+            com=arr(d["com"], -1, 2),
+            energy=arr(d["energy"], -1),
+        )
+
+
+#: Scalar quantities of a throw, in the order they are reported.
+QUANTITIES = (
+    "range",
+    "flight_time",
+    "revolutions",
+    "departure_speed",
+    "departure_angle",
+    "impact_speed",
+    "spin_rate",
+    "max_height",
+)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A simulated throw: launch (trebuchets), release, flight and landing.
+
+    Attributes
+    ----------
+    model, kind
+        Model name and kind (``trebuchet`` or ``body``).
+    parameters
+        Every parameter value used.
+    phases
+        ``(launch, flight)`` for a trebuchet, ``(flight,)`` for a body.
+    release
+        Payload state at release (trebuchets), else None.
+    launch
+        State of the flying body when free flight starts (release, or just after the pulses).
+    landing
+        State at the first descending crossing of the ground height.
+    ground, origin
+        Landing height and the x that range is measured from.
+    range, flight_time, revolutions
+        Landing x minus origin; landing time minus flight start; |w(T) - w(0)| / 2 pi
+        (0 for a point-mass payload).
+    spin_rate
+        Rate of the spin coordinate at impact (0 for a point mass).
+    max_height
+        Highest point of the flying body (payload or centre of mass) in flight.
+    """
+
+    model: str
+    kind: str
+    parameters: Mapping[str, float]
+    phases: tuple[Phase, ...]
+    links: tuple[tuple[str, str], ...]
+    release: State | None
+    launch: State
+    landing: State
+    ground: float
+    origin: float
+    range: float
+    flight_time: float
+    revolutions: float
+    spin_rate: float
+    max_height: float
+    drag: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def flight(self) -> Phase:
+        """The free-flight phase."""
+        return self.phases[-1]
+
+    def phase(self, name: str) -> Phase:
+        """The phase called ``name``."""
+        for ph in self.phases:
+            if ph.name == name:
+                return ph
+        raise KeyError(f"no phase {name!r}; phases: {[p.name for p in self.phases]}")
+
+    @property
+    def departure_speed(self) -> float:
+        """Speed of the flying body when free flight starts."""
+        return self.launch.speed
+
+    @property
+    def departure_angle(self) -> float:
+        """Departure angle above the horizontal, radians."""
+        return self.launch.angle
+
+    @property
+    def impact_speed(self) -> float:
+        """Speed at landing."""
+        return self.landing.speed
+
+    def quantities(self) -> dict[str, float]:
+        """The scalar quantities of :data:`QUANTITIES` as plain floats."""
+        return {name: float(getattr(self, name)) for name in QUANTITIES}
+
+    def to_dict(self, arrays: bool = True) -> dict[str, Any]:
+        """JSON-ready dictionary; ``arrays=False`` leaves out the phases' histories."""
+        d: dict[str, Any] = {"model": self.model, "kind": self.kind}
+        d.update(self.quantities())
+        d["landing"] = self.landing.to_dict()
+        d["release"] = self.release.to_dict() if self.release else None
+        d["launch"] = self.launch.to_dict()
+        d["ground"] = float(self.ground)
+        d["origin"] = float(self.origin)
+        d["parameters"] = {k: float(v) for k, v in self.parameters.items()}
+        d["drag"] = dict(self.drag)
+        d["links"] = [list(link) for link in self.links]
+        if arrays:
+            d["phases"] = [ph.to_dict() for ph in self.phases]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Trajectory":
+        """Inverse of :meth:`to_dict` (with arrays)."""
+        return cls(
+            model=d["model"],
+            kind=d["kind"],
+            parameters=dict(d["parameters"]),
+            phases=tuple(Phase.from_dict(p) for p in d["phases"]),
+            links=tuple(tuple(link) for link in d["links"]),
+            release=State(**d["release"]) if d.get("release") else None,
+            launch=State(**d["launch"]),
+            landing=State(**d["landing"]),
+            ground=d["ground"],
+            origin=d["origin"],
+            range=d["range"],
+            flight_time=d["flight_time"],
+            revolutions=d["revolutions"],
+            spin_rate=d["spin_rate"],
+            max_height=d["max_height"],
+            drag=dict(d.get("drag", {})),
+        )
+
+    def save(self, path: str | Path) -> None:
+        """Write the whole trajectory as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Trajectory":
+        """Read a trajectory written by :meth:`save` (or ``launchopt simulate --json``)."""
+        return cls.from_dict(json.loads(Path(path).read_text()))
