@@ -34,7 +34,9 @@ class IntegratorOptions:
     rtol, atol
         CVODES tolerances.
     step
-        RK4 step (time units); also the output spacing of CVODES grids.
+        RK4 step (time units); RK results are reported at every step.
+    output_step
+        Spacing of the reported CVODES grid (landing is located exactly regardless).
     max_flight_time
         Give up on a landing after this long in flight.
     """
@@ -43,13 +45,14 @@ class IntegratorOptions:
     rtol: float = 1e-10
     atol: float = 1e-10
     step: float = 1e-3
+    output_step: float = 0.01
     max_flight_time: float = 120.0
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"unknown integrator {self.method!r}; expected one of {METHODS}")
-        if not (self.step > 0 and self.rtol > 0 and self.atol > 0 and self.max_flight_time > 0):
-            raise ValueError("integrator step, tolerances and max_flight_time must be positive")
+        if not min(self.step, self.output_step, self.rtol, self.atol, self.max_flight_time) > 0:
+            raise ValueError("integrator steps, tolerances and max_flight_time must be positive")
 
 
 class Propagator:
@@ -93,7 +96,8 @@ class Propagator:
 
     def samples(self, duration: float) -> int:
         """Number of output intervals for a span of this duration (at least 1)."""
-        return max(1, int(np.ceil(duration / self.options.step - 1e-9)))
+        spacing = self.options.step if self.options.method == "rk" else self.options.output_step
+        return max(1, int(np.ceil(duration / spacing - 1e-9)))
 
     def grid(self, x0, p, c, duration: float, n: int | None = None) -> np.ndarray:
         """States at ``n + 1`` evenly spaced times over ``[0, duration]``, shape (n+1, nx)."""

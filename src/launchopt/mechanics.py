@@ -22,6 +22,7 @@ from functools import cached_property
 from typing import Mapping, Sequence
 
 import casadi as ca
+import numpy as np
 
 #: Drag laws understood by :meth:`Mechanism.ode`.
 DRAG_LAWS = ("none", "linear", "quadratic")
@@ -82,6 +83,9 @@ class Mechanism:
         Extra terms added to T and V (e.g. the Floating-Arm Trebuchet's beam).
     markers
         Massless named points (pivots, arm ends) used only to draw the mechanism.
+    gravity
+        Include the points' weight ``sum m_i g y_i`` in V (turn off only to integrate a
+        deliberately different potential, such as the seed's eq 8).
     """
 
     def __init__(
@@ -92,6 +96,7 @@ class Mechanism:
         kinetic_extra: ca.SX | float = 0.0,
         potential_extra: ca.SX | float = 0.0,
         markers: Sequence[tuple[str, ca.SX]] = (),
+        gravity: bool = True,
     ):
         if not points:
             raise ValueError(f"mechanism {name!r} has no points")
@@ -113,7 +118,8 @@ class Mechanism:
         self.total_mass = sum(pt.mass for pt in self.points)
         self.T = sum(0.5 * pt.mass * ca.dot(v, v) for pt, v in zip(self.points, self.velocities))
         self.T = self.T + kinetic_extra
-        self.V = sum(pt.mass * g * pt.position[1] for pt in self.points) + potential_extra
+        weight = sum(pt.mass * g * pt.position[1] for pt in self.points) if gravity else 0.0
+        self.V = weight + potential_extra
         self.L = self.T - self.V
         self.mass_matrix = ca.hessian(self.T, self.qdot)[0]
         dL_dqdot = ca.gradient(self.L, self.qdot)
@@ -211,6 +217,11 @@ class Mechanism:
         generalized = self.generalized_force([J[:, i] for i in range(len(self.points))])
         dq = ca.solve(self.mass_matrix, generalized)
         return ca.Function(f"{self.name}_impulse", [self.q, self.p, J], [dq], ["q", "p", "J"], ["dq"])
+
+    def point_masses(self, p: Sequence[float]) -> list[float]:
+        """Numeric mass of every point for the parameter vector ``p``."""
+        masses = ca.Function("masses", [self.p], [ca.vertcat(*[pt.mass for pt in self.points])])
+        return [float(m) for m in np.asarray(masses(p)).ravel()]
 
     def parameter_vector(self, values: Mapping[str, float]) -> list[float]:
         """Order a name -> value mapping as the parameter vector ``p``."""

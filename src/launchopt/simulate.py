@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal, Mapping
 
-import casadi as ca
 import numpy as np
 
 from . import models
@@ -201,9 +200,10 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
         return np.array([t0]), x0[None, :]
     t_start, x_start = t0, x0
     while t_start - t0 < options.max_flight_time:
-        n = prop.samples(FLIGHT_WINDOW)
-        X = prop.grid(x_start, ev.p, c, FLIGHT_WINDOW, n)
-        t = t_start + np.linspace(0.0, FLIGHT_WINDOW, n + 1)
+        window = min(FLIGHT_WINDOW, t0 + options.max_flight_time - t_start)
+        n = prop.samples(window)
+        X = prop.grid(x_start, ev.p, c, window, n)
+        t = t_start + np.linspace(0.0, window, n + 1)
         if not np.all(np.isfinite(X)):
             raise SimulationError(f"the integration blew up in flight near t = {t_start:.6g}")
         k = descending_crossing(ev.com(X)[0][:, 1] - ground)
@@ -283,10 +283,11 @@ def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
     ground = throw.ground if throw.ground is not None else (model.ground(params) if model.ground else r_start[1])
 
     payload = models.get("point_mass")
-    fp = payload.mechanism.parameter_vector({"m": params[model.payload_mass], "g": params["g"]})
+    mass = mech.point_masses(p)[i]
+    fp = payload.mechanism.parameter_vector({"m": mass, "g": params["g"]})
     fev = _Evaluator(payload.mechanism, fp)
     fprop = Propagator(payload.mechanism, throw.drag.ode_law, options)
-    c = throw.drag.coefficients([params[model.payload_mass]])
+    c = throw.drag.coefficients([mass])
     xf0 = np.array([release.x, release.y, release.vx, release.vy])
     t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options)
     flight = fev.phase("flight", t, Xf, rename={"body": model.payload})
@@ -321,8 +322,7 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
     ev = _Evaluator(mech, p)
     rc0, vc0 = (a[0] for a in ev.com(x0[None, :]))
     ground = throw.ground if throw.ground is not None else (model.ground(params) if model.ground else rc0[1])
-    masses = [float(ca.evalf(ca.substitute(pt.mass, mech.p, ca.DM(p)))) for pt in mech.points]
-    c = throw.drag.coefficients(masses)
+    c = throw.drag.coefficients(mech.point_masses(p))
     prop = Propagator(mech, throw.drag.ode_law, options)
     t, X = _fly(prop, ev, c, x0, 0.0, ground, options)
     flight = ev.phase("flight", t, X)

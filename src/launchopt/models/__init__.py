@@ -58,7 +58,6 @@ class Model:
     initial: Mapping[str, float]
     presets: Mapping[str, Preset] = field(default_factory=dict)
     payload: str | None = None
-    payload_mass: str | None = None
     spin: str | None = None
     pulses: PulseScheme | None = None
     ground: GroundRule | None = None

@@ -55,7 +55,6 @@ def build() -> Model:
             )
         },
         payload="payload",
-        payload_mass="m3",
         ground=None,
         range_from="origin",
         links=(("counterweight", "arm_end"), ("arm_end", "payload")),

@@ -49,7 +49,6 @@ def build() -> Model:
             )
         },
         payload="container",
-        payload_mass="m2",
         ground=lambda p: -p["l2"],
         range_from="origin",
         links=(("short_end", "long_end"), ("short_end", "counterweight"), ("long_end", "container")),

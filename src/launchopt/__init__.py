@@ -1,0 +1,37 @@
+"""launchopt: symbolic-numeric optimal launch design.
+
+Mechanisms are declared by geometry and masses, their Lagrangians built and differentiated
+in CasADi SX, their throws integrated with CVODES or RK4. Typical use::
+
+    import launchopt
+    problem = launchopt.load("problems/paper/dumbbell.yaml")
+    traj = problem.with_parameters({"K": 10}).simulate()
+    print(traj.range, traj.flight_time, traj.revolutions)
+"""
+
+from . import models
+from .flight import Drag
+from .integrators import IntegratorOptions
+from .problem import Problem, load, loads
+from .simulate import Pulses, Release, SimulationError, Throw, simulate
+from .trajectory import Phase, State, Trajectory
+from .yamlfile import ProblemError
+
+__all__ = [
+    "Drag",
+    "IntegratorOptions",
+    "Phase",
+    "Problem",
+    "ProblemError",
+    "Pulses",
+    "Release",
+    "SimulationError",
+    "State",
+    "Throw",
+    "Trajectory",
+    "load",
+    "loads",
+    "models",
+    "simulate",
+]
+__version__ = "0.1.0"

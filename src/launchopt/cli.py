@@ -1,0 +1,170 @@
+"""The ``launchopt`` command line: ``main(argv) -> exit code``.
+
+Exit codes: 0 success, 2 bad input (one-line message, no traceback), 4 a simulation that
+cannot be completed (e.g. never lands within the time limit), 1 an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import traceback
+from pathlib import Path
+from typing import Sequence
+
+from . import models
+from .problem import Problem, load
+from .simulate import SimulationError
+from .trajectory import Trajectory
+from .yamlfile import ProblemError
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_FAILED = 0, 1, 2, 4
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error instead of usage + exit."""
+
+    def error(self, message: str):
+        raise _UsageError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="launchopt", description="Optimal launch design: simulate throws of seed-paper mechanisms.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("models", help="list the built-in mechanisms and their presets")
+    sim = sub.add_parser("simulate", help="simulate the throw of a problem file")
+    sim.add_argument("file", help="problem file (YAML)")
+    sim.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    sim.add_argument("--json", metavar="PATH", help="write the trajectory as JSON (reload with Trajectory.load)")
+    sim.add_argument("--plot", metavar="PATH", help="write the trajectory picture (PNG) and phase portraits beside it")
+    return parser
+
+
+def parse_sets(items: Sequence[str]) -> dict[str, str]:
+    """``["K=5", "h=2*3"]`` -> ``{"K": "5", "h": "2*3"}``."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise ProblemError(f"--set {item!r}: expected NAME=VALUE, e.g. --set K=5")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def _models_text() -> str:
+    lines = []
+    aliases = {v: k for k, v in models.aliases().items()}
+    for name in models.names():
+        model = models.get(name)
+        alias = f" ({aliases[name]})" if name in aliases else ""
+        lines.append(f"{name}{alias}: {model.title} [{model.section}], a {model.kind}")
+        mech = model.mechanism
+        lines.append(f"    coordinates: {', '.join(mech.coordinates)}")
+        lines.append("    parameters:  " + ", ".join(f"{k} = {v:g}" for k, v in model.defaults.items()))
+        lines.append("    initial:     " + ", ".join(f"{k} = {v:.6g}" for k, v in model.initial.items()))
+        if model.pulses:
+            lines.append(f"    pulses:      paper {', '.join(model.pulses.paper)}; impulse {', '.join(model.pulses.impulse)}")
+        for preset_name, preset in model.presets.items():
+            lines.append(f"    preset {preset_name}: {preset.description}")
+    return "\n".join(lines)
+
+
+def _energy_note(traj: Trajectory) -> str:
+    notes = []
+    for phase in traj.phases:
+        e0 = phase.energy[0]
+        scale = max(abs(e0), 1e-300)
+        if traj.drag.get("K", 0) and phase.name == "flight":
+            notes.append(f"{phase.name} {100 * (phase.energy[-1] - e0) / scale:+.3g} % (drag)")
+        else:
+            notes.append(f"{phase.name} drift {abs(phase.energy - e0).max() / scale:.2g}")
+    return "; ".join(notes)
+
+
+def summary_text(problem: Problem, traj: Trajectory) -> str:
+    """The human-readable result of ``launchopt simulate``."""
+    model = problem.model
+    opts = problem.integrator
+    method = f"cvodes rtol {opts.rtol:g} atol {opts.atol:g}" if opts.method == "cvodes" else f"rk4 step {opts.step:g}"
+    lines = [f"{problem.name}: {model.title} [{model.section}]"]
+    if problem.description:
+        lines.append(f"  {problem.description}")
+    drag = traj.drag
+    lines += [
+        f"  integrator        {method}",
+        f"  drag              {drag['law']} K = {drag['K']:g}" + (f" (split by {drag['split']})" if model.kind == "body" else ""),
+    ]
+    if traj.release:
+        r = traj.release
+        lines.append(f"  release           t = {r.t:.6g} at ({r.x:.6g}, {r.y:.6g}), velocity ({r.vx:.6g}, {r.vy:.6g})")
+    lines += [
+        f"  departure         speed {traj.departure_speed:.8g}, angle {math.degrees(traj.departure_angle):.6g} deg",
+        f"  range             {traj.range:.10g}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
+        f"  flight_time       {traj.flight_time:.10g}",
+        f"  revolutions       {traj.revolutions:.10g}",
+        f"  landing           t = {traj.landing.t:.10g} at x = {traj.landing.x:.10g}, y = {traj.landing.y:.10g}",
+        f"  impact speed      {traj.impact_speed:.8g}" + (f", spin rate {traj.spin_rate:.8g}" if model.spin else ""),
+        f"  max height        {traj.max_height:.8g} (ground {traj.ground:.6g})",
+        f"  energy            {_energy_note(traj)}",
+    ]
+    return "\n".join(lines)
+
+
+def _simulate(args) -> int:
+    problem = load(args.file, parse_sets(args.set))
+    traj = problem.simulate()
+    print(summary_text(problem, traj))
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(traj.to_dict(), indent=1))
+        print(f"  wrote {path}")
+    if args.plot:
+        from .plots import save_throw_plots  # matplotlib only when a picture is asked for
+
+        path = Path(args.plot)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for written in save_throw_plots(traj, path):
+            print(f"  wrote {written}")
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        args = _parser().parse_args(argv)
+        if args.command == "models":
+            print(_models_text())
+            return EXIT_OK
+        return _simulate(args)
+    except _UsageError as err:
+        print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)
+        return EXIT_INPUT
+    except ProblemError as err:
+        print(f"launchopt: error: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except SimulationError as err:
+        print(f"launchopt: simulation failed: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("launchopt: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # noqa: BLE001 - the last line of defence: one line, no traceback
+        if debug:
+            traceback.print_exc()
+        print(f"launchopt: internal error: {type(err).__name__}: {err} (run with --debug for details)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

@@ -1,0 +1,194 @@
+"""Mechanisms declared entirely in a problem file (``model: {custom: ...}``).
+
+The declaration is the same one the built-in models make in Python — coordinates,
+parameters, points with masses, extra T and V terms — written as expressions of the
+coordinates, their rates (``Du``) and the parameters. It runs through the same
+:class:`~launchopt.mechanics.Mechanism`, so nothing about it is special afterwards::
+
+    custom:
+      name: paper_pendulum_dumbbell
+      coordinates: [u, v, w]
+      parameters: {h: 2, m1: 1, m2: 1}
+      points:
+        load1: {x: u, y: v, mass: m1}
+        load2: {x: u + h*sin(w), y: v - h*cos(w), mass: m2}
+      gravity: false                       # drop sum m g y ...
+      potential: g*(2*m1 + m2)*(v - h*cos(w))   # ... and use the seed's eq 8 instead
+      initial: {u: 0, v: 0, w: pi/2}
+      spin: w
+      pulses: {paper: {Px: u, Py: w}}
+      range_from: launch
+      links: [[load1, load2]]
+
+A trebuchet names the released point (``payload: container``) and may give a ground height
+expression (``ground: -l2``); without one it lands at its payload's start height.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .expr import Expression, ExpressionError, parse
+from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
+from .models import Model, PulseScheme
+from .yamlfile import ProblemError, Section, describe, suggestion
+
+_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
+
+
+def expression(sec: Section, key: str, allowed: set[str], default=None) -> Expression | None:
+    """Parse the expression at ``sec[key]`` and check that it uses only ``allowed`` names."""
+    value = sec.raw(key, default)
+    if key not in sec and default is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise sec.error(key, f"expected a number or an expression, got {describe(value)}")
+    try:
+        expr = parse(value)
+    except ExpressionError as err:
+        raise sec.error(key, str(err)) from None
+    for name in sorted(expr.names - allowed):
+        raise sec.error(key, f"unknown name {name!r} in {expr.text!r}{suggestion(name, allowed)}")
+    return expr
+
+
+def _names(sec: Section, key: str) -> list[str]:
+    value = sec.raw(key, required=True)
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise sec.error(key, f"expected a list of names, got {describe(value)}")
+    bad = [v for v in value if not v or not set(v) <= _NAME_CHARS or v[0].isdigit()]
+    if bad:
+        raise sec.error(key, f"{bad[0]!r} is not a valid name")
+    return list(value)
+
+
+def _numbers(sec: Section, key: str) -> dict[str, float]:
+    sub = sec.section(key)
+    if sub is None:
+        return {}
+    out = {}
+    for name in sub.keys():
+        expr = expression(sub, name, set())
+        out[name] = expr.evaluate({})
+    return out
+
+
+def build_custom(sec: Section) -> Model:
+    """Build a :class:`Model` from a ``custom:`` section of a problem file."""
+    name = sec.text("name", default="custom")
+    coordinates = _names(sec, "coordinates")
+    defaults = {"g": 9.81, **_numbers(sec, "parameters")}
+    try:
+        symbols = Symbols(coordinates, list(defaults))
+    except ValueError:
+        raise sec.error("coordinates", "coordinate, rate (D + coordinate) and parameter names must all differ") from None
+    env = symbols.namespace()
+    geometry_names = set(symbols.q) | set(symbols.p)
+    every_name = set(env)
+
+    def sx(sub: Section, key: str, allowed: set[str], default=None) -> ca.SX:
+        expr = expression(sub, key, allowed, default)
+        return expr.to_sx(env) if expr is not None else ca.SX(0)
+
+    points_sec = sec.section("points", required=True)
+    points = []
+    for pname in points_sec.keys():
+        p_sec = points_sec.section(pname)
+        position = ca.vertcat(sx(p_sec, "x", geometry_names, 0), sx(p_sec, "y", geometry_names, 0))
+        mass = sx(p_sec, "mass", set(symbols.p), default=None) if "mass" in p_sec else None
+        if mass is None:
+            raise p_sec.error(None, "missing key 'mass'")
+        p_sec.finish()
+        points.append(Point(pname, position, mass))
+    if not points:
+        raise points_sec.error(None, "declare at least one point")
+    markers = []
+    markers_sec = sec.section("markers")
+    for mname in markers_sec.keys() if markers_sec else []:
+        m_sec = markers_sec.section(mname)
+        markers.append((mname, ca.vertcat(sx(m_sec, "x", geometry_names, 0), sx(m_sec, "y", geometry_names, 0))))
+        m_sec.finish()
+
+    gravity = sec.raw("gravity", True)
+    if not isinstance(gravity, bool):
+        raise sec.error("gravity", f"expected true or false, got {describe(gravity)}")
+    mechanism = Mechanism(
+        name,
+        symbols,
+        points,
+        kinetic_extra=sx(sec, "kinetic", every_name, 0),
+        potential_extra=sx(sec, "potential", geometry_names, 0),
+        markers=markers,
+        gravity=gravity,
+    )
+    point_names = [pt.name for pt in points]
+    drawable = point_names + [m for m, _ in markers]
+
+    initial_sec = sec.section("initial")
+    initial = {}
+    rate_names = {RATE_PREFIX + c for c in coordinates}
+    for key in initial_sec.keys() if initial_sec else []:
+        if key not in set(coordinates) | rate_names:
+            raise initial_sec.error(key, f"not a coordinate or rate of {name!r}{suggestion(key, coordinates)}")
+        initial[key] = expression(initial_sec, key, set(defaults)).evaluate(defaults)
+
+    payload = sec.text("payload")
+    if payload is not None and payload not in point_names:
+        raise sec.error("payload", f"no point {payload!r}; points: {', '.join(point_names)}{suggestion(payload, point_names)}")
+    spin = sec.text("spin")
+    if spin is not None and spin not in coordinates:
+        raise sec.error("spin", f"not a coordinate: {spin!r}{suggestion(spin, coordinates)}")
+    ground_expr = expression(sec, "ground", set(defaults))
+    ground = (lambda p, e=ground_expr: e.evaluate(p)) if ground_expr is not None else None
+    range_from = sec.text("range_from", default="origin" if payload else "launch", choices=("origin", "launch"))
+    model = Model(
+        name=name,
+        title=sec.text("title", default=f"custom mechanism {name}"),
+        section="problem file",
+        mechanism=mechanism,
+        kind="trebuchet" if payload else "body",
+        defaults=defaults,
+        initial=initial,
+        payload=payload,
+        spin=spin,
+        pulses=_pulses(sec, coordinates, point_names, defaults),
+        ground=ground,
+        range_from=range_from,
+        links=_links(sec, drawable),
+    )
+    sec.finish()
+    return model
+
+
+def _pulses(sec: Section, coordinates, point_names, defaults) -> PulseScheme | None:
+    p_sec = sec.section("pulses")
+    if p_sec is None:
+        return None
+    paper = {}
+    paper_sec = p_sec.section("paper")
+    for pulse in paper_sec.keys() if paper_sec else []:
+        coordinate = paper_sec.text(pulse)
+        if coordinate not in coordinates:
+            raise paper_sec.error(pulse, f"expected a coordinate ({', '.join(coordinates)}), got {coordinate!r}")
+        paper[pulse] = coordinate
+    impulse = {}
+    imp_sec = p_sec.section("impulse")
+    for pulse in imp_sec.keys() if imp_sec else []:
+        one = imp_sec.section(pulse)
+        point = one.text("point", required=True, choices=point_names)
+        impulse[pulse] = (point, expression(one, "direction", set(defaults), 0).evaluate(defaults))
+        one.finish()
+    p_sec.finish()
+    return PulseScheme(paper=paper, impulse=impulse)
+
+
+def _links(sec: Section, drawable: list[str]) -> tuple[tuple[str, str], ...]:
+    value = sec.raw("links", [])
+    if not isinstance(value, list):
+        raise sec.error("links", f"expected a list of [point, point] pairs, got {describe(value)}")
+    links = []
+    for pair in value:
+        if not (isinstance(pair, list) and len(pair) == 2 and all(p in drawable for p in pair)):
+            raise sec.error("links", f"each link is a pair of points or markers ({', '.join(drawable)}), got {pair!r}")
+        links.append((pair[0], pair[1]))
+    return tuple(links)

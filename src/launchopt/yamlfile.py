@@ -1,0 +1,198 @@
+"""Strict reading of YAML problem files: line numbers, unknown keys, types.
+
+:func:`load_yaml` returns plain dicts and lists that remember the line of every key and
+item; :class:`Section` reads one mapping of it, checks each value's type, and rejects any
+key it was not asked for, with a did-you-mean. Every error is a :class:`ProblemError` whose
+message is one line: ``file:line: dotted.key: what was expected``.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any, Iterable
+
+import yaml
+
+
+class ProblemError(ValueError):
+    """Bad input in a problem file or on the command line (one-line message)."""
+
+
+class _Map(dict):
+    """A YAML mapping that remembers the line of itself and of each key."""
+
+    line: int = 0
+    lines: dict
+
+
+class _List(list):
+    """A YAML sequence that remembers the line of itself and of each item."""
+
+    line: int = 0
+    lines: list
+
+
+class _Loader(yaml.SafeLoader):
+    pass
+
+
+def _mapping(loader: _Loader, node: yaml.MappingNode) -> _Map:
+    loader.flatten_mapping(node)
+    out = _Map()
+    out.line, out.lines = node.start_mark.line + 1, {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
+        if not isinstance(key, str):
+            raise ProblemError(f"{loader.name}:{line}: keys must be names, got {key!r}")
+        if key in out:
+            raise ProblemError(f"{loader.name}:{line}: {key}: duplicate key (first on line {out.lines[key]})")
+        out[key] = loader.construct_object(value_node, deep=True)
+        out.lines[key] = line
+    return out
+
+
+def _sequence(loader: _Loader, node: yaml.SequenceNode) -> _List:
+    out = _List(loader.construct_object(item, deep=True) for item in node.value)
+    out.line, out.lines = node.start_mark.line + 1, [item.start_mark.line + 1 for item in node.value]
+    return out
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
+
+
+def load_yaml(text: str, filename: str) -> Any:
+    """Parse YAML text; syntax errors become a one-line :class:`ProblemError`."""
+    loader = _Loader(text)
+    loader.name = filename
+    try:
+        return loader.get_single_data()
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        line = f"{mark.line + 1}" if mark else "?"
+        raise ProblemError(f"{filename}:{line}: not valid YAML: {err.problem or err.context}") from None
+    except yaml.YAMLError as err:
+        raise ProblemError(f"{filename}: not valid YAML: {' '.join(str(err).split())}") from None
+    finally:
+        loader.dispose()
+
+
+def suggestion(word: str, candidates: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` when a candidate is close (ignoring case), else ``''``."""
+    by_lower = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(word.lower(), list(by_lower), n=1, cutoff=0.5)
+    return f" (did you mean {by_lower[close[0]]!r}?)" if close else ""
+
+
+def describe(value: Any) -> str:
+    """A short description of a YAML value for error messages."""
+    if value is None:
+        return "nothing"
+    if isinstance(value, bool):
+        return f"the boolean {value}"
+    if isinstance(value, (int, float)):
+        return f"the number {value}"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    return type(value).__name__
+
+
+class Section:
+    """One mapping of a problem file, read key by key and then checked for leftovers.
+
+    Parameters
+    ----------
+    data
+        The mapping (from :func:`load_yaml`).
+    filename
+        For messages.
+    path
+        Dotted key of this mapping (``""`` at the top).
+    """
+
+    def __init__(self, data: Any, filename: str, path: str = "", line: int | None = None):
+        self.filename, self.path = filename, path
+        if not isinstance(data, dict):
+            where = f"{filename}:{line or getattr(data, 'line', '?')}"
+            raise ProblemError(f"{where}: {path or 'the file'}: expected a mapping of keys, got {describe(data)}")
+        self.data = data
+        self.line = getattr(data, "line", line or 0)
+        self._seen: set[str] = set()
+
+    def key_path(self, key: str) -> str:
+        """Dotted path of a key of this section."""
+        return f"{self.path}.{key}" if self.path else key
+
+    def line_of(self, key: str) -> int:
+        """Line of a key (or of the section when the key is absent)."""
+        return getattr(self.data, "lines", {}).get(key, self.line)
+
+    def error(self, key: str | None, message: str) -> ProblemError:
+        """A one-line error located at ``key`` (or at the section)."""
+        if key is None:
+            return ProblemError(f"{self.filename}:{self.line}: {self.path or 'the file'}: {message}")
+        return ProblemError(f"{self.filename}:{self.line_of(key)}: {self.key_path(key)}: {message}")
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.data
+
+    def keys(self) -> list[str]:
+        """Every key of the mapping, marked as read."""
+        self._seen.update(self.data)
+        return list(self.data)
+
+    def raw(self, key: str, default: Any = None, required: bool = False) -> Any:
+        """The value of ``key`` as YAML gave it."""
+        self._seen.add(key)
+        if key not in self.data:
+            if required:
+                raise self.error(None, f"missing key {key!r}")
+            return default
+        return self.data[key]
+
+    def text(self, key: str, default: str | None = None, required: bool = False, choices=None) -> str | None:
+        """A string value, optionally one of ``choices``."""
+        value = self.raw(key, default, required)
+        if value is default and key not in self.data:
+            return value
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {describe(value)}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}{suggestion(value, choices)}")
+        return value
+
+    def section(self, key: str, required: bool = False) -> "Section | None":
+        """The sub-mapping at ``key`` (None when absent and not required)."""
+        value = self.raw(key, required=required)
+        if key not in self.data:
+            return None
+        return Section(value, self.filename, self.key_path(key), self.line_of(key))
+
+    def number(self, key: str, default: float | None = None, positive: bool = False) -> float | None:
+        """A plain number."""
+        value = self.raw(key, default)
+        if key not in self.data:
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            try:
+                value = float(value) if isinstance(value, str) else None
+            except ValueError:
+                value = None
+            if value is None:
+                raise self.error(key, f"expected a number, got {describe(self.data[key])}")
+        if positive and not value > 0:
+            raise self.error(key, f"expected a positive number, got {value}")
+        return float(value)
+
+    def finish(self) -> None:
+        """Reject every key that was not asked for, with a did-you-mean among those that were."""
+        known = sorted(self._seen)
+        for key in self.data:
+            if key not in self._seen:
+                hint = suggestion(key, known) or (f"; allowed keys: {', '.join(known)}" if known else "")
+                raise self.error(key, f"unknown key{hint}")
