@@ -1,4 +1,4 @@
-description: Seed 5.1 pendulum dumbbell (correct potential), fig. 15 case Dw = Du = 16
+description: Seed 5.1 pendulum dumbbell (correct potential), fig15 case Dw = 16, Du = 16, Dv = 0 (paper T = 2.17)
 model:
   name: pendulum_dumbbell
   initial: {u: 0, v: 0, w: pi/2, Du: Du, Dv: Dv, Dw: Dw}

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, Mapping
+from typing import Literal
 
 import numpy as np
 
@@ -77,14 +77,25 @@ def lambert_w0(z: float) -> float:
     return w
 
 
+def _ramp(x):
+    """``x - (1 - exp(-x))`` without cancellation for small x (series below 1e-2)."""
+    x = np.asarray(x, dtype=float)
+    series = x * x * (1 / 2 - x * (1 / 6 - x * (1 / 24 - x * (1 / 120 - x / 720))))
+    return np.where(np.abs(x) < 1e-2, series, x + np.expm1(-x))
+
+
 def linear_drag_position(t, x0: float, y0: float, vx0: float, vy0: float, M: float, K: float, g: float = 9.81):
-    """Closed-form position (X, Y) of a point mass M with linear drag K at times t (seed eq 14)."""
+    """Closed-form position (X, Y) of a point mass M with linear drag K at times t (seed eq 14).
+
+    Written as ``Y = Y0 + Vy0 (1 - e^{-kt})/k - g (kt - (1 - e^{-kt}))/k^2`` so that small
+    K t / M loses no digits to cancellation.
+    """
     t = np.asarray(t, dtype=float)
     if K == 0.0:
         return x0 + vx0 * t, y0 + vy0 * t - 0.5 * g * t**2
     k = K / M
-    decay = -np.expm1(-k * t)  # 1 - exp(-k t), accurate for small k t
-    return x0 + vx0 / k * decay, y0 + (vy0 + g / k) / k * decay - g * t / k
+    decay = -np.expm1(-k * t)  # 1 - exp(-k t)
+    return x0 + vx0 / k * decay, y0 + vy0 / k * decay - g / k**2 * _ramp(k * t)
 
 
 def linear_drag_velocity(t, vx0: float, vy0: float, M: float, K: float, g: float = 9.81):
@@ -94,7 +105,7 @@ def linear_drag_velocity(t, vx0: float, vy0: float, M: float, K: float, g: float
         return vx0 + 0 * t, vy0 - g * t
     k = K / M
     e = np.exp(-k * t)
-    return vx0 * e, (vy0 + g / k) * e - g / k
+    return vx0 * e, vy0 * e + g / k * np.expm1(-k * t)
 
 
 def linear_drag_landing_time(vy0: float, M: float, K: float, drop: float = 0.0, g: float = 9.81) -> float:
@@ -114,7 +125,18 @@ def linear_drag_landing_time(vy0: float, M: float, K: float, drop: float = 0.0, 
     B = g / k
     c = (A + drop) / B
     z = lambert_w0(-(A * k / B) * math.exp(-k * c))
-    return c + z / k
+    t = c + z / k
+    # W0 is ill-conditioned near -1/e (small k): polish with Newton on the cancellation-free form
+    for _ in range(30):
+        y = float(linear_drag_position(t, 0.0, 0.0, 0.0, vy0, M, K, g)[1]) + drop
+        vy = float(linear_drag_velocity(t, 0.0, vy0, M, K, g)[1])
+        if vy == 0.0:
+            break
+        step = y / vy
+        t -= step
+        if abs(step) <= 1e-15 * max(1.0, t):
+            break
+    return t
 
 
 def revolutions(w0: float, w1: float) -> float:
@@ -128,8 +150,3 @@ def descending_crossing(height: np.ndarray) -> int | None:
     below = height[1:] <= 0
     hits = np.nonzero(above & below)[0]
     return int(hits[0]) + 1 if hits.size else None
-
-
-def state_summary(values: Mapping[str, float]) -> str:
-    """Short text of a few named numbers, e.g. for messages."""
-    return ", ".join(f"{k} = {v:.6g}" for k, v in values.items())

@@ -26,8 +26,8 @@ from .flight import Drag
 from .integrators import IntegratorOptions
 from .mechanics import RATE_PREFIX
 from .models import Model
-from .simulate import Pulses, Release, Throw, simulate
-from .trajectory import Trajectory
+from .simulate import Pulses, Release, Throw, simulate, simulate_launch
+from .trajectory import Phase, Trajectory
 from .yamlfile import ProblemError, Section, load_yaml, suggestion
 
 #: Top-level keys kept for the design and regression blocks of the optimization issue.
@@ -148,6 +148,10 @@ class Problem:
     def simulate(self) -> Trajectory:
         """Simulate the throw (raises :class:`~launchopt.simulate.SimulationError` on failure)."""
         return simulate(self.throw(), self.integrator)
+
+    def simulate_launch(self) -> Phase:
+        """Only the launch phase of a trebuchet, up to the release time."""
+        return simulate_launch(self.throw(), self.integrator)
 
 
 def load(path: str | Path, overrides: Mapping[str, float | str] | None = None) -> Problem:

@@ -196,8 +196,10 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
     """Integrate the flight from ``x0`` at ``t0`` to the first descending crossing of ``ground``."""
     times, states = [np.array([t0])], [x0[None, :]]
     rc0, vc0 = ev.com(x0[None, :])
-    if rc0[0, 1] - ground <= 0 and vc0[0, 1] <= 0:  # starts on (or below) the ground, going down
+    h0, vy0 = rc0[0, 1] - ground, vc0[0, 1]
+    if h0 == 0 and vy0 <= 0:  # starts on the ground, not going up: lands at once
         return np.array([t0]), x0[None, :]
+    risen = h0 > 0
     t_start, x_start = t0, x0
     while t_start - t0 < options.max_flight_time:
         window = min(FLIGHT_WINDOW, t0 + options.max_flight_time - t_start)
@@ -215,6 +217,12 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
         times.append(t[1:])
         states.append(X[1:])
         t_start, x_start = t[-1], X[-1]
+        heights, rates = (a[:, 1] for a in ev.com(X))
+        risen = risen or bool(np.any(heights > 0))
+        if not risen and rates[-1] < 0:
+            raise SimulationError(
+                f"starts below the ground height {ground:.6g} (at {rc0[0, 1]:.6g}) and never rises above it: no landing"
+            )
     raise SimulationError(
         f"never lands within the time limit: still above the ground height {ground:.6g} "
         f"after {options.max_flight_time:.6g} time units of flight"
@@ -246,15 +254,8 @@ def simulate(throw: Throw, options: IntegratorOptions | None = None) -> Trajecto
         When the throw cannot be completed (e.g. never lands within the time limit).
     """
     options = options or IntegratorOptions()
-    model = throw.model
-    try:
-        params = model.parameters(throw.parameters)
-    except KeyError as err:
-        raise SimulationError(str(err.args[0])) from None
-    mech = model.mechanism
-    p = mech.parameter_vector(params)
-    x0 = initial_state(model, throw.initial)
-    if model.kind == "trebuchet":
+    params, p, x0 = _setup(throw)
+    if throw.model.kind == "trebuchet":
         return _simulate_trebuchet(throw, options, params, p, x0)
     return _simulate_body(throw, options, params, p, x0)
 
@@ -263,24 +264,61 @@ def _drag_info(drag: Drag) -> dict:
     return {"law": drag.law, "K": float(drag.K), "split": drag.split}
 
 
-def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
+def _setup(throw: Throw):
+    try:
+        params = throw.model.parameters(throw.parameters)
+    except KeyError as err:
+        raise SimulationError(str(err.args[0])) from None
+    p = throw.model.mechanism.parameter_vector(params)
+    return params, p, initial_state(throw.model, throw.initial)
+
+
+def landing_height(throw: Throw) -> float:
+    """The ground height of a throw: ``throw.ground``, else the model's rule, else the launch
+    height of the payload (trebuchet) or of the centre of mass (free body)."""
+    if throw.ground is not None:
+        return float(throw.ground)
+    params, p, x0 = _setup(throw)
     model, mech = throw.model, throw.model.mechanism
+    if model.ground is not None:
+        return float(model.ground(params))
+    if model.kind == "trebuchet":
+        return float(np.asarray(mech.kinematics(x0, p)[0])[1, mech.point(model.payload)])
+    return float(np.asarray(mech.centre_of_mass(x0, p)[0]).ravel()[1])
+
+
+def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> Phase:
+    """Only the launch phase of a trebuchet: the machine from rest up to the release time.
+
+    Useful to study the machine itself (phase portraits, rates) whether or not a release at
+    that time would land.
+    """
+    options = options or IntegratorOptions()
+    model, mech = throw.model, throw.model.mechanism
+    if model.kind != "trebuchet":
+        raise SimulationError(f"{model.name!r} is a free body: it has no launch phase")
     if not isinstance(throw.launch, Release):
         raise SimulationError(f"trebuchet {model.name!r} needs a release time (launch: release)")
     t_r = float(throw.launch.t_release)
     if not t_r > 0:
         raise SimulationError(f"the release time must be positive, got {t_r}")
-    ev = _Evaluator(mech, p)
+    _, p, x0 = _setup(throw)
     prop = Propagator(mech, "none", options)
     n = prop.samples(t_r)
     X = prop.grid(x0, p, [0.0] * len(mech.points), t_r, n)
-    launch_phase = ev.phase("launch", np.linspace(0.0, t_r, n + 1), X)
+    return _Evaluator(mech, p).phase("launch", np.linspace(0.0, t_r, n + 1), X)
+
+
+def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
+    model, mech = throw.model, throw.model.mechanism
+    launch_phase = simulate_launch(throw, options)
+    t_r = float(launch_phase.t[-1])
+    X = np.hstack([launch_phase.q, launch_phase.qdot])
 
     i = mech.point(model.payload)
     r, v = (np.asarray(a) for a in mech.kinematics(X[-1], p))
     release = State(t_r, float(r[0, i]), float(r[1, i]), float(v[0, i]), float(v[1, i]))
-    r_start = np.asarray(mech.kinematics(x0, p)[0])[:, i]
-    ground = throw.ground if throw.ground is not None else (model.ground(params) if model.ground else r_start[1])
+    ground = landing_height(throw)
 
     payload = models.get("point_mass")
     mass = mech.point_masses(p)[i]
@@ -321,7 +359,7 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
         raise SimulationError(f"{model.name!r} is a free body: launch it by pulses or initial rates, not a release")
     ev = _Evaluator(mech, p)
     rc0, vc0 = (a[0] for a in ev.com(x0[None, :]))
-    ground = throw.ground if throw.ground is not None else (model.ground(params) if model.ground else rc0[1])
+    ground = landing_height(throw)
     c = throw.drag.coefficients(mech.point_masses(p))
     prop = Propagator(mech, throw.drag.ode_law, options)
     t, X = _fly(prop, ev, c, x0, 0.0, ground, options)
