@@ -200,15 +200,18 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
     if h0 == 0 and vy0 <= 0:  # starts on the ground, not going up: lands at once
         return np.array([t0]), x0[None, :]
     risen = h0 > 0
-    t_start, x_start = t0, x0
-    while t_start - t0 < options.max_flight_time:
-        window = min(FLIGHT_WINDOW, t0 + options.max_flight_time - t_start)
+    x_start = x0
+    windows = max(1, math.ceil(options.max_flight_time / FLIGHT_WINDOW - 1e-12))
+    for w in range(windows):  # a counted loop: it ends whatever the rounding of the times
+        t_start = t0 + w * FLIGHT_WINDOW
+        window = min(FLIGHT_WINDOW, options.max_flight_time - w * FLIGHT_WINDOW)
         n = prop.samples(window)
         X = prop.grid(x_start, ev.p, c, window, n)
         t = t_start + np.linspace(0.0, window, n + 1)
         if not np.all(np.isfinite(X)):
             raise SimulationError(f"the integration blew up in flight near t = {t_start:.6g}")
-        k = descending_crossing(ev.com(X)[0][:, 1] - ground)
+        rc, vc = ev.com(X)
+        k = descending_crossing(rc[:, 1] - ground)
         if k is not None:
             tau, x_land = _locate_landing(prop, ev, c, X[k - 1], t[k] - t[k - 1], ground)
             times.append(np.append(t[1:k], t[k - 1] + tau))
@@ -216,10 +219,9 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
             return np.concatenate(times), np.vstack(states)
         times.append(t[1:])
         states.append(X[1:])
-        t_start, x_start = t[-1], X[-1]
-        heights, rates = (a[:, 1] for a in ev.com(X))
-        risen = risen or bool(np.any(heights > 0))
-        if not risen and rates[-1] < 0:
+        x_start = X[-1]
+        risen = risen or bool(np.any(rc[:, 1] > ground))
+        if not risen and vc[-1, 1] < 0:
             raise SimulationError(
                 f"starts below the ground height {ground:.6g} (at {rc0[0, 1]:.6g}) and never rises above it: no landing"
             )
