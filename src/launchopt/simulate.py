@@ -25,7 +25,10 @@ from .models import Model
 from .trajectory import Phase, State, Trajectory
 
 #: Length of one window of flight integration, in time units.
-FLIGHT_WINDOW = 10.0
+FLIGHT_WINDOW = 2.0
+
+#: Least number of reported CVODES samples of a trebuchet's launch phase.
+LAUNCH_SAMPLES = 1000
 
 
 class SimulationError(RuntimeError):
@@ -307,6 +310,8 @@ def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> P
     _, p, x0 = _setup(throw)
     prop = Propagator(mech, "none", options)
     n = prop.samples(t_r)
+    if options.method == "cvodes":  # the sling whips near release: report the launch densely
+        n = max(n, LAUNCH_SAMPLES)
     X = prop.grid(x0, p, [0.0] * len(mech.points), t_r, n)
     return _Evaluator(mech, p).phase("launch", np.linspace(0.0, t_r, n + 1), X)
 
