@@ -99,7 +99,8 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
     drag = traj.drag
     lines += [
         f"  integrator        {method}",
-        f"  drag              {drag['law']} K = {drag['K']:g}" + (f" (split by {drag['split']})" if model.kind == "body" else ""),
+        "  drag              " + ("none" if drag["law"] == "none" else f"{drag['law']} K = {drag['K']:g}"
+                                    + (f" (split by {drag['split']})" if model.kind == "body" else "")),
     ]
     if traj.release:
         r = traj.release

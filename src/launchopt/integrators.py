@@ -120,3 +120,12 @@ class Propagator:
     def rate(self, x, p, c) -> np.ndarray:
         """The right-hand side f(x, p, c)."""
         return np.asarray(self.f(x, p, c)).ravel()
+
+
+def propagator(mechanism: Mechanism, law: str, options: IntegratorOptions) -> Propagator:
+    """The propagator of a mechanism for a drag law and options, built once and kept on it."""
+    cache = mechanism.__dict__.setdefault("_propagators", {})
+    key = (law, options)
+    if key not in cache:
+        cache[key] = Propagator(mechanism, law, options)
+    return cache[key]

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import models
 from .flight import Drag, descending_crossing, revolutions
-from .integrators import IntegratorOptions, Propagator
+from .integrators import IntegratorOptions, Propagator, propagator
 from .mechanics import RATE_PREFIX, Mechanism
 from .models import Model
 from .trajectory import Phase, State, Trajectory
@@ -111,6 +111,8 @@ def pulse_rates(model: Model, q0: np.ndarray, p: list[float], pulses: Pulses) ->
     scheme = model.pulses
     if scheme is None:
         raise SimulationError(f"model {model.name!r} is not launched by pulses")
+    if pulses.convention not in ("paper", "impulse"):
+        raise SimulationError(f"unknown pulse convention {pulses.convention!r}; expected paper or impulse")
     mech = model.mechanism
     expected = scheme.paper if pulses.convention == "paper" else scheme.impulse
     if set(pulses.values) != set(expected):
@@ -122,8 +124,6 @@ def pulse_rates(model: Model, q0: np.ndarray, p: list[float], pulses: Pulses) ->
         for name, coordinate in scheme.paper.items():
             rates[mech.coordinates.index(coordinate)] = pulses.values[name]
         return rates
-    if pulses.convention != "impulse":
-        raise SimulationError(f"unknown pulse convention {pulses.convention!r}; expected paper or impulse")
     unknown = sorted(set(pulses.directions) - set(scheme.impulse))
     if unknown:
         raise SimulationError(f"no impulse {unknown} to direct; impulses: {sorted(scheme.impulse)}")
@@ -308,7 +308,7 @@ def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> P
     if not t_r > 0:
         raise SimulationError(f"the release time must be positive, got {t_r}")
     _, p, x0 = _setup(throw)
-    prop = Propagator(mech, "none", options)
+    prop = propagator(mech, "none", options)
     n = prop.samples(t_r)
     if options.method == "cvodes":  # the sling whips near release: report the launch densely
         n = max(n, LAUNCH_SAMPLES)
@@ -331,7 +331,7 @@ def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
     mass = mech.point_masses(p)[i]
     fp = payload.mechanism.parameter_vector({"m": mass, "g": params["g"]})
     fev = _Evaluator(payload.mechanism, fp)
-    fprop = Propagator(payload.mechanism, throw.drag.ode_law, options)
+    fprop = propagator(payload.mechanism, throw.drag.ode_law, options)
     c = throw.drag.coefficients([mass])
     xf0 = np.array([release.x, release.y, release.vx, release.vy])
     t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options)
@@ -368,7 +368,7 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
     rc0, vc0 = (a[0] for a in ev.com(x0[None, :]))
     ground = landing_height(throw)
     c = throw.drag.coefficients(mech.point_masses(p))
-    prop = Propagator(mech, throw.drag.ode_law, options)
+    prop = propagator(mech, throw.drag.ode_law, options)
     t, X = _fly(prop, ev, c, x0, 0.0, ground, options)
     flight = ev.phase("flight", t, X)
     rc, vc = ev.com(X[-1:])
