@@ -154,7 +154,7 @@ def section_51() -> None:
           "(`pendulum_dumbbell*.yaml`). The paper integrated its eq 8, P = -y g (2 m1 + m2) with y = h cos w - v: that is "
           "g (2 m1 + m2) times load 2's height, a pull of (2 m1 + m2)/(m1 + m2) g = 1.5 g on the centre of mass. The custom mechanism "
           "with that potential (`pendulum_dumbbell_paper_potential.yaml`) reproduces the paper's times; with the correct potential "
-          "g (m1 y1 + m2 y2) every flight is sqrt(1.5) = 1.22 times longer and 1.5 times farther.", body)
+          "g (m1 y1 + m2 y2) the centre of mass falls at g, so every flight is exactly 1.5 times longer and 1.5 times farther.", body)
 
 
 def section_52() -> None:
@@ -163,7 +163,7 @@ def section_52() -> None:
 
     five = [throw("dumbbell", K=K) for K in (0.0, 5.0, 10.0, 15.0)]
     t0 = five[0]
-    vx, vy = t0.launch.vx, t0.launch.vy
+    vx, vy = t0.departure.vx, t0.departure.vy
     M = t0.parameters["m1"] + t0.parameters["m2"]
     T5 = flight.linear_drag_landing_time(vy, M, 5.0)
     x5 = flight.linear_drag_position(T5, 0, 0, vx, vy, M, 5.0)[0]

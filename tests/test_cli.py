@@ -130,3 +130,23 @@ def test_readme_python_example_runs():
         exec(compile(code, "README.md", "exec"), {})  # our own documentation, not user input
     finally:
         os.chdir(cwd)
+
+
+def test_readme_yaml_examples_are_valid_problems():
+    """Every complete problem in README.md's YAML blocks loads and simulates."""
+    import launchopt
+
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```yaml\n(.*?)```", text, re.S)
+    assert len(blocks) >= 2
+    for block in blocks:
+        traj = launchopt.loads(block, filename="README.md").simulate()
+        assert traj.range > 0 and traj.flight_time > 0
+
+
+def test_comparison_table_is_up_to_date():
+    """problems/paper/COMPARISON.md is what scripts/paper_table.py writes now."""
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "paper_table.py")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == (ROOT / "problems" / "paper" / "COMPARISON.md").read_text(), "run `make paper`"

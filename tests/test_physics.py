@@ -27,9 +27,8 @@ G = 9.81
 
 
 def options(**kw) -> IntegratorOptions:
-    """IntegratorOptions, with ``output_step`` dropped if this version has no such field."""
-    names = {f.name for f in dataclasses.fields(IntegratorOptions)}
-    return IntegratorOptions(**{k: v for k, v in kw.items() if k in names})
+    """IntegratorOptions (a short name for the tests)."""
+    return IntegratorOptions(**kw)
 
 
 TIGHT = options(rtol=1e-12, atol=1e-12)
@@ -202,10 +201,10 @@ def test_dumbbell_landing_is_located_off_grid(K, drop):
 def test_trebuchet_payload_lands_exactly_on_ground(name, method):
     opts = options(method=method, rtol=1e-12, atol=1e-12, step=0.05, output_step=0.05)
     tr = simulate(generic_throw(name, Drag("linear", 3.0)), opts)
-    model = models.get(name)
-    params = model.parameters()
-    if model.ground is not None:
-        assert tr.ground == pytest.approx(model.ground(params), abs=1e-12)
+    P = models.get(name).parameters()
+    # DESIGN.md: M1 lands at y = -l2; M2 at the payload's start height -l2 cos(u0) - l3 sin(v0), u0 = pi/4, v0 = 0
+    expected = {"vehicle_trebuchet": -P["l2"], "floating_arm": -P["l2"] * math.cos(math.pi / 4)}[name]
+    assert tr.ground == pytest.approx(expected, abs=1e-12)
     assert tr.landing.y == pytest.approx(tr.ground, abs=1e-9)
     assert tr.flight.q[-1, 1] == pytest.approx(tr.ground, abs=1e-9)
     assert tr.landing.vy < 0

@@ -138,9 +138,9 @@ def test_into_given_axes(trajectories):
 
 
 def test_unknown_model_still_plots(trajectories, tmp_path):
-    """A trajectory reloaded from JSON of a mechanism the registry does not know."""
+    """A trajectory reloaded from JSON written without a title and load names still plots."""
     for traj in trajectories.values():
-        other = Trajectory.from_dict({**traj.to_dict(), "model": "not_registered"})
+        other = Trajectory.from_dict({**traj.to_dict(), "model": "not_registered", "title": "", "loads": []})
         fig = plot_trajectory(other, tmp_path / f"{traj.model}.png")
         assert_picture(tmp_path / f"{traj.model}.png")
         assert "not_registered" in fig.get_suptitle()

@@ -34,7 +34,7 @@ def error_of(text: str) -> str:
 def test_contract_files_have_the_named_parameters():
     expected = {
         "dumbbell.yaml": {"h", "m1", "m2", "Px", "Py", "K"},
-        "pendulum_dumbbell.yaml": set(),
+        "pendulum_dumbbell.yaml": {"h", "m1", "m2", "Du", "Dv", "Dw", "K"},
         "vehicle_trebuchet.yaml": {"t_release", "K"},
         "floating_arm.yaml": {"t_release", "K"},
     }
@@ -154,11 +154,24 @@ def re_search(pattern, text):
     return re.search(pattern, text)
 
 
-def test_paper_potential_custom_mechanism_differs_from_the_correct_one():
-    """The seed's eq 8 (P = g (2 m1 + m2) y2) integrated as a custom mechanism gives another motion."""
-    paper = launchopt.load(PAPER / "pendulum_dumbbell_paper_potential.yaml").simulate()
-    correct = launchopt.load(PAPER / "pendulum_dumbbell.yaml").simulate()
-    assert abs(paper.flight_time - correct.flight_time) > 0.1
-    # energy of the deliberately different model is still conserved by its own Lagrangian
+@pytest.mark.parametrize(
+    "case, paper_T",
+    [(dict(Dw=18, Du=13.5, Dv=0, h=2), 2.5), (dict(Dw=25, Du=10, Dv=0, h=2), 3.4),
+     (dict(Dw=10, Du=25, Dv=0, h=2), 1.4), (dict(Dw=16, Du=16, Dv=0, h=2), 2.17)],
+)
+def test_paper_potential_reproduces_the_papers_times(case, paper_T):
+    """The seed's eq 8 (P = g (2 m1 + m2) y2) as a custom mechanism gives the paper's T (figs 10-15).
+
+    Its centre of mass falls at (2 m1 + m2)/(m1 + m2) g = 1.5 g, the correct one at g, with
+    the same launch velocity: flight times and ranges differ by exactly 1.5. The paper's
+    times are read off its captions to 2-3 digits, hence the 3 % (a reproduction, not a
+    physics check).
+    """
+    paper = launchopt.load(PAPER / "pendulum_dumbbell_paper_potential.yaml").with_parameters(case).simulate()
+    correct = launchopt.load(PAPER / "pendulum_dumbbell.yaml").with_parameters(case).simulate()
+    assert correct.flight_time / paper.flight_time == pytest.approx(1.5, rel=1e-8)
+    assert correct.range / paper.range == pytest.approx(1.5, rel=1e-8)  # integrated at rtol 1e-10
+    assert paper.flight_time == pytest.approx(paper_T, rel=0.03)
+    # the deliberately different model still conserves its own energy
     e = paper.flight.energy
     assert np.max(np.abs(e - e[0])) / abs(e[0]) < 1e-7

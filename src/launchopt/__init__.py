@@ -13,13 +13,15 @@ from . import models
 from .flight import Drag
 from .integrators import IntegratorOptions
 from .problem import Problem, load, loads
-from .simulate import Pulses, Release, SimulationError, Throw, simulate
+from .errors import InvalidThrow, SimulationError
+from .simulate import Pulses, Release, Throw, simulate
 from .trajectory import Phase, State, Trajectory
 from .yamlfile import ProblemError
 
 __all__ = [
     "Drag",
     "IntegratorOptions",
+    "InvalidThrow",
     "Phase",
     "Problem",
     "ProblemError",

@@ -16,7 +16,7 @@ from typing import Sequence
 
 from . import models
 from .problem import Problem, load
-from .simulate import SimulationError
+from .errors import InvalidThrow, SimulationError
 from .trajectory import Trajectory
 from .yamlfile import ProblemError
 
@@ -76,16 +76,23 @@ def _models_text() -> str:
     return "\n".join(lines)
 
 
-def _energy_note(traj: Trajectory) -> str:
-    notes = []
+#: Relative energy drift of a drag-free phase above which the summary warns.
+DRIFT_WARNING = 1e-6
+
+
+def _energy_note(traj: Trajectory) -> tuple[str, float]:
+    """Energy summary of each phase, and the worst drift of the drag-free ones."""
+    notes, worst = [], 0.0
     for phase in traj.phases:
         e0 = phase.energy[0]
         scale = max(abs(e0), 1e-300)
         if traj.drag.get("K", 0) and phase.name == "flight":
             notes.append(f"{phase.name} {100 * (phase.energy[-1] - e0) / scale:+.3g} % (drag)")
         else:
-            notes.append(f"{phase.name} drift {abs(phase.energy - e0).max() / scale:.2g}")
-    return "; ".join(notes)
+            drift = float(abs(phase.energy - e0).max() / scale)
+            worst = max(worst, drift)
+            notes.append(f"{phase.name} drift {drift:.2g}")
+    return "; ".join(notes), worst
 
 
 def summary_text(problem: Problem, traj: Trajectory) -> str:
@@ -113,27 +120,53 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
         f"  landing           t = {traj.landing.t:.10g} at x = {traj.landing.x:.10g}, y = {traj.landing.y:.10g}",
         f"  impact speed      {traj.impact_speed:.8g}" + (f", spin rate {traj.spin_rate:.8g}" if model.spin else ""),
         f"  max height        {traj.max_height:.8g} (ground {traj.ground:.6g})",
-        f"  energy            {_energy_note(traj)}",
     ]
+    note, drift = _energy_note(traj)
+    lines.append(f"  energy            {note}")
+    if drift > DRIFT_WARNING:
+        lines.append(f"  warning: the energy drifts by {drift:.2g} without drag: the integration is inaccurate "
+                     "(tighten solver.rtol / atol or reduce solver.step)")
     return "\n".join(lines)
 
 
+def _output_path(option: str, value: str | None, suffixes: tuple[str, ...]) -> Path | None:
+    """Check an output path before any work is done (ProblemError when unusable)."""
+    if value is None:
+        return None
+    path = Path(value)
+    if path.suffix.lower() not in suffixes:
+        raise ProblemError(f"{option} {value}: expected a file name ending in {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise ProblemError(f"{option} {value}: is a directory")
+    return path
+
+
+def _write(option: str, path: Path, write) -> list[Path]:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return write(path)
+    except OSError as err:
+        raise ProblemError(f"{option} {path}: cannot write ({err.strerror or err})") from None
+
+
+def _save_json(traj: Trajectory, path: Path) -> list[Path]:
+    path.write_text(json.dumps(traj.to_dict(), indent=1))
+    return [path]
+
+
 def _simulate(args) -> int:
+    json_path = _output_path("--json", args.json, (".json",))
+    plot_path = _output_path("--plot", args.plot, (".png",))
     problem = load(args.file, parse_sets(args.set))
     traj = problem.simulate()
     print(summary_text(problem, traj))
-    if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(traj.to_dict(), indent=1))
-        print(f"  wrote {path}")
-    if args.plot:
+    written = _write("--json", json_path, lambda p: _save_json(traj, p)) if json_path else []
+    if plot_path:
         from .plots import save_throw_plots  # matplotlib only when a picture is asked for
 
-        path = Path(args.plot)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        for written in save_throw_plots(traj, path):
-            print(f"  wrote {written}")
+        written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p))
+    for path in written:
+        print(f"  wrote {path}")
     return EXIT_OK
 
 
@@ -151,6 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)
         return EXIT_INPUT
     except ProblemError as err:
+        print(f"launchopt: error: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except InvalidThrow as err:
         print(f"launchopt: error: {err}", file=sys.stderr)
         return EXIT_INPUT
     except SimulationError as err:

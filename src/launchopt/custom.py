@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .expr import Expression, ExpressionError, parse
+from .expr import RESERVED_NAMES
 from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
 from .models import Model, PulseScheme
 from .yamlfile import ProblemError, Section, describe, suggestion
@@ -36,29 +36,19 @@ from .yamlfile import ProblemError, Section, describe, suggestion
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 
 
-def expression(sec: Section, key: str, allowed: set[str], default=None) -> Expression | None:
-    """Parse the expression at ``sec[key]`` and check that it uses only ``allowed`` names."""
-    value = sec.raw(key, default)
-    if key not in sec and default is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-        raise sec.error(key, f"expected a number or an expression, got {describe(value)}")
-    try:
-        expr = parse(value)
-    except ExpressionError as err:
-        raise sec.error(key, str(err)) from None
-    for name in sorted(expr.names - allowed):
-        raise sec.error(key, f"unknown name {name!r} in {expr.text!r}{suggestion(name, allowed)}")
-    return expr
+def _check_names(sec: Section, key: str, names: list[str]) -> None:
+    for name in names:
+        if not name or not set(name) <= _NAME_CHARS or name[0].isdigit() or name.startswith("__"):
+            raise sec.error(key, f"{name!r} is not a valid name")
+        if name in RESERVED_NAMES:
+            raise sec.error(key, f"{name!r} is the name of a constant or function of expressions")
 
 
 def _names(sec: Section, key: str) -> list[str]:
     value = sec.raw(key, required=True)
     if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
         raise sec.error(key, f"expected a list of names, got {describe(value)}")
-    bad = [v for v in value if not v or not set(v) <= _NAME_CHARS or v[0].isdigit()]
-    if bad:
-        raise sec.error(key, f"{bad[0]!r} is not a valid name")
+    _check_names(sec, key, value)
     return list(value)
 
 
@@ -66,11 +56,8 @@ def _numbers(sec: Section, key: str) -> dict[str, float]:
     sub = sec.section(key)
     if sub is None:
         return {}
-    out = {}
-    for name in sub.keys():
-        expr = expression(sub, name, set())
-        out[name] = expr.evaluate({})
-    return out
+    _check_names(sec, key, sub.keys())
+    return {name: sub.constant(name, {}) for name in sub.keys()}
 
 
 def build_custom(sec: Section) -> Model:
@@ -87,7 +74,7 @@ def build_custom(sec: Section) -> Model:
     every_name = set(env)
 
     def sx(sub: Section, key: str, allowed: set[str], default=None) -> ca.SX:
-        expr = expression(sub, key, allowed, default)
+        expr = sub.expression(key, allowed, default)
         return expr.to_sx(env) if expr is not None else ca.SX(0)
 
     points_sec = sec.section("points", required=True)
@@ -95,9 +82,9 @@ def build_custom(sec: Section) -> Model:
     for pname in points_sec.keys():
         p_sec = points_sec.section(pname)
         position = ca.vertcat(sx(p_sec, "x", geometry_names, 0), sx(p_sec, "y", geometry_names, 0))
-        mass = sx(p_sec, "mass", set(symbols.p), default=None) if "mass" in p_sec else None
-        if mass is None:
+        if "mass" not in p_sec:
             raise p_sec.error(None, "missing key 'mass'")
+        mass = sx(p_sec, "mass", set(symbols.p))
         p_sec.finish()
         points.append(Point(pname, position, mass))
     if not points:
@@ -130,7 +117,7 @@ def build_custom(sec: Section) -> Model:
     for key in initial_sec.keys() if initial_sec else []:
         if key not in set(coordinates) | rate_names:
             raise initial_sec.error(key, f"not a coordinate or rate of {name!r}{suggestion(key, coordinates)}")
-        initial[key] = expression(initial_sec, key, set(defaults)).evaluate(defaults)
+        initial[key] = initial_sec.constant(key, defaults)
 
     payload = sec.text("payload")
     if payload is not None and payload not in point_names:
@@ -138,7 +125,12 @@ def build_custom(sec: Section) -> Model:
     spin = sec.text("spin")
     if spin is not None and spin not in coordinates:
         raise sec.error("spin", f"not a coordinate: {spin!r}{suggestion(spin, coordinates)}")
-    ground_expr = expression(sec, "ground", set(defaults))
+    for key in ("spin", "pulses"):
+        if payload and key in sec:
+            raise sec.error(key, "only a free body (no payload) spins or is launched by pulses")
+    ground_expr = sec.expression("ground", set(defaults))
+    if ground_expr is not None:
+        sec.constant("ground", defaults)  # evaluable with the defaults, or an error here
     ground = (lambda p, e=ground_expr: e.evaluate(p)) if ground_expr is not None else None
     range_from = sec.text("range_from", default="origin" if payload else "launch", choices=("origin", "launch"))
     model = Model(
@@ -176,7 +168,7 @@ def _pulses(sec: Section, coordinates, point_names, defaults) -> PulseScheme | N
     for pulse in imp_sec.keys() if imp_sec else []:
         one = imp_sec.section(pulse)
         point = one.text("point", required=True, choices=point_names)
-        impulse[pulse] = (point, expression(one, "direction", set(defaults), 0).evaluate(defaults))
+        impulse[pulse] = (point, one.constant("direction", defaults, default=0))
         one.finish()
     p_sec.finish()
     return PulseScheme(paper=paper, impulse=impulse)

@@ -30,7 +30,10 @@ from typing import Callable, Mapping, NamedTuple, NoReturn
 
 import casadi as ca
 
-__all__ = ["ExpressionError", "Expression", "parse", "parse_comparison"]
+__all__ = ["ExpressionError", "Expression", "RESERVED_NAMES", "parse", "parse_comparison"]
+
+#: Longest expression text accepted.
+MAX_LENGTH = 10_000
 
 
 class ExpressionError(ValueError):
@@ -67,6 +70,9 @@ _FLOAT_OPS = {**_ARITHMETIC, "num": float, "**": math.pow,
 _CASADI_OPS = {**_ARITHMETIC, "num": ca.DM, "**": operator.pow,
                **{name: f for name, (_, _, f) in _FUNCTIONS.items()}}
 _COMPARISONS = ("==", "<=", ">=")
+
+#: Names that cannot name a variable: the constant and the functions.
+RESERVED_NAMES = frozenset({"pi", *_FUNCTIONS})
 
 
 # ---------------------------------------------------------------- private tree
@@ -365,7 +371,12 @@ def parse(text: str | int | float) -> Expression:
         raise ExpressionError(f"expected a number or an expression string, got {type(text).__name__}")
     if not isinstance(text, str):
         return Expression(str(text), frozenset(), _Node("num", value=float(text)))
-    return _build(_tokenize(text), text, text)
+    if len(text) > MAX_LENGTH:
+        raise ExpressionError(f"expression of {len(text)} characters is too long (at most {MAX_LENGTH})", text)
+    try:
+        return _build(_tokenize(text), text, text)
+    except RecursionError:
+        raise ExpressionError(f"expression {text[:40]!r}... is nested too deeply", text) from None
 
 
 def parse_comparison(text: str) -> tuple[Expression, str, Expression]:

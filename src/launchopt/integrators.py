@@ -12,15 +12,20 @@ accurate than BDF/Newton there (DESIGN.md sec. 5).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
+from .errors import InvalidThrow, SimulationError
 from .mechanics import Mechanism
 
 METHODS = ("cvodes", "rk")
+
+#: Most output samples of one integration call (a guard against absurd durations or steps).
+MAX_SAMPLES = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -51,8 +56,9 @@ class IntegratorOptions:
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"unknown integrator {self.method!r}; expected one of {METHODS}")
-        if not min(self.step, self.output_step, self.rtol, self.atol, self.max_flight_time) > 0:
-            raise ValueError("integrator steps, tolerances and max_flight_time must be positive")
+        values = (self.step, self.output_step, self.rtol, self.atol, self.max_flight_time)
+        if not all(np.isfinite(v) and v > 0 for v in values):
+            raise ValueError("integrator steps, tolerances and max_flight_time must be positive and finite")
 
 
 class Propagator:
@@ -65,7 +71,8 @@ class Propagator:
         T = ca.SX.sym("T")
         self._x, self._params = x, ca.vertcat(p, c, T)
         self._scaled = T * self.f(x, p, c)
-        self._cvodes: dict[int, ca.Function] = {}
+        self._cvodes: dict[tuple[int, bool], ca.Function] = {}
+        self._stiff = False  # set once Adams/functional has failed: use BDF/Newton from then on
         if options.method == "rk":
             h = T
             k1 = self.f(x, p, c)
@@ -75,19 +82,30 @@ class Propagator:
             self._rk4 = ca.Function("rk4_step", [x, p, c, T], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
             self._rk_grids: dict[int, ca.Function] = {}
 
-    def _cvodes_grid(self, n: int) -> ca.Function:
-        if n not in self._cvodes:
-            opts = dict(
-                abstol=self.options.atol,
-                reltol=self.options.rtol,
-                max_num_steps=1_000_000,
-                linear_multistep_method="adams",
-                nonlinear_solver_iteration="functional",
-            )
+    def _cvodes_grid(self, n: int, stiff: bool) -> ca.Function:
+        if (n, stiff) not in self._cvodes:
+            opts = dict(abstol=self.options.atol, reltol=self.options.rtol, disable_internal_warnings=True)
+            if stiff:  # BDF with Newton iterations: large drag coefficients make the flight stiff
+                opts.update(max_num_steps=1_000_000)
+            else:
+                opts.update(max_num_steps=20_000, linear_multistep_method="adams", nonlinear_solver_iteration="functional")
             dae = {"x": self._x, "p": self._params, "ode": self._scaled}
             grid = np.linspace(0.0, 1.0, n + 1)[1:]
-            self._cvodes[n] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
-        return self._cvodes[n]
+            self._cvodes[n, stiff] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
+        return self._cvodes[n, stiff]
+
+    def _run_cvodes(self, n: int, x0, params) -> ca.DM:
+        if not self._stiff:
+            try:
+                return self._cvodes_grid(n, False)(x0=x0, p=params)["xf"]
+            except RuntimeError:
+                self._stiff = True
+        try:
+            return self._cvodes_grid(n, True)(x0=x0, p=params)["xf"]
+        except RuntimeError as err:
+            found = re.search(r'CVode returned "(\w+)"', str(err))
+            reason = found.group(1) if found else str(err).strip().splitlines()[-1]
+            raise SimulationError(f"CVODES failed ({reason}); check the parameters, or loosen rtol/atol") from None
 
     def _rk_grid(self, n: int) -> ca.Function:
         if n not in self._rk_grids:
@@ -97,14 +115,20 @@ class Propagator:
     def samples(self, duration: float) -> int:
         """Number of output intervals for a span of this duration (at least 1)."""
         spacing = self.options.step if self.options.method == "rk" else self.options.output_step
-        return max(1, int(np.ceil(duration / spacing - 1e-9)))
+        n = duration / spacing
+        if not n <= MAX_SAMPLES:
+            raise InvalidThrow(
+                f"a span of {duration:.6g} time units at a spacing of {spacing:.6g} needs more than "
+                f"{MAX_SAMPLES} samples; shorten it or raise the integrator's step / output_step"
+            )
+        return max(1, int(np.ceil(n - 1e-9)))
 
     def grid(self, x0, p, c, duration: float, n: int | None = None) -> np.ndarray:
         """States at ``n + 1`` evenly spaced times over ``[0, duration]``, shape (n+1, nx)."""
         n = self.samples(duration) if n is None else n
         x0 = np.asarray(x0, dtype=float).ravel()
         if self.options.method == "cvodes":
-            out = self._cvodes_grid(n)(x0=x0, p=np.concatenate([p, c, [duration]]))["xf"]
+            out = self._run_cvodes(n, x0, np.concatenate([p, c, [duration]]))
         else:
             out = self._rk_grid(n)(x0, p, c, duration / n)
         states = np.asarray(out).T

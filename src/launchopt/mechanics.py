@@ -121,6 +121,9 @@ class Mechanism:
         weight = sum(pt.mass * g * pt.position[1] for pt in self.points) if gravity else 0.0
         self.V = weight + potential_extra
         self.L = self.T - self.V
+        # Jacobi integral q'.dL/dq' - L: conserved for any time-independent L (T + V when T is
+        # quadratic in the rates, as for every point mass)
+        self.E = ca.dot(self.qdot, ca.gradient(self.L, self.qdot)) - self.L
         self.mass_matrix = ca.hessian(self.T, self.qdot)[0]
         dL_dqdot = ca.gradient(self.L, self.qdot)
         # dL/dq - (d2L/dq'dq) q': the forcing of the free (force-free) equations
@@ -174,8 +177,8 @@ class Mechanism:
 
     @cached_property
     def energy(self) -> ca.Function:
-        """Total mechanical energy ``E(x, p) = T + V``."""
-        return ca.Function(f"{self.name}_energy", [self.state, self.p], [self.T + self.V], ["x", "p"], ["E"])
+        """Total mechanical energy ``E(x, p)``: the Jacobi integral (T + V for quadratic T)."""
+        return ca.Function(f"{self.name}_energy", [self.state, self.p], [self.E], ["x", "p"], ["E"])
 
     @cached_property
     def mass_matrix_function(self) -> ca.Function:

@@ -22,7 +22,6 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from . import models
 from .trajectory import Phase, Trajectory
 
 UNITS = "(conditional units)"
@@ -46,19 +45,8 @@ class _Info:
 
 
 def _info(traj: Trajectory) -> _Info:
-    """Title and massive points from the model registry.
-
-    A trajectory of a custom mechanism (loaded from JSON, or one whose name shadows a
-    built-in model) is recognised by its point names not matching; then only the names are
-    known and the flying points are taken as the loads.
-    """
-    try:
-        model = models.get(traj.model)
-    except KeyError:
-        return _Info(traj.model, None)
-    if set(model.mechanism.drawing_names) != set(traj.phases[0].points):
-        return _Info(traj.model, None)
-    return _Info(model.title, frozenset(pt.name for pt in model.mechanism.points))
+    """Title and massive points, as the trajectory records them (older JSON: names only)."""
+    return _Info(traj.title or traj.model, frozenset(traj.loads) if traj.loads else None)
 
 
 def _new_figure(width: float, height: float, layout: str = "constrained") -> Figure:
@@ -168,7 +156,7 @@ def _mark_ends(ax: Axes, traj: Trajectory) -> None:
     if traj.release is not None:
         _mark(ax, (traj.release.x, traj.release.y), f"release, t = {traj.release.t:.4g}", "*", "gold")
     else:
-        _mark(ax, (traj.launch.x, traj.launch.y), "launch (centre of mass)", "o", "white")
+        _mark(ax, (traj.departure.x, traj.departure.y), "launch (centre of mass)", "o", "white")
     _mark(ax, (traj.landing.x, traj.landing.y),
           f"landing, x = {traj.landing.x:.4g}, t = {traj.landing.t:.4g}", "v", "white")
 

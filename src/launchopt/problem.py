@@ -14,13 +14,14 @@ ground, which may use both.
 
 from __future__ import annotations
 
-import hashlib
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Mapping
 
 from . import models
-from .custom import build_custom, expression
+from .custom import build_custom
+from .errors import InvalidThrow
 from .expr import Expression, ExpressionError, parse
 from .flight import Drag
 from .integrators import IntegratorOptions
@@ -35,7 +36,7 @@ RESERVED = ("design", "expect", "sweep")
 
 
 @dataclass(frozen=True)
-class Launch:
+class LaunchSpec:
     """How the throw starts, as expressions (evaluated by :meth:`Problem.throw`).
 
     ``kind`` is ``release`` (trebuchet; ``t_release``), ``pulses`` (free body;
@@ -66,6 +67,8 @@ class Problem:
         The launch and the flight.
     integrator
         Integrator options.
+    locations
+        Dotted key -> ``file:line`` of every expression, for messages.
     """
 
     name: str
@@ -74,36 +77,35 @@ class Problem:
     parameters: Mapping[str, Expression]
     model_parameters: Mapping[str, Expression]
     initial: Mapping[str, Expression]
-    launch: Launch
+    launch: LaunchSpec
     drag_law: str
     drag_K: Expression
     drag_split: str
     ground: Expression | None
     integrator: IntegratorOptions
+    locations: Mapping[str, str] = field(default_factory=dict)
     source: str = ""
     path: Path | None = None
     preset: str | None = None
 
-    @property
-    def digest(self) -> str:
-        """SHA-256 of the file's text (identifies the problem in stores and caches)."""
-        return hashlib.sha256(self.source.encode()).hexdigest()
-
     def with_parameters(self, overrides: Mapping[str, float | str]) -> "Problem":
         """A copy with named parameters replaced (values or expressions)."""
         params = dict(self.parameters)
+        locations = dict(self.locations)
         for key, value in overrides.items():
+            where = f"--set {key}"
             if key not in params:
                 hint = suggestion(key, params) or (f"; named parameters: {', '.join(params)}" if params else "")
-                raise ProblemError(f"{self.name}: --set {key}: no named parameter {key!r}{hint}")
+                raise ProblemError(f"{where}: {self.name} has no named parameter {key!r}{hint}")
             try:
                 params[key] = parse(value)
             except ExpressionError as err:
-                raise ProblemError(f"{self.name}: --set {key}: {err}") from None
-            unknown = params[key].names - set(list(params)[: list(params).index(key)])
-            if unknown:
-                raise ProblemError(f"{self.name}: --set {key}: unknown name {sorted(unknown)[0]!r}")
-        return replace(self, parameters=params)
+                raise ProblemError(f"{where}: {err}") from None
+            earlier = list(params)[: list(params).index(key)]
+            for name in sorted(params[key].names - set(earlier)):
+                raise ProblemError(f"{where}: unknown name {name!r}{suggestion(name, earlier)}")
+            locations[f"parameters.{key}"] = where
+        return replace(self, parameters=params, locations=locations)
 
     def values(self) -> dict[str, float]:
         """Named parameters and model parameters, evaluated."""
@@ -118,11 +120,17 @@ class Problem:
             model_values[key] = self._evaluate(expr, named, f"model.params.{key}")
         return {**named, **model_values}
 
+    def _error(self, where: str, message: str) -> ProblemError:
+        return ProblemError(f"{self.locations.get(where, self.name)}: {where}: {message}")
+
     def _evaluate(self, expr: Expression, env: Mapping[str, float], where: str) -> float:
         try:
-            return expr.evaluate(env)
+            value = expr.evaluate(env)
         except ExpressionError as err:
-            raise ProblemError(f"{self.name}: {where}: {err}") from None
+            raise self._error(where, str(err)) from None
+        if not math.isfinite(value):
+            raise self._error(where, f"{expr.text!r} is {value}; expected a finite number")
+        return value
 
     def throw(self) -> Throw:
         """The :class:`~launchopt.simulate.Throw` this problem describes, all values evaluated."""
@@ -132,7 +140,10 @@ class Problem:
         initial.update({k: self._evaluate(e, env, f"model.initial.{k}") for k, e in self.initial.items()})
         launch: Release | Pulses | None = None
         if self.launch.kind == "release":
-            launch = Release(self._evaluate(self.launch.t_release, env, "launch.release"))
+            t_release = self._evaluate(self.launch.t_release, env, "launch.release")
+            if not t_release > 0:
+                raise self._error("launch.release", f"the release time must be positive, got {t_release:g}")
+            launch = Release(t_release)
         elif self.launch.kind == "pulses":
             launch = Pulses(
                 self.launch.convention,
@@ -141,26 +152,41 @@ class Problem:
             )
         drag = Drag(law=self.drag_law, K=self._evaluate(self.drag_K, env, "flight.drag.K"), split=self.drag_split)
         if drag.K < 0:
-            raise ProblemError(f"{self.name}: flight.drag.K: must not be negative, got {drag.K}")
+            raise self._error("flight.drag.K", f"must not be negative, got {drag.K:g}")
         ground = self._evaluate(self.ground, env, "flight.ground") if self.ground is not None else None
         return Throw(self.model, model_params, initial, launch, drag, ground)
 
+    def _where(self) -> str:
+        return str(self.path) if self.path else self.name
+
     def simulate(self) -> Trajectory:
-        """Simulate the throw (raises :class:`~launchopt.simulate.SimulationError` on failure)."""
-        return simulate(self.throw(), self.integrator)
+        """Simulate the throw.
+
+        Raises :class:`ProblemError` for inputs that make no physical sense and
+        :class:`~launchopt.errors.SimulationError` when the throw cannot be completed.
+        """
+        try:
+            return simulate(self.throw(), self.integrator)
+        except InvalidThrow as err:
+            raise ProblemError(f"{self._where()}: {err}") from None
 
     def simulate_launch(self) -> Phase:
         """Only the launch phase of a trebuchet, up to the release time."""
-        return simulate_launch(self.throw(), self.integrator)
+        try:
+            return simulate_launch(self.throw(), self.integrator)
+        except InvalidThrow as err:
+            raise ProblemError(f"{self._where()}: {err}") from None
 
 
 def load(path: str | Path, overrides: Mapping[str, float | str] | None = None) -> Problem:
     """Read and validate a problem file; ``overrides`` are ``--set`` values."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as err:
         raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise ProblemError(f"{path}: not a text file (UTF-8): {err.reason} at byte {err.start}") from None
     problem = loads(text, filename=str(path), name=path.stem)
     problem = replace(problem, path=path)
     return problem.with_parameters(overrides) if overrides else problem
@@ -194,6 +220,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         drag_split=drag_split,
         ground=ground,
         integrator=integrator,
+        locations=top.locations,
         source=text,
         preset=preset,
     )
@@ -203,7 +230,7 @@ def _named_parameters(top: Section) -> dict[str, Expression]:
     sec = top.section("parameters")
     params: dict[str, Expression] = {}
     for key in sec.keys() if sec else []:
-        params[key] = expression(sec, key, set(params))
+        params[key] = sec.expression(key, set(params))
     return params
 
 
@@ -212,7 +239,7 @@ def _model(top: Section, params: Mapping[str, Expression]):
     if isinstance(raw, str):
         raw_name, sec = raw, None
     else:
-        sec = Section(raw, top.filename, "model", top.line_of("model"))
+        sec = top.section("model")
         raw_name = None
     if sec is not None and "custom" in sec:
         if "name" in sec:
@@ -239,7 +266,7 @@ def _model(top: Section, params: Mapping[str, Expression]):
                                   f"{suggestion(key, model.defaults)}; parameters: {', '.join(model.defaults)}")
             if key in params:
                 raise p_sec.error(key, f"{key!r} is also a named parameter: set it in one place")
-            model_params[key] = expression(p_sec, key, set(params))
+            model_params[key] = p_sec.expression(key, set(params))
         i_sec = sec.section("initial")
         coords = model.mechanism.coordinates
         state_names = list(coords) + [RATE_PREFIX + c for c in coords]
@@ -247,7 +274,7 @@ def _model(top: Section, params: Mapping[str, Expression]):
             if key not in state_names:
                 raise i_sec.error(key, f"not a coordinate or rate of {model.name!r}{suggestion(key, state_names)}; "
                                   f"expected one of {', '.join(state_names)}")
-            initial[key] = expression(i_sec, key, set(params) | set(model.defaults))
+            initial[key] = i_sec.expression(key, set(params) | set(model.defaults))
         sec.finish()
     if preset:  # preset launch values (t_release, Px, K, ...) are defaults of named parameters
         for key, value in model.presets[preset].launch.items():
@@ -255,25 +282,32 @@ def _model(top: Section, params: Mapping[str, Expression]):
     return model, preset, model_params, initial
 
 
-def _launch(top: Section, model: Model, params, allowed: set[str]) -> Launch:
+def _launch(top: Section, model: Model, params, allowed: set[str]) -> LaunchSpec:
     sec = top.section("launch")
     if model.kind == "trebuchet":
-        if sec is None:
-            sec = Section({"release": "t_release"} if "t_release" in params else {}, top.filename, "launch", top.line)
-        t_release = expression(sec, "release", allowed, default="t_release" if "t_release" in params else None)
+        default = "t_release" if "t_release" in params else None
+        sec = sec or top.sub("launch", {})
+        t_release = sec.expression("release", allowed, default=default)
         if t_release is None:
             raise sec.error(None, f"trebuchet {model.name!r} needs 'release: <time>' (or a named parameter t_release)")
         sec.finish()
-        return Launch("release", t_release=t_release)
+        return LaunchSpec("release", t_release=t_release)
     if sec is None:
-        return Launch("rates")
+        # no launch block: the initial rates start the body, unless the named parameters
+        # (from a preset, say) hold the paper-convention pulses
+        if model.pulses and model.pulses.paper and set(model.pulses.paper) <= set(params):
+            sec = top.sub("launch", {"pulses": "paper"})
+        else:
+            return LaunchSpec("rates")
     convention = sec.text("pulses", required=True, choices=("paper", "impulse"))
     if model.pulses is None:
         raise sec.error("pulses", f"model {model.name!r} is not launched by pulses")
     names = list(model.pulses.paper if convention == "paper" else model.pulses.impulse)
+    if not names:
+        raise sec.error("pulses", f"model {model.name!r} declares no {convention}-convention pulses")
     pulses = {}
     for name in names:
-        pulses[name] = expression(sec, name, allowed, default=name if name in params else None)
+        pulses[name] = sec.expression(name, allowed, default=name if name in params else None)
         if pulses[name] is None:
             raise sec.error(None, f"missing pulse {name!r} ({convention} convention needs {', '.join(names)})")
     directions = {}
@@ -281,22 +315,21 @@ def _launch(top: Section, model: Model, params, allowed: set[str]) -> Launch:
     for name in d_sec.keys() if d_sec else []:
         if name not in names:
             raise d_sec.error(name, f"no impulse {name!r}{suggestion(name, names)}")
-        directions[name] = expression(d_sec, name, allowed)
+        directions[name] = d_sec.expression(name, allowed)
     sec.finish()
-    return Launch("pulses", convention=convention, pulses=pulses, directions=directions)
+    return LaunchSpec("pulses", convention=convention, pulses=pulses, directions=directions)
 
 
 def _flight(top: Section, params, allowed: set[str]):
-    sec = top.section("flight")
-    sec = sec or Section({}, top.filename, "flight", top.line)
-    drag = sec.section("drag") or Section({}, top.filename, "flight.drag", sec.line)
+    sec = top.section("flight") or top.sub("flight", {})
+    drag = sec.section("drag") or sec.sub("drag", {})
     law = drag.text("law", default="linear", choices=("none", "linear", "quadratic"))
-    K = expression(drag, "K", allowed, default="K" if "K" in params else 0)
+    K = drag.expression("K", allowed, default="K" if "K" in params else 0)
     split = drag.text("split", default="mass", choices=("mass", "equal"))
     drag.finish()
     if law == "none":
         K = parse(0)
-    ground = expression(sec, "ground", allowed)
+    ground = sec.expression("ground", allowed)
     sec.finish()
     return law, K, split, ground
 
@@ -316,4 +349,3 @@ def _integrator(top: Section) -> IntegratorOptions:
     )
     sec.finish()
     return options
-

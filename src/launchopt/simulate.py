@@ -18,6 +18,7 @@ from typing import Literal, Mapping
 import numpy as np
 
 from . import models
+from .errors import InvalidThrow, SimulationError
 from .flight import Drag, descending_crossing, revolutions
 from .integrators import IntegratorOptions, Propagator, propagator
 from .mechanics import RATE_PREFIX, Mechanism
@@ -29,10 +30,6 @@ FLIGHT_WINDOW = 2.0
 
 #: Least number of reported CVODES samples of a trebuchet's launch phase.
 LAUNCH_SAMPLES = 1000
-
-
-class SimulationError(RuntimeError):
-    """A throw that cannot be completed (never lands, bad launch settings...)."""
 
 
 @dataclass(frozen=True)
@@ -99,7 +96,7 @@ def initial_state(model: Model, initial: Mapping[str, float]) -> np.ndarray:
     known = set(coords) | {RATE_PREFIX + c for c in coords}
     unknown = sorted(set(initial) - known)
     if unknown:
-        raise SimulationError(f"model {model.name!r} has no coordinate or rate {unknown}; known: {sorted(known)}")
+        raise InvalidThrow(f"model {model.name!r} has no coordinate or rate {unknown}; known: {sorted(known)}")
     values = {**model.initial, **initial}
     q = [float(values.get(c, 0.0)) for c in coords]
     qdot = [float(values.get(RATE_PREFIX + c, 0.0)) for c in coords]
@@ -110,13 +107,13 @@ def pulse_rates(model: Model, q0: np.ndarray, p: list[float], pulses: Pulses) ->
     """Initial generalized rates produced by the pulses, from rest."""
     scheme = model.pulses
     if scheme is None:
-        raise SimulationError(f"model {model.name!r} is not launched by pulses")
+        raise InvalidThrow(f"model {model.name!r} is not launched by pulses")
     if pulses.convention not in ("paper", "impulse"):
-        raise SimulationError(f"unknown pulse convention {pulses.convention!r}; expected paper or impulse")
+        raise InvalidThrow(f"unknown pulse convention {pulses.convention!r}; expected paper or impulse")
     mech = model.mechanism
     expected = scheme.paper if pulses.convention == "paper" else scheme.impulse
     if set(pulses.values) != set(expected):
-        raise SimulationError(
+        raise InvalidThrow(
             f"{pulses.convention} pulses of {model.name!r} are {sorted(expected)}, got {sorted(pulses.values)}"
         )
     if pulses.convention == "paper":
@@ -126,7 +123,7 @@ def pulse_rates(model: Model, q0: np.ndarray, p: list[float], pulses: Pulses) ->
         return rates
     unknown = sorted(set(pulses.directions) - set(scheme.impulse))
     if unknown:
-        raise SimulationError(f"no impulse {unknown} to direct; impulses: {sorted(scheme.impulse)}")
+        raise InvalidThrow(f"no impulse {unknown} to direct; impulses: {sorted(scheme.impulse)}")
     J = np.zeros((2, len(mech.points)))
     for name, (point, angle) in scheme.impulse.items():
         angle = pulses.directions.get(name, angle)
@@ -200,8 +197,8 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
     times, states = [np.array([t0])], [x0[None, :]]
     rc0, vc0 = ev.com(x0[None, :])
     h0, vy0 = rc0[0, 1] - ground, vc0[0, 1]
-    if h0 == 0 and vy0 <= 0:  # starts on the ground, not going up: lands at once
-        return np.array([t0]), x0[None, :]
+    if h0 == 0 and vy0 <= 0:
+        raise SimulationError(f"starts on the ground (height {ground:.6g}) without rising: nothing is thrown")
     risen = h0 > 0
     x_start = x0
     windows = max(1, math.ceil(options.max_flight_time / FLIGHT_WINDOW - 1e-12))
@@ -225,9 +222,9 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
         x_start = X[-1]
         risen = risen or bool(np.any(rc[:, 1] > ground))
         if not risen and vc[-1, 1] < 0:
-            raise SimulationError(
-                f"starts below the ground height {ground:.6g} (at {rc0[0, 1]:.6g}) and never rises above it: no landing"
-            )
+            where = f"starts below the ground height {ground:.6g} (at {rc0[0, 1]:.6g})" if h0 < 0 else \
+                f"starts at the ground height {ground:.6g}"
+            raise SimulationError(f"{where} and never rises above it: no landing")
     raise SimulationError(
         f"never lands within the time limit: still above the ground height {ground:.6g} "
         f"after {options.max_flight_time:.6g} time units of flight"
@@ -259,7 +256,7 @@ def simulate(throw: Throw, options: IntegratorOptions | None = None) -> Trajecto
         When the throw cannot be completed (e.g. never lands within the time limit).
     """
     options = options or IntegratorOptions()
-    params, p, x0 = _setup(throw)
+    params, p, x0 = _setup(throw, check=True)
     if throw.model.kind == "trebuchet":
         return _simulate_trebuchet(throw, options, params, p, x0)
     return _simulate_body(throw, options, params, p, x0)
@@ -269,13 +266,56 @@ def _drag_info(drag: Drag) -> dict:
     return {"law": drag.law, "K": float(drag.K), "split": drag.split}
 
 
-def _setup(throw: Throw):
+def _setup(throw: Throw, check: bool = False):
+    """Parameter values, parameter vector and initial state; ``check`` validates them."""
+    model, mech = throw.model, throw.model.mechanism
     try:
-        params = throw.model.parameters(throw.parameters)
+        params = model.parameters(throw.parameters)
     except KeyError as err:
-        raise SimulationError(str(err.args[0])) from None
-    p = throw.model.mechanism.parameter_vector(params)
-    return params, p, initial_state(throw.model, throw.initial)
+        raise InvalidThrow(str(err.args[0])) from None
+    p = mech.parameter_vector(params)
+    x0 = initial_state(model, throw.initial)
+    if check:
+        _check(throw, params, p, x0)
+    return params, p, x0
+
+
+def _check(throw: Throw, params: Mapping[str, float], p: list[float], x0: np.ndarray) -> None:
+    """Reject inputs that make no physical sense, before any integration."""
+    model, mech = throw.model, throw.model.mechanism
+    values = {**params, **{f"initial {n}": v for n, v in zip(_state_names(mech), x0)}, "drag K": throw.drag.K}
+    if throw.ground is not None:
+        values["ground"] = throw.ground
+    if isinstance(throw.launch, Release):
+        values["release time"] = throw.launch.t_release
+    if isinstance(throw.launch, Pulses):
+        values.update({f"pulse {k}": v for k, v in throw.launch.values.items()})
+        values.update({f"direction of {k}": v for k, v in throw.launch.directions.items()})
+    bad = [name for name, value in values.items() if not math.isfinite(float(value))]
+    if bad:
+        raise InvalidThrow(f"{', '.join(bad)} must be finite numbers")
+    if throw.drag.K < 0:
+        raise InvalidThrow(f"the drag coefficient K must not be negative, got {throw.drag.K:g}")
+    masses = mech.point_masses(p)
+    if min(masses) < 0 or sum(masses) <= 0:
+        listing = ", ".join(f"{pt.name} {m:g}" for pt, m in zip(mech.points, masses))
+        raise InvalidThrow(f"masses must be positive ({listing})")
+    M = np.asarray(mech.mass_matrix_function(x0[: mech.nq], p))
+    if not np.all(np.isfinite(M)) or np.min(np.linalg.eigvalsh(0.5 * (M + M.T))) <= 1e-12 * max(1.0, np.abs(M).max()):
+        raise InvalidThrow(
+            f"the mass matrix of {model.name!r} is singular at the initial state: "
+            "every coordinate must move a mass (check the masses and the geometry)"
+        )
+    if isinstance(throw.launch, Pulses) and np.any(x0[mech.nq :] != 0):
+        raise InvalidThrow("a body launched by pulses starts at rest: give pulses or initial rates, not both")
+    if model.kind == "trebuchet" and not masses[mech.point(model.payload)] > 0:
+        raise InvalidThrow(f"the payload {model.payload!r} must have a positive mass")
+    if isinstance(throw.launch, Release) and not throw.launch.t_release > 0:
+        raise InvalidThrow(f"the release time must be positive, got {throw.launch.t_release:g}")
+
+
+def _state_names(mech: Mechanism) -> list[str]:
+    return list(mech.coordinates) + [RATE_PREFIX + c for c in mech.coordinates]
 
 
 def landing_height(throw: Throw) -> float:
@@ -301,18 +341,18 @@ def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> P
     options = options or IntegratorOptions()
     model, mech = throw.model, throw.model.mechanism
     if model.kind != "trebuchet":
-        raise SimulationError(f"{model.name!r} is a free body: it has no launch phase")
+        raise InvalidThrow(f"{model.name!r} is a free body: it has no launch phase")
     if not isinstance(throw.launch, Release):
-        raise SimulationError(f"trebuchet {model.name!r} needs a release time (launch: release)")
+        raise InvalidThrow(f"trebuchet {model.name!r} needs a release time (launch: release)")
     t_r = float(throw.launch.t_release)
-    if not t_r > 0:
-        raise SimulationError(f"the release time must be positive, got {t_r}")
-    _, p, x0 = _setup(throw)
+    _, p, x0 = _setup(throw, check=True)
     prop = propagator(mech, "none", options)
     n = prop.samples(t_r)
     if options.method == "cvodes":  # the sling whips near release: report the launch densely
         n = max(n, LAUNCH_SAMPLES)
     X = prop.grid(x0, p, [0.0] * len(mech.points), t_r, n)
+    if not np.all(np.isfinite(X)):
+        raise SimulationError("the integration of the launch phase blew up (check the integrator's step)")
     return _Evaluator(mech, p).phase("launch", np.linspace(0.0, t_r, n + 1), X)
 
 
@@ -337,18 +377,21 @@ def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
     t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options)
     flight = fev.phase("flight", t, Xf, rename={"body": model.payload})
     landing = State(float(t[-1]), *map(float, Xf[-1]))
+    origin = 0.0 if model.range_from == "origin" else float(np.asarray(mech.kinematics(x0, p)[0])[0, i])
     return Trajectory(
         model=model.name,
         kind=model.kind,
+        title=model.title,
+        loads=tuple(pt.name for pt in mech.points),
         parameters=params,
         phases=(launch_phase, flight),
         links=model.links,
         release=release,
-        launch=release,
+        departure=release,
         landing=landing,
         ground=float(ground),
-        origin=0.0,
-        range=landing.x,
+        origin=origin,
+        range=landing.x - origin,
         flight_time=landing.t - t_r,
         revolutions=0.0,
         spin_rate=0.0,
@@ -363,7 +406,7 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
     if isinstance(throw.launch, Pulses):
         x0 = np.concatenate([x0[:nq], pulse_rates(model, x0[:nq], p, throw.launch)])
     elif throw.launch is not None:
-        raise SimulationError(f"{model.name!r} is a free body: launch it by pulses or initial rates, not a release")
+        raise InvalidThrow(f"{model.name!r} is a free body: launch it by pulses or initial rates, not a release")
     ev = _Evaluator(mech, p)
     rc0, vc0 = (a[0] for a in ev.com(x0[None, :]))
     ground = landing_height(throw)
@@ -378,11 +421,13 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
     return Trajectory(
         model=model.name,
         kind=model.kind,
+        title=model.title,
+        loads=tuple(pt.name for pt in mech.points),
         parameters=params,
         phases=(flight,),
         links=model.links,
         release=None,
-        launch=_flight_state(0.0, rc0, vc0),
+        departure=_flight_state(0.0, rc0, vc0),
         landing=landing,
         ground=float(ground),
         origin=origin,

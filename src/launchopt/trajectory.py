@@ -59,7 +59,10 @@ class Phase:
     com
         Path of the centre of mass, shape (N, 2).
     energy
-        Total mechanical energy T + V, shape (N,).
+        Total mechanical energy, shape (N,): the Jacobi integral q'.dL/dq' - L, which is
+        T + V whenever T is quadratic in the rates (every built-in model).
+
+    The arrays are read-only: a result is a record, not a workspace.
     """
 
     name: str
@@ -70,6 +73,10 @@ class Phase:
     points: Mapping[str, np.ndarray]
     com: np.ndarray
     energy: np.ndarray
+
+    def __post_init__(self):
+        for array in (self.t, self.q, self.qdot, self.com, self.energy, *self.points.values()):
+            array.flags.writeable = False
 
     def coordinate(self, name: str) -> np.ndarray:
         """Column of ``q`` for the coordinate ``name``."""
@@ -128,15 +135,17 @@ class Trajectory:
 
     Attributes
     ----------
-    model, kind
-        Model name and kind (``trebuchet`` or ``body``).
+    model, kind, title
+        Model name, kind (``trebuchet`` or ``body``) and a title for pictures.
+    loads
+        Names of the massive points (the other entries of ``Phase.points`` are markers).
     parameters
         Every parameter value used.
     phases
         ``(launch, flight)`` for a trebuchet, ``(flight,)`` for a body.
     release
         Payload state at release (trebuchets), else None.
-    launch
+    departure
         State of the flying body when free flight starts (release, or just after the pulses).
     landing
         State at the first descending crossing of the ground height.
@@ -157,7 +166,7 @@ class Trajectory:
     phases: tuple[Phase, ...]
     links: tuple[tuple[str, str], ...]
     release: State | None
-    launch: State
+    departure: State
     landing: State
     ground: float
     origin: float
@@ -167,6 +176,8 @@ class Trajectory:
     spin_rate: float
     max_height: float
     drag: Mapping[str, Any] = field(default_factory=dict)
+    title: str = ""
+    loads: tuple[str, ...] = ()
 
     @property
     def flight(self) -> Phase:
@@ -183,12 +194,12 @@ class Trajectory:
     @property
     def departure_speed(self) -> float:
         """Speed of the flying body when free flight starts."""
-        return self.launch.speed
+        return self.departure.speed
 
     @property
     def departure_angle(self) -> float:
         """Departure angle above the horizontal, radians."""
-        return self.launch.angle
+        return self.departure.angle
 
     @property
     def impact_speed(self) -> float:
@@ -201,11 +212,11 @@ class Trajectory:
 
     def to_dict(self, arrays: bool = True) -> dict[str, Any]:
         """JSON-ready dictionary; ``arrays=False`` leaves out the phases' histories."""
-        d: dict[str, Any] = {"model": self.model, "kind": self.kind}
+        d: dict[str, Any] = {"model": self.model, "kind": self.kind, "title": self.title, "loads": list(self.loads)}
         d.update(self.quantities())
         d["landing"] = self.landing.to_dict()
         d["release"] = self.release.to_dict() if self.release else None
-        d["launch"] = self.launch.to_dict()
+        d["departure"] = self.departure.to_dict()
         d["ground"] = float(self.ground)
         d["origin"] = float(self.origin)
         d["parameters"] = {k: float(v) for k, v in self.parameters.items()}
@@ -225,7 +236,7 @@ class Trajectory:
             phases=tuple(Phase.from_dict(p) for p in d["phases"]),
             links=tuple(tuple(link) for link in d["links"]),
             release=State(**d["release"]) if d.get("release") else None,
-            launch=State(**d["launch"]),
+            departure=State(**d["departure"]),
             landing=State(**d["landing"]),
             ground=d["ground"],
             origin=d["origin"],
@@ -235,6 +246,8 @@ class Trajectory:
             spin_rate=d["spin_rate"],
             max_height=d["max_height"],
             drag=dict(d.get("drag", {})),
+            title=d.get("title", ""),
+            loads=tuple(d.get("loads", ())),
         )
 
     def save(self, path: str | Path) -> None:

@@ -9,9 +9,12 @@ message is one line: ``file:line: dotted.key: what was expected``.
 from __future__ import annotations
 
 import difflib
+import math
 from typing import Any, Iterable
 
 import yaml
+
+from .expr import Expression, ExpressionError, parse
 
 
 class ProblemError(ValueError):
@@ -115,8 +118,10 @@ class Section:
         Dotted key of this mapping (``""`` at the top).
     """
 
-    def __init__(self, data: Any, filename: str, path: str = "", line: int | None = None):
+    def __init__(self, data: Any, filename: str, path: str = "", line: int | None = None, locations=None):
         self.filename, self.path = filename, path
+        #: dotted key -> "file:line" of every expression read (shared by all sub-sections)
+        self.locations: dict[str, str] = {} if locations is None else locations
         if not isinstance(data, dict):
             where = f"{filename}:{line or getattr(data, 'line', '?')}"
             raise ProblemError(f"{where}: {path or 'the file'}: expected a mapping of keys, got {describe(data)}")
@@ -171,7 +176,42 @@ class Section:
         value = self.raw(key, required=required)
         if key not in self.data:
             return None
-        return Section(value, self.filename, self.key_path(key), self.line_of(key))
+        return Section(value, self.filename, self.key_path(key), self.line_of(key), self.locations)
+
+    def sub(self, key: str, data: Any) -> "Section":
+        """A section over ``data`` standing in for the (absent) key ``key``."""
+        return Section(data, self.filename, self.key_path(key), self.line, self.locations)
+
+    def expression(self, key: str, allowed: set[str], default=None) -> Expression | None:
+        """The expression at ``key`` (or ``default``), using only the names in ``allowed``."""
+        value = self.raw(key, default)
+        if key not in self.data and default is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+            raise self.error(key, f"expected a number or an expression, got {describe(value)}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.error(key, f"expected a finite number, got {value}")
+        try:
+            expr = parse(value)
+        except ExpressionError as err:
+            raise self.error(key, str(err)) from None
+        for name in sorted(expr.names - allowed):
+            raise self.error(key, f"unknown name {name!r} in {expr.text!r}{suggestion(name, allowed)}")
+        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}"
+        return expr
+
+    def constant(self, key: str, env: dict[str, float], allowed: set[str] | None = None, default=None) -> float | None:
+        """An expression evaluated at once (in ``env``) to a finite number."""
+        expr = self.expression(key, set(env) if allowed is None else allowed, default)
+        if expr is None:
+            return None
+        try:
+            value = expr.evaluate(env)
+        except ExpressionError as err:
+            raise self.error(key, str(err)) from None
+        if not math.isfinite(value):
+            raise self.error(key, f"{expr.text!r} is {value}; expected a finite number")
+        return value
 
     def number(self, key: str, default: float | None = None, positive: bool = False) -> float | None:
         """A plain number."""
@@ -185,6 +225,8 @@ class Section:
                 value = None
             if value is None:
                 raise self.error(key, f"expected a number, got {describe(self.data[key])}")
+        if not math.isfinite(value):
+            raise self.error(key, f"expected a finite number, got {value}")
         if positive and not value > 0:
             raise self.error(key, f"expected a positive number, got {value}")
         return float(value)

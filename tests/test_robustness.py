@@ -1,0 +1,133 @@
+"""Bad input never escapes as a traceback or an 'internal error': exit 2 with one located line."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+import launchopt
+from launchopt import models
+from launchopt.cli import main
+from launchopt.simulate import Pulses, Release, Throw, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "problems" / "paper"
+PULSES = "launch: {pulses: paper, Px: 8, Py: 8}\n"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def write(tmp_path, text: str | bytes, name: str = "bad.yaml") -> Path:
+    path = tmp_path / name
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return path
+
+
+CUSTOM = "model:\n  custom:\n    coordinates: [x, y]\n    points:\n      a: {x: x, y: y, mass: 1}\n"
+
+BAD_FILES = [
+    ("model: dumbbell\nparameters:\n  K: 1e400\n" + PULSES, r"bad.yaml:3: parameters.K: .*finite"),
+    ("model: dumbbell\nparameters:\n  K: .inf\n" + PULSES, r"bad.yaml:3: parameters.K: expected a finite number"),
+    ("model: dumbbell\nparameters:\n  K: .nan\n" + PULSES, r"bad.yaml:3: parameters.K: expected a finite number"),
+    ("model: dumbbell\nparameters:\n  K: 1/0\n" + PULSES, r"bad.yaml:3: parameters.K: cannot evaluate"),
+    ("model: dumbbell\nparameters:\n  K: 10**400\n" + PULSES, r"bad.yaml:3: parameters.K: "),
+    ("model: {name: dumbbell, params: {m1: 0, m2: 0}}\n" + PULSES, r"masses must be positive"),
+    ("model: {name: dumbbell, params: {m1: -25}}\n" + PULSES, r"masses must be positive"),
+    ("model: {name: dumbbell, params: {m1: 0}}\n" + PULSES, r"mass matrix .* singular"),
+    ("model:\n  custom:\n    coordinates: [x, y, z]\n    points:\n      a: {x: x, y: y, mass: 1}\n  initial: {Dy: 5}\n",
+     r"mass matrix .* singular"),
+    ("model:\n  custom:\n    coordinates: [pi, y]\n    points:\n      a: {x: pi, y: y, mass: 1}\n",
+     r"bad.yaml:3: model.custom.coordinates: 'pi' is the name of a constant"),
+    (CUSTOM + "    initial: {Dy: 1/0}\n", r"bad.yaml:6: model.custom.initial.Dy: cannot evaluate"),
+    (CUSTOM + "    parameters: {m: 1/0}\n", r"bad.yaml:6: model.custom.parameters.m: cannot evaluate"),
+    (CUSTOM + "    parameters: {l: 1}\n    ground: log(l - 5)\n", r"bad.yaml:7: model.custom.ground: cannot evaluate"),
+    (CUSTOM + "    pulses: {impulse: {J1: {point: a, direction: 1/0}}}\n", r"model.custom.pulses.impulse.J1.direction: cannot"),
+    ("model: dumbbell\n" + PULSES + "solver: {max_flight_time: .inf}\n", r"solver.max_flight_time: expected a finite number"),
+    ("model: dumbbell\n" + PULSES + "solver: {output_step: 1e-300}\n", r"needs more than \d+ samples"),
+    ("model: dumbbell\n" + PULSES + "solver: {rtol: .inf}\n", r"solver.rtol: expected a finite number"),
+    ("model: vehicle_trebuchet\nlaunch: {release: 1e12}\n", r"needs more than \d+ samples"),
+    ("model: vehicle_trebuchet\nlaunch: {release: -1}\n", r"bad.yaml:2: launch.release: the release time must be positive"),
+    ("model: dumbbell\nparameters:\n  K: " + "(" * 3000 + "1" + ")" * 3000 + "\n" + PULSES, r"parameters.K: .*nested too deeply"),
+    ("model: {name: dumbbell, initial: {Dy: 1}}\n" + PULSES, r"pulses .* not both"),
+    ("model: dumbbell\n", r"simulation failed: starts on the ground .* nothing is thrown"),
+    (b"\xff\xfe\x00bad", r"bad.yaml: not a text file"),
+]
+
+
+@pytest.mark.parametrize("text, pattern", BAD_FILES)
+def test_bad_problem_files(tmp_path, capsys, text, pattern):
+    code, out, err = run(capsys, "simulate", write(tmp_path, text))
+    assert code in (2, 4), err
+    assert err.count("\n") == 1, err
+    assert "Traceback" not in err and "internal error" not in err
+    assert re.search(pattern, err), err
+    if "simulation failed" not in pattern:
+        assert code == 2
+
+
+@pytest.mark.parametrize(
+    "argv, pattern",
+    [
+        (["--set", "K=1e400"], r"--set K: parameters.K: .*finite"),
+        (["--set", "Px=1e308*10"], r"--set Px: parameters.Px: .*finite"),
+        (["--set", "m1=0"], r"masses must be positive|singular"),
+        (["--set", "m1=-1"], r"masses must be positive"),
+        (["--json", "out_dir_that_is_a_dir"], r"--json .*: expected a file name ending in .json"),
+        (["--plot", "picture.xyz"], r"--plot picture.xyz: expected a file name ending in .png"),
+        (["--json", "/proc/no/such/dir/x.json"], r"--json /proc/no/such/dir/x.json: cannot write"),
+    ],
+)
+def test_bad_command_lines(capsys, argv, pattern):
+    code, out, err = run(capsys, "simulate", PAPER / "dumbbell.yaml", *argv)
+    assert code == 2, err
+    assert err.count("\n") == 1 and re.search(pattern, err), err
+
+
+def test_stiff_drag_falls_back_to_bdf_and_says_why(capsys):
+    """A huge K is stiff: Adams/functional gives up, BDF/Newton finishes with a physical verdict."""
+    code, _, err = run(capsys, "simulate", PAPER / "vehicle_trebuchet.yaml", "--set", "K=1e9", "--set", "t_release=0.88")
+    assert code == 4 and "never lands within the time limit" in err, err  # terminal speed g m / K = 5e-7
+    traj = launchopt.load(PAPER / "dumbbell.yaml").with_parameters({"K": "1e6"}).simulate()
+    vc = traj.departure.vy
+    M = 50.0
+    t = launchopt.flight.linear_drag_landing_time(vc, M, 1e6)
+    assert traj.flight_time == pytest.approx(t, rel=1e-6)
+
+
+def test_preset_pulses_are_used_without_a_launch_block():
+    traj = launchopt.loads("model: {name: dumbbell, preset: example1}\n").simulate()
+    direct = simulate(Throw(models.get("dumbbell"), parameters=dict(m2=50), launch=Pulses("paper", {"Px": 16, "Py": 16}),
+                            drag=launchopt.Drag(K=0.05)))
+    assert traj.range == pytest.approx(direct.range, rel=1e-12) and traj.range > 100
+
+
+def test_trebuchet_range_from_launch_is_measured_from_the_payload_start():
+    text = (PAPER / "vehicle_trebuchet.yaml").read_text()
+    m1 = models.get("vehicle_trebuchet")
+    spec = """model:
+  custom:
+    name: my_m1
+    coordinates: [u, v, w]
+    parameters: {m1: 4000, m2: 50, l1: 0.65, l2: 4.2, l3: 2.5, l4: 1.5}
+    points:
+      counterweight: {x: -l1*sin(u) + l4*sin(u + v), y: l1*cos(u) - l4*cos(u + v), mass: m1}
+      container: {x: l2*sin(u) - l3*sin(u - w), y: -l2*cos(u) + l3*cos(u - w), mass: m2}
+    initial: {u: pi/2 - 2, v: 2, w: pi/8}
+    payload: container
+    ground: -l2
+    range_from: FROM
+parameters: {t_release: 0.9}
+"""
+    origin = launchopt.loads(spec.replace("FROM", "origin")).simulate()
+    launch = launchopt.loads(spec.replace("FROM", "launch")).simulate()
+    builtin = simulate(Throw(m1, launch=Release(0.9)))
+    assert origin.range == pytest.approx(builtin.range, rel=1e-9)  # the YAML mechanism is M1
+    x_start = launch.phase("launch").points["container"][0, 0]
+    assert launch.range == pytest.approx(origin.range - x_start, rel=1e-12)
+    assert abs(x_start) > 1e-3 and "t_release" in text
