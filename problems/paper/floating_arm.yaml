@@ -1,10 +1,14 @@
 description: Seed 4.2 Floating-Arm Trebuchet, released at t_release
 model:
   name: floating_arm
-  params: {m1: 2000, m3: 50, l1: 3, l2: 2.57, l3: 3.6}
   initial: {u: pi/4, v: 0}
-parameters:
-  t_release: 1.1    # the paper's moment of maximal du/dt
+parameters:       # named: --set changes any of them
+  m1: 2000        # counterweight on the vertical guide
+  m3: 50          # payload (the paper prints m2)
+  l1: 3
+  l2: 2.57
+  l3: 3.6         # sling
+  t_release: 1.1  # the paper's moment of maximal du/dt
   K: 0
 launch: {release: t_release}
 flight:
