@@ -72,7 +72,10 @@ class Propagator:
         self._x, self._params = x, ca.vertcat(p, c, T)
         self._scaled = T * self.f(x, p, c)
         self._cvodes: dict[tuple[int, bool], ca.Function] = {}
-        self._stiff = False  # set once Adams/functional has failed: use BDF/Newton from then on
+        # Set once Adams/functional has failed on this propagator: BDF/Newton from then on
+        # (retrying Adams on every window of a stiff flight costs seconds; BDF is just as
+        # accurate at the same tolerances, only slower on non-stiff throws).
+        self._stiff = False
         if options.method == "rk":
             h = T
             k1 = self.f(x, p, c)
