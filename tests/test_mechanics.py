@@ -391,3 +391,18 @@ def test_impulse_throw_equals_paper_throw(K):
     for quantity in ("range", "flight_time", "revolutions"):
         assert getattr(b, quantity) == pytest.approx(getattr(a, quantity), rel=1e-9), quantity
     assert a.revolutions > 1 and a.range > 10  # a real throw, not a degenerate one
+
+
+def test_impulse_directions_follow_the_launcher_geometry():
+    """Both impulses along +x with the rod horizontal: they push along the rod, so the body
+    translates without turning, xdot = (J1 + J2)/M; J2 turned to -y spins it the other way."""
+    model = models.get("dumbbell")
+    mech = model.mechanism
+    p = mech.parameter_vector(model.parameters(dict(m1=25.0, m2=50.0, h=5.0)))
+    q0 = np.array([0.0, 0.0, math.pi / 2])
+    along = pulse_rates(model, q0, p, Pulses("impulse", {"J1": 300.0, "J2": 450.0}, {"J2": 0.0}))
+    np.testing.assert_allclose(along, [750.0 / 75.0, 0.0, 0.0], atol=1e-12)
+    down = pulse_rates(model, q0, p, Pulses("impulse", {"J1": 300.0, "J2": 450.0}, {"J2": -math.pi / 2}))
+    up = pulse_rates(model, q0, p, Pulses("impulse", {"J1": 300.0, "J2": 450.0}))
+    np.testing.assert_allclose(down, [up[0], -up[1], -up[2]], atol=1e-12)
+    np.testing.assert_allclose(up, [300.0 / 75.0, 0.0, 450.0 / (50.0 * 5.0)], atol=1e-12)

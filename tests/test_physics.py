@@ -428,3 +428,16 @@ def test_wrong_pulse_names_raise(pulses, expected):
 def test_pulses_on_a_body_without_pulse_scheme_raise():
     with pytest.raises(SimulationError, match="pulses"):
         simulate(Throw(models.get("point_mass"), launch=Pulses("paper", dict(Px=1.0, Py=1.0))))
+
+
+def test_departure_speed_and_angle_of_the_dumbbell_centre_of_mass():
+    """Paper convention, rod horizontal: the centre of mass leaves at (Px, m2 h Py / M)."""
+    h, m1, m2, Px, Py = 5.0, 25.0, 50.0, 16.0, 8.0
+    tr = simulate(Throw(models.get("dumbbell"), parameters=dict(h=h, m1=m1, m2=m2),
+                        launch=Pulses("paper", {"Px": Px, "Py": Py})), TIGHT)
+    vy = m2 * h * Py / (m1 + m2)
+    assert tr.departure_angle == pytest.approx(math.atan2(vy, Px), rel=1e-12)
+    assert tr.departure_speed == pytest.approx(math.hypot(Px, vy), rel=1e-12)
+    assert tr.flight_time == pytest.approx(2 * vy / G, rel=1e-9)  # no drag: a parabola
+    assert tr.range == pytest.approx(Px * 2 * vy / G, rel=1e-9)
+    assert tr.max_height == pytest.approx(vy**2 / (2 * G), rel=1e-6)  # on the output grid

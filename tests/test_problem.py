@@ -175,3 +175,14 @@ def test_paper_potential_reproduces_the_papers_times(case, paper_T):
     # the deliberately different model still conserves its own energy
     e = paper.flight.energy
     assert np.max(np.abs(e - e[0])) / abs(e[0]) < 1e-7
+
+
+def test_set_may_only_use_earlier_parameters():
+    text = DUMBBELL.replace("Px: 8.23, Py: 8.23", "Px: 8.23, Py: Px")
+    with pytest.raises(ProblemError, match=r"--set Px: unknown name 'Py'"):
+        launchopt.loads(text).with_parameters({"Px": "Py"})
+
+
+def test_file_parameters_override_preset_launch_values():
+    problem = launchopt.loads("model: {name: vehicle_trebuchet, preset: paper}\nparameters: {t_release: 0.9}\n")
+    assert problem.simulate().release.t == pytest.approx(0.9)

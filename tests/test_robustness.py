@@ -131,3 +131,10 @@ parameters: {t_release: 0.9}
     x_start = launch.phase("launch").points["container"][0, 0]
     assert launch.range == pytest.approx(origin.range - x_start, rel=1e-12)
     assert abs(x_start) > 1e-3 and "t_release" in text
+
+
+def test_release_below_the_ground_going_down_says_so(capsys):
+    """M2's payload swings below its landing height early in the launch: no landing then."""
+    code, _, err = run(capsys, "simulate", PAPER / "floating_arm.yaml", "--set", "t_release=0.5")
+    assert code == 4
+    assert re.search(r"starts below the ground height -1.81\d+ .* never rises above it", err), err
