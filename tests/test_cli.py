@@ -147,6 +147,6 @@ def test_readme_yaml_examples_are_valid_problems():
 def test_comparison_table_is_up_to_date():
     """problems/paper/COMPARISON.md is what scripts/paper_table.py writes now."""
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "paper_table.py")], cwd=ROOT,
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     assert done.stdout == (ROOT / "problems" / "paper" / "COMPARISON.md").read_text(), "run `make paper`"

@@ -441,3 +441,21 @@ def test_departure_speed_and_angle_of_the_dumbbell_centre_of_mass():
     assert tr.flight_time == pytest.approx(2 * vy / G, rel=1e-9)  # no drag: a parabola
     assert tr.range == pytest.approx(Px * 2 * vy / G, rel=1e-9)
     assert tr.max_height == pytest.approx(vy**2 / (2 * G), rel=1e-6)  # on the output grid
+
+
+@pytest.mark.parametrize("K", [1e-9, 1e-6, 1e-3])
+def test_landing_time_closed_form_for_tiny_drag_tends_to_vacuum(K):
+    """W0 is ill-conditioned near -1/e: for K/M -> 0 the landing time must tend to 2 vy / g."""
+    vy, M = 20.6, 100.0
+    t = flight.linear_drag_landing_time(vy, M, K)
+    t_vac = 2 * vy / G
+    assert t == pytest.approx(t_vac, rel=10 * K / M + 1e-12) and t < t_vac
+    t_drop = flight.linear_drag_landing_time(vy, M, K, drop=10.0)
+    assert t_drop == pytest.approx((vy + math.sqrt(vy**2 + 2 * G * 10)) / G, rel=10 * K / M + 1e-12)
+
+
+def test_trebuchet_max_height_is_the_payloads_apex():
+    """Without drag the payload's apex is y_release + vy^2 / (2 g) (sampled on the output grid)."""
+    tr = simulate(Throw(models.get("vehicle_trebuchet"), launch=Release(0.88)), options(output_step=1e-3))
+    apex = tr.release.y + tr.release.vy**2 / (2 * G)
+    assert tr.max_height == pytest.approx(apex, rel=1e-7)

@@ -170,7 +170,7 @@ def test_paper_potential_reproduces_the_papers_times(case, paper_T):
     paper = launchopt.load(PAPER / "pendulum_dumbbell_paper_potential.yaml").with_parameters(case).simulate()
     correct = launchopt.load(PAPER / "pendulum_dumbbell.yaml").with_parameters(case).simulate()
     assert correct.flight_time / paper.flight_time == pytest.approx(1.5, rel=1e-8)
-    assert correct.range / paper.range == pytest.approx(1.5, rel=1e-8)  # integrated at rtol 1e-10
+    assert correct.range / paper.range == pytest.approx(1.5, rel=1e-8)  # integrated at rtol 1e-12
     assert paper.flight_time == pytest.approx(paper_T, rel=0.03)
     # the deliberately different model still conserves its own energy
     e = paper.flight.energy

@@ -53,7 +53,18 @@ BAD_FILES = [
     ("model: dumbbell\n" + PULSES + "solver: {rtol: .inf}\n", r"solver.rtol: expected a finite number"),
     ("model: vehicle_trebuchet\nlaunch: {release: 1e12}\n", r"needs more than \d+ samples"),
     ("model: vehicle_trebuchet\nlaunch: {release: -1}\n", r"bad.yaml:2: launch.release: the release time must be positive"),
-    ("model: dumbbell\nparameters:\n  K: " + "(" * 3000 + "1" + ")" * 3000 + "\n" + PULSES, r"parameters.K: .*nested too deeply"),
+    ("model: dumbbell\nparameters:\n  K: " + "(" * 600 + "1" + ")" * 600 + "\n" + PULSES, r"parameters.K: .*nested too deeply"),
+    ("model: dumbbell\nparameters:\n  K: " + "(" * 3000 + "1" + ")" * 3000 + "\n" + PULSES, r"parameters.K: .*too long"),
+    ("model: dumbbell\nparameters:\n  K: " + "+".join(["1"] * 990) + "\n" + PULSES, r"launchopt: error: .*parameters.K"),
+    ("model: dumbbell\nparameters:\n  K: " + "1" + "0" * 400 + "\n" + PULSES, r"parameters.K: .*too large"),
+    ("model: dumbbell\n" + PULSES + "solver: {rtol: 1" + "0" * 400 + "}\n", r"solver.rtol: .*too large"),
+    ("model: dumbbell\nx: " + "[" * 5000 + "]" * 5000 + "\n", r"bad.yaml: .*(nested too deeply|not valid YAML)"),
+    ("model: dumbbell\n\x00\n", r"bad.yaml.*not valid YAML"),
+    ("model: dumbbell\n" + PULSES + '"bad\\nkey": 1\n', r"unknown key 'bad\\nkey'"),
+    (CUSTOM + "    kinetic: Dx^4\n", r"model.custom.kinetic: the kinetic energy must be quadratic"),
+    (CUSTOM + "    parameters: {l2: 4.2}\n    payload: a\n    ground: -sqrt(l2)\nparameters: {l2: -4.2, t_release: 1}\n",
+     r"bad.yaml:8: model.custom.ground: cannot evaluate"),
+    ("model: {name: dumbbell, params: {m1: 1e300, m2: 1e300}}\n" + PULSES, r"error|failed"),
     ("model: {name: dumbbell, initial: {Dy: 1}}\n" + PULSES, r"pulses .* not both"),
     ("model: dumbbell\n", r"simulation failed: starts on the ground .* nothing is thrown"),
     (b"\xff\xfe\x00bad", r"bad.yaml: not a text file"),
@@ -138,3 +149,72 @@ def test_release_below_the_ground_going_down_says_so(capsys):
     code, _, err = run(capsys, "simulate", PAPER / "floating_arm.yaml", "--set", "t_release=0.5")
     assert code == 4
     assert re.search(r"starts below the ground height -1.81\d+ .* never rises above it", err), err
+
+
+CUSTOM_BODY = """
+model:
+  custom:
+    coordinates: [x, y]
+    parameters: {v0: 10, th: 0}
+    points:
+      a: {x: x, y: y, mass: 1}
+    initial: {Dx: v0, Dy: v0}
+    pulses: {impulse: {J: {point: a, direction: th}}}
+    range_from: launch
+parameters: {v0: 20, th: pi/2}
+"""
+
+
+def test_custom_initial_and_directions_follow_the_problems_parameters():
+    """A named parameter sets the custom mechanism's parameter everywhere, initial rates and
+    impulse directions included (not only where the model is evaluated)."""
+    traj = launchopt.loads(CUSTOM_BODY).simulate()
+    assert traj.flight_time == pytest.approx(2 * 20 / 9.81, rel=1e-9)  # v0 = 20, not the default 10
+    kicked = launchopt.loads(CUSTOM_BODY.replace("    initial: {Dx: v0, Dy: v0}\n", "")
+                             + "launch: {pulses: impulse, J: 10}\n").simulate()
+    assert kicked.departure.vx == pytest.approx(0, abs=1e-12) and kicked.departure.vy == pytest.approx(10)
+
+
+def test_landing_within_the_first_output_interval():
+    """A tiny vertical pulse: up and down within one output step, found on a finer grid."""
+    traj = launchopt.load(PAPER / "dumbbell.yaml").with_parameters({"Py": "0.001", "K": "0"}).simulate()
+    vy = 25 * 5 * 0.001 / 50
+    assert traj.flight_time == pytest.approx(2 * vy / 9.81, abs=1e-9)  # atol 1e-12 on a 3e-7 high hop
+
+
+def test_results_do_not_depend_on_what_ran_before():
+    """A stiff throw (BDF) leaves later non-stiff throws on the same propagators unchanged."""
+    dumbbell = launchopt.load(PAPER / "dumbbell.yaml")
+    trebuchet = launchopt.load(PAPER / "vehicle_trebuchet.yaml").with_parameters({"t_release": "0.88", "K": "5"})
+    before = dumbbell.simulate().range, trebuchet.simulate().range
+    with pytest.raises(launchopt.SimulationError):
+        trebuchet.with_parameters({"K": "1e9"}).simulate()
+    launchopt.load(PAPER / "dumbbell.yaml").with_parameters({"K": "1e9"}).simulate()
+    assert (dumbbell.simulate().range, trebuchet.simulate().range) == before
+
+
+def test_energy_drift_warning_is_independent_of_the_potentials_zero(tmp_path, capsys):
+    base = "model: {name: dumbbell, initial: {y: Y}}\nparameters: {Y: 0}\n" + PULSES + "solver: {integrator: rk, step: 0.05}\n"
+    outs = []
+    for Y in ("0", "1e5"):
+        code, out, err = run(capsys, "simulate", write(tmp_path, base), "--set", f"Y={Y}")
+        assert code == 0, err
+        outs.append("warning: the energy drifts" in out)
+    assert outs == [True, True]
+    code, out, _ = run(capsys, "simulate", write(tmp_path, base.replace("0.05", "0.001")))
+    assert code == 0 and "warning" not in out
+
+
+@pytest.mark.parametrize("bad", ["parameters: {pi: 3}\n", "parameters: {sin: 3}\n"])
+def test_reserved_names_cannot_be_parameters(bad):
+    with pytest.raises(launchopt.ProblemError, match="cannot name a parameter"):
+        launchopt.loads("model: dumbbell\n" + bad + PULSES)
+
+
+def test_api_rejects_unknown_drag_options_and_misplaced_directions():
+    with pytest.raises(ValueError, match="unknown drag split"):
+        launchopt.Drag(split="equl")
+    with pytest.raises(ValueError, match="unknown drag law"):
+        launchopt.Drag(law="cubic")
+    with pytest.raises(launchopt.InvalidThrow, match="directions belong to the impulse convention"):
+        simulate(Throw(models.get("dumbbell"), launch=Pulses("paper", {"Px": 8, "Py": 8}, {"J2": 0.0})))

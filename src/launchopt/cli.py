@@ -81,13 +81,14 @@ DRIFT_WARNING = 1e-6
 
 
 def _energy_note(traj: Trajectory) -> tuple[str, float]:
-    """Energy summary of each phase, and the worst drift of the drag-free ones."""
+    """Energy summary of each phase, and the worst drift of the drag-free ones, relative to the
+    largest kinetic energy (so that it does not depend on where the potential's zero is)."""
     notes, worst = [], 0.0
     for phase in traj.phases:
         e0 = phase.energy[0]
-        scale = max(abs(e0), 1e-300)
+        scale = max(float(phase.kinetic.max()), 1e-300)
         if traj.drag.get("K", 0) and phase.name == "flight":
-            notes.append(f"{phase.name} {100 * (phase.energy[-1] - e0) / scale:+.3g} % (drag)")
+            notes.append(f"{phase.name} {100 * (phase.energy[-1] - e0) / scale:+.3g} % of its kinetic energy (drag)")
         else:
             drift = float(abs(phase.energy - e0).max() / scale)
             worst = max(worst, drift)

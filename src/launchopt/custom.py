@@ -28,12 +28,26 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .expr import RESERVED_NAMES
+from dataclasses import dataclass
+
+from .errors import InvalidThrow
+from .expr import RESERVED_NAMES, Expression, ExpressionError
 from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
 from .models import Model, PulseScheme
 from .yamlfile import ProblemError, Section, describe, suggestion
 
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
+
+
+@dataclass(frozen=True)
+class Custom:
+    """A mechanism declared in a file, with the expressions that must follow the problem's
+    parameters (the model itself holds their values at the declared defaults)."""
+
+    model: Model
+    initial: dict[str, Expression]
+    directions: dict[str, Expression]
+    ground: Expression | None
 
 
 def _check_names(sec: Section, key: str, names: list[str]) -> None:
@@ -60,7 +74,7 @@ def _numbers(sec: Section, key: str) -> dict[str, float]:
     return {name: sub.constant(name, {}) for name in sub.keys()}
 
 
-def build_custom(sec: Section) -> Model:
+def build_custom(sec: Section) -> Custom:
     """Build a :class:`Model` from a ``custom:`` section of a problem file."""
     name = sec.text("name", default="custom")
     coordinates = _names(sec, "coordinates")
@@ -108,16 +122,19 @@ def build_custom(sec: Section) -> Model:
         markers=markers,
         gravity=gravity,
     )
+    if ca.depends_on(mechanism.mass_matrix, mechanism.qdot):
+        raise sec.error("kinetic", "the kinetic energy must be quadratic (or linear) in the rates")
     point_names = [pt.name for pt in points]
     drawable = point_names + [m for m, _ in markers]
 
     initial_sec = sec.section("initial")
-    initial = {}
+    initial, initial_exprs = {}, {}
     rate_names = {RATE_PREFIX + c for c in coordinates}
     for key in initial_sec.keys() if initial_sec else []:
         if key not in set(coordinates) | rate_names:
             raise initial_sec.error(key, f"not a coordinate or rate of {name!r}{suggestion(key, coordinates)}")
         initial[key] = initial_sec.constant(key, defaults)
+        initial_exprs[key] = initial_sec.expression(key, set(defaults))
 
     payload = sec.text("payload")
     if payload is not None and payload not in point_names:
@@ -131,7 +148,8 @@ def build_custom(sec: Section) -> Model:
     ground_expr = sec.expression("ground", set(defaults))
     if ground_expr is not None:
         sec.constant("ground", defaults)  # evaluable with the defaults, or an error here
-    ground = (lambda p, e=ground_expr: e.evaluate(p)) if ground_expr is not None else None
+    ground = _ground_rule(ground_expr) if ground_expr is not None else None
+    pulses, directions = _pulses(sec, coordinates, point_names, defaults)
     range_from = sec.text("range_from", default="origin" if payload else "launch", choices=("origin", "launch"))
     model = Model(
         name=name,
@@ -143,19 +161,29 @@ def build_custom(sec: Section) -> Model:
         initial=initial,
         payload=payload,
         spin=spin,
-        pulses=_pulses(sec, coordinates, point_names, defaults),
+        pulses=pulses,
         ground=ground,
         range_from=range_from,
         links=_links(sec, drawable),
     )
     sec.finish()
-    return model
+    return Custom(model, initial_exprs, directions, ground_expr)
 
 
-def _pulses(sec: Section, coordinates, point_names, defaults) -> PulseScheme | None:
+def _ground_rule(expr: Expression):
+    def ground(params) -> float:
+        try:
+            return expr.evaluate(params)
+        except ExpressionError as err:
+            raise InvalidThrow(f"ground: {err}") from None
+
+    return ground
+
+
+def _pulses(sec: Section, coordinates, point_names, defaults) -> tuple[PulseScheme | None, dict[str, Expression]]:
     p_sec = sec.section("pulses")
     if p_sec is None:
-        return None
+        return None, {}
     paper = {}
     paper_sec = p_sec.section("paper")
     for pulse in paper_sec.keys() if paper_sec else []:
@@ -163,15 +191,16 @@ def _pulses(sec: Section, coordinates, point_names, defaults) -> PulseScheme | N
         if coordinate not in coordinates:
             raise paper_sec.error(pulse, f"expected a coordinate ({', '.join(coordinates)}), got {coordinate!r}")
         paper[pulse] = coordinate
-    impulse = {}
+    impulse, directions = {}, {}
     imp_sec = p_sec.section("impulse")
     for pulse in imp_sec.keys() if imp_sec else []:
         one = imp_sec.section(pulse)
         point = one.text("point", required=True, choices=point_names)
         impulse[pulse] = (point, one.constant("direction", defaults, default=0))
+        directions[pulse] = one.expression("direction", set(defaults), default=0)
         one.finish()
     p_sec.finish()
-    return PulseScheme(paper=paper, impulse=impulse)
+    return PulseScheme(paper=paper, impulse=impulse), directions
 
 
 def _links(sec: Section, drawable: list[str]) -> tuple[tuple[str, str], ...]:

@@ -33,7 +33,7 @@ import casadi as ca
 __all__ = ["ExpressionError", "Expression", "RESERVED_NAMES", "parse", "parse_comparison"]
 
 #: Longest expression text accepted.
-MAX_LENGTH = 10_000
+MAX_LENGTH = 2_000
 
 
 class ExpressionError(ValueError):
@@ -324,8 +324,14 @@ class Expression:
                                       f"or a casadi expression, got {type(value).__name__}",
                                       self.text, node.pos) from None
 
-        result = _walk(self._tree, _CASADI_OPS, lookup, self.text)
+        result = self._guarded(_CASADI_OPS, lookup)
         return result if isinstance(result, (ca.SX, ca.MX)) else ca.SX(result)
+
+    def _guarded(self, ops: Mapping[str, Callable], lookup: Callable[[_Node], object]):
+        try:
+            return _walk(self._tree, ops, lookup, self.text)
+        except RecursionError:
+            raise ExpressionError(f"expression {self.text[:40]!r}... is nested too deeply", self.text) from None
 
     def evaluate(self, env: Mapping[str, float]) -> float:
         """Evaluate to a float with the ``math`` module.
@@ -350,7 +356,7 @@ class Expression:
                 raise ExpressionError(f"value of {node.value!r} in {self.text!r} must be a number, "
                                       f"got {type(value).__name__}", self.text, node.pos) from None
 
-        return float(_walk(self._tree, _FLOAT_OPS, lookup, self.text))
+        return float(self._guarded(_FLOAT_OPS, lookup))
 
 
 def _build(tokens: list[_Token], error_text: str, text: str) -> Expression:
@@ -370,7 +376,10 @@ def parse(text: str | int | float) -> Expression:
     if isinstance(text, bool) or not isinstance(text, (str, numbers.Real)):
         raise ExpressionError(f"expected a number or an expression string, got {type(text).__name__}")
     if not isinstance(text, str):
-        return Expression(str(text), frozenset(), _Node("num", value=float(text)))
+        try:
+            return Expression(str(text), frozenset(), _Node("num", value=float(text)))
+        except OverflowError:
+            raise ExpressionError(f"the number {str(text)[:20]}... is too large", str(text)[:40]) from None
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"expression of {len(text)} characters is too long (at most {MAX_LENGTH})", text)
     try:

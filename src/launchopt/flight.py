@@ -38,6 +38,13 @@ class Drag:
     K: float = 0.0
     split: Literal["mass", "equal"] = "mass"
 
+    def __post_init__(self):
+        if self.law not in ("none", "linear", "quadratic"):
+            raise ValueError(f"unknown drag law {self.law!r}; expected none, linear or quadratic")
+        if self.split not in ("mass", "equal"):
+            raise ValueError(f"unknown drag split {self.split!r}; expected mass or equal")
+        object.__setattr__(self, "K", float(self.K))
+
     def coefficients(self, masses: list[float]) -> list[float]:
         """Per-point coefficients c_i for points of the given masses."""
         if self.law == "none" or self.K == 0.0:
@@ -115,19 +122,24 @@ def linear_drag_landing_time(vy0: float, M: float, K: float, drop: float = 0.0, 
     with t = c + z/k and c = (A + d)/B it becomes ``z exp(z) = -(A k/B) exp(-k c)``. The
     branch W_{-1} gives the start (t = 0 when d = 0), W0 the landing, the later root.
     """
+    disc = vy0 * vy0 + 2 * g * drop
+    if disc < 0:
+        raise ValueError("the point never reaches that height")
+    t_vacuum = (vy0 + math.sqrt(disc)) / g
     if K == 0.0:
-        disc = vy0 * vy0 + 2 * g * drop
-        if disc < 0:
-            raise ValueError("the point never reaches that height")
-        return (vy0 + math.sqrt(disc)) / g
+        return t_vacuum
     k = K / M
-    A = (vy0 + g / k) / k
-    B = g / k
-    c = (A + drop) / B
-    z = lambert_w0(-(A * k / B) * math.exp(-k * c))
-    t = c + z / k
-    # W0 is ill-conditioned near -1/e (small k): polish with Newton on the cancellation-free form
-    for _ in range(30):
+    if k * t_vacuum > 1e-3:
+        A = (vy0 + g / k) / k
+        B = g / k
+        c = (A + drop) / B
+        z = lambert_w0(-(A * k / B) * math.exp(-k * c))
+        t = c + z / k
+    else:  # W0 is ill-conditioned near -1/e: start from the drag-free time, an upper bound
+        t = t_vacuum
+    # Newton on the cancellation-free closed form: y is concave, so from a point at or
+    # beyond the landing it converges monotonically; it also polishes the Lambert-W value
+    for _ in range(60):
         y = float(linear_drag_position(t, 0.0, 0.0, 0.0, vy0, M, K, g)[1]) + drop
         vy = float(linear_drag_velocity(t, 0.0, vy0, M, K, g)[1])
         if vy == 0.0:

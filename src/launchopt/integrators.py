@@ -25,7 +25,10 @@ from .mechanics import Mechanism
 METHODS = ("cvodes", "rk")
 
 #: Most output samples of one integration call (a guard against absurd durations or steps).
-MAX_SAMPLES = 2_000_000
+MAX_SAMPLES = 200_000
+
+#: Longest flight the simulation will follow, in time units.
+MAX_FLIGHT_TIME = 10_000.0
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,8 @@ class IntegratorOptions:
     method
         ``cvodes`` (variable step, error-controlled) or ``rk`` (classical RK4, fixed step).
     rtol, atol
-        CVODES tolerances.
+        CVODES tolerances (default 1e-12: as fast as 1e-10 on these throws, and landings
+        good to about 1e-11).
     step
         RK4 step (time units); RK results are reported at every step.
     output_step
@@ -47,8 +51,8 @@ class IntegratorOptions:
     """
 
     method: Literal["cvodes", "rk"] = "cvodes"
-    rtol: float = 1e-10
-    atol: float = 1e-10
+    rtol: float = 1e-12
+    atol: float = 1e-12
     step: float = 1e-3
     output_step: float = 0.01
     max_flight_time: float = 120.0
@@ -59,6 +63,8 @@ class IntegratorOptions:
         values = (self.step, self.output_step, self.rtol, self.atol, self.max_flight_time)
         if not all(np.isfinite(v) and v > 0 for v in values):
             raise ValueError("integrator steps, tolerances and max_flight_time must be positive and finite")
+        if self.max_flight_time > MAX_FLIGHT_TIME:
+            raise ValueError(f"max_flight_time must be at most {MAX_FLIGHT_TIME:g}")
 
 
 class Propagator:
@@ -72,10 +78,6 @@ class Propagator:
         self._x, self._params = x, ca.vertcat(p, c, T)
         self._scaled = T * self.f(x, p, c)
         self._cvodes: dict[tuple[int, bool], ca.Function] = {}
-        # Set once Adams/functional has failed on this propagator: BDF/Newton from then on
-        # (retrying Adams on every window of a stiff flight costs seconds; BDF is just as
-        # accurate at the same tolerances, only slower on non-stiff throws).
-        self._stiff = False
         if options.method == "rk":
             h = T
             k1 = self.f(x, p, c)
@@ -87,7 +89,8 @@ class Propagator:
 
     def _cvodes_grid(self, n: int, stiff: bool) -> ca.Function:
         if (n, stiff) not in self._cvodes:
-            opts = dict(abstol=self.options.atol, reltol=self.options.rtol, disable_internal_warnings=True)
+            opts = dict(abstol=self.options.atol, reltol=self.options.rtol, disable_internal_warnings=True,
+                        show_eval_warnings=False)
             if stiff:  # BDF with Newton iterations: large drag coefficients make the flight stiff
                 opts.update(max_num_steps=1_000_000)
             else:
@@ -97,12 +100,13 @@ class Propagator:
             self._cvodes[n, stiff] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
         return self._cvodes[n, stiff]
 
-    def _run_cvodes(self, n: int, x0, params) -> ca.DM:
-        if not self._stiff:
+    def _run_cvodes(self, n: int, x0, params, stiff: bool) -> ca.DM:
+        """Adams/functional unless told the flight is stiff; BDF/Newton when Adams fails."""
+        if not stiff:
             try:
                 return self._cvodes_grid(n, False)(x0=x0, p=params)["xf"]
             except RuntimeError:
-                self._stiff = True
+                pass
         try:
             return self._cvodes_grid(n, True)(x0=x0, p=params)["xf"]
         except RuntimeError as err:
@@ -126,23 +130,27 @@ class Propagator:
             )
         return max(1, int(np.ceil(n - 1e-9)))
 
-    def grid(self, x0, p, c, duration: float, n: int | None = None) -> np.ndarray:
-        """States at ``n + 1`` evenly spaced times over ``[0, duration]``, shape (n+1, nx)."""
+    def grid(self, x0, p, c, duration: float, n: int | None = None, stiff: bool = False) -> np.ndarray:
+        """States at ``n + 1`` evenly spaced times over ``[0, duration]``, shape (n+1, nx).
+
+        ``stiff`` (CVODES) starts with BDF/Newton, e.g. when drag is fast against the time
+        scale of the throw; the choice never depends on earlier calls.
+        """
         n = self.samples(duration) if n is None else n
         x0 = np.asarray(x0, dtype=float).ravel()
         if self.options.method == "cvodes":
-            out = self._run_cvodes(n, x0, np.concatenate([p, c, [duration]]))
+            out = self._run_cvodes(n, x0, np.concatenate([p, c, [duration]]), stiff)
         else:
             out = self._rk_grid(n)(x0, p, c, duration / n)
         states = np.asarray(out).T
         return np.vstack([x0, states])
 
-    def advance(self, x0, p, c, dt: float) -> np.ndarray:
+    def advance(self, x0, p, c, dt: float, stiff: bool = False) -> np.ndarray:
         """The state after a time ``dt`` (for ``rk``: steps of at most ``step``)."""
         if dt == 0.0:
             return np.asarray(x0, dtype=float).ravel()
         n = 1 if self.options.method == "cvodes" else None
-        return self.grid(x0, p, c, dt, n)[-1]
+        return self.grid(x0, p, c, dt, n, stiff)[-1]
 
     def rate(self, x, p, c) -> np.ndarray:
         """The right-hand side f(x, p, c)."""

@@ -177,8 +177,13 @@ class Mechanism:
 
     @cached_property
     def energy(self) -> ca.Function:
-        """Total mechanical energy ``E(x, p)``: the Jacobi integral (T + V for quadratic T)."""
+        """Total mechanical energy ``E(x, p)`` (the Jacobi integral: T + V for quadratic T)."""
         return ca.Function(f"{self.name}_energy", [self.state, self.p], [self.E], ["x", "p"], ["E"])
+
+    @cached_property
+    def kinetic_energy(self) -> ca.Function:
+        """Kinetic energy ``T(x, p)``."""
+        return ca.Function(f"{self.name}_kinetic", [self.state, self.p], [self.T], ["x", "p"], ["T"])
 
     @cached_property
     def mass_matrix_function(self) -> ca.Function:

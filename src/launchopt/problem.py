@@ -20,9 +20,9 @@ from pathlib import Path
 from typing import Literal, Mapping
 
 from . import models
-from .custom import build_custom
+from .custom import Custom, build_custom
 from .errors import InvalidThrow
-from .expr import Expression, ExpressionError, parse
+from .expr import RESERVED_NAMES, Expression, ExpressionError, parse
 from .flight import Drag
 from .integrators import IntegratorOptions
 from .mechanics import RATE_PREFIX
@@ -68,7 +68,7 @@ class Problem:
     integrator
         Integrator options.
     locations
-        Dotted key -> ``file:line`` of every expression, for messages.
+        Where each evaluated expression came from (``file:line: key``), for messages.
     """
 
     name: str
@@ -104,7 +104,7 @@ class Problem:
             earlier = list(params)[: list(params).index(key)]
             for name in sorted(params[key].names - set(earlier)):
                 raise ProblemError(f"{where}: unknown name {name!r}{suggestion(name, earlier)}")
-            locations[f"parameters.{key}"] = where
+            locations[f"parameters.{key}"] = f"{where}: parameters.{key}"
         return replace(self, parameters=params, locations=locations)
 
     def values(self) -> dict[str, float]:
@@ -121,7 +121,7 @@ class Problem:
         return {**named, **model_values}
 
     def _error(self, where: str, message: str) -> ProblemError:
-        return ProblemError(f"{self.locations.get(where, self.name)}: {where}: {message}")
+        return ProblemError(f"{self.locations.get(where, f'{self.name}: {where}')}: {message}")
 
     def _evaluate(self, expr: Expression, env: Mapping[str, float], where: str) -> float:
         try:
@@ -201,12 +201,20 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         if key in top:
             raise top.error(key, "design, expect and sweep blocks are not supported by this version of launchopt")
     params = _named_parameters(top)
-    model, preset, model_params, initial = _model(top, params)
+    model, preset, model_params, initial, custom = _model(top, params)
     allowed = set(params) | set(model.defaults)
-    launch = _launch(top, model, params, allowed)
-    drag_law, drag_K, drag_split, ground = _flight(top, params, allowed)
+    launch = _launch(top, model, params, allowed, custom)
+    drag_law, drag_K, drag_split, ground = _flight(top, params, allowed, custom)
     integrator = _integrator(top)
     top.finish()
+    locations = dict(top.locations)
+    if custom is not None:  # expressions of the mechanism evaluated under the problem's keys
+        for key in custom.initial:
+            locations.setdefault(f"model.initial.{key}", locations[f"model.custom.initial.{key}"])
+        for key in custom.directions:
+            locations.setdefault(f"launch.directions.{key}", locations[f"model.custom.pulses.impulse.{key}.direction"])
+        if custom.ground is not None:
+            locations.setdefault("flight.ground", locations["model.custom.ground"])
     return Problem(
         name=name,
         description=description,
@@ -220,7 +228,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         drag_split=drag_split,
         ground=ground,
         integrator=integrator,
-        locations=top.locations,
+        locations=locations,
         source=text,
         preset=preset,
     )
@@ -230,6 +238,8 @@ def _named_parameters(top: Section) -> dict[str, Expression]:
     sec = top.section("parameters")
     params: dict[str, Expression] = {}
     for key in sec.keys() if sec else []:
+        if key in RESERVED_NAMES or not key.isidentifier() or key.startswith("__"):
+            raise sec.error(key, f"{key!r} cannot name a parameter (a constant, a function or not a name)")
         params[key] = sec.expression(key, set(params))
     return params
 
@@ -241,10 +251,12 @@ def _model(top: Section, params: Mapping[str, Expression]):
     else:
         sec = top.section("model")
         raw_name = None
+    custom = None
     if sec is not None and "custom" in sec:
         if "name" in sec:
             raise sec.error("name", "give either a built-in model's name or a custom mechanism, not both")
-        model = build_custom(sec.section("custom"))
+        custom = build_custom(sec.section("custom"))
+        model = custom.model
     else:
         raw_name = raw_name if sec is None else sec.text("name", required=True)
         try:
@@ -253,7 +265,8 @@ def _model(top: Section, params: Mapping[str, Expression]):
             known = models.names() + list(models.aliases())
             raise top.error("model", f"unknown model {raw_name!r}{suggestion(raw_name, known)}; "
                             f"built-in models: {', '.join(models.names())}") from None
-    preset, model_params, initial = None, {}, {}
+    preset, model_params = None, {}
+    initial = dict(custom.initial) if custom else {}  # follow the problem's parameter values
     if sec is not None:
         preset = sec.text("preset")
         if preset is not None and preset not in model.presets:
@@ -279,10 +292,10 @@ def _model(top: Section, params: Mapping[str, Expression]):
     if preset:  # preset launch values (t_release, Px, K, ...) are defaults of named parameters
         for key, value in model.presets[preset].launch.items():
             params.setdefault(key, parse(value))
-    return model, preset, model_params, initial
+    return model, preset, model_params, initial, custom
 
 
-def _launch(top: Section, model: Model, params, allowed: set[str]) -> LaunchSpec:
+def _launch(top: Section, model: Model, params, allowed: set[str], custom: Custom | None) -> LaunchSpec:
     sec = top.section("launch")
     if model.kind == "trebuchet":
         default = "t_release" if "t_release" in params else None
@@ -310,7 +323,7 @@ def _launch(top: Section, model: Model, params, allowed: set[str]) -> LaunchSpec
         pulses[name] = sec.expression(name, allowed, default=name if name in params else None)
         if pulses[name] is None:
             raise sec.error(None, f"missing pulse {name!r} ({convention} convention needs {', '.join(names)})")
-    directions = {}
+    directions = dict(custom.directions) if custom and convention == "impulse" else {}
     d_sec = sec.section("directions") if convention == "impulse" else None
     for name in d_sec.keys() if d_sec else []:
         if name not in names:
@@ -320,7 +333,7 @@ def _launch(top: Section, model: Model, params, allowed: set[str]) -> LaunchSpec
     return LaunchSpec("pulses", convention=convention, pulses=pulses, directions=directions)
 
 
-def _flight(top: Section, params, allowed: set[str]):
+def _flight(top: Section, params, allowed: set[str], custom: Custom | None):
     sec = top.section("flight") or top.sub("flight", {})
     drag = sec.section("drag") or sec.sub("drag", {})
     law = drag.text("law", default="linear", choices=("none", "linear", "quadratic"))
@@ -330,6 +343,8 @@ def _flight(top: Section, params, allowed: set[str]):
     if law == "none":
         K = parse(0)
     ground = sec.expression("ground", allowed)
+    if ground is None and custom is not None:
+        ground = custom.ground  # the mechanism's rule, evaluated with the problem's values
     sec.finish()
     return law, K, split, ground
 

@@ -31,12 +31,21 @@ FLIGHT_WINDOW = 2.0
 #: Least number of reported CVODES samples of a trebuchet's launch phase.
 LAUNCH_SAMPLES = 1000
 
+#: Drag rate c_i / m_i (1 / time unit) above which a flight is integrated as stiff (BDF).
+STIFF_DRAG_RATE = 1e3
+
+#: Sub-samples used to find a body leaving the ground within its first output interval.
+FIRST_INTERVAL_SAMPLES = 64
+
 
 @dataclass(frozen=True)
 class Release:
     """Trebuchet launch: run the machine from its initial state, release at ``t_release``."""
 
     t_release: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "t_release", float(self.t_release))
 
 
 @dataclass(frozen=True)
@@ -146,6 +155,12 @@ class _Evaluator:
         drawing = np.asarray(self.mech.drawing.map(n)(X[:, :nq].T, self.p))
         names = [(rename or {}).get(k, k) for k in self.mech.drawing_names]
         points = {name: drawing[:, i::len(names)].T.copy() for i, name in enumerate(names)}
+        energy = np.asarray(self.mech.energy.map(n)(X.T, self.p)).ravel()
+        kinetic = np.asarray(self.mech.kinetic_energy.map(n)(X.T, self.p)).ravel()
+        if not (np.all(np.isfinite(energy)) and np.all(np.isfinite(drawing))):
+            raise SimulationError(
+                f"the {name} phase is not finite (energy or positions): check the mechanism's terms and parameters"
+            )
         return Phase(
             name=name,
             t=t,
@@ -154,11 +169,12 @@ class _Evaluator:
             qdot=X[:, nq:].copy(),
             points=points,
             com=self.com(X)[0],
-            energy=np.asarray(self.mech.energy.map(n)(X.T, self.p)).ravel(),
+            energy=energy,
+            kinetic=kinetic,
         )
 
 
-def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, dt: float, ground: float):
+def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, dt: float, ground: float, stiff: bool):
     """Time after ``xa`` (height above ground > 0) at which the height reaches ``ground``.
 
     The crossing lies within ``(0, dt]``. Newton steps on the height (its rate is the
@@ -172,11 +188,11 @@ def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, dt: flo
 
     a, b = 0.0, dt
     ha = height(xa)[0]
-    xb = prop.advance(xa, p, c, dt)
+    xb = prop.advance(xa, p, c, dt, stiff)
     hb = height(xb)[0]
     tau = dt * ha / (ha - hb) if ha != hb else dt
     for _ in range(100):
-        x = prop.advance(xa, p, c, tau)
+        x = prop.advance(xa, p, c, tau, stiff)
         h, vy = height(x)
         if h > 0:
             a = tau
@@ -189,10 +205,11 @@ def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, dt: flo
             tau = new
             break
         tau = new
-    return tau, prop.advance(xa, p, c, tau)
+    return tau, prop.advance(xa, p, c, tau, stiff)
 
 
-def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground: float, options: IntegratorOptions):
+def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground: float, options: IntegratorOptions,
+         stiff: bool = False):
     """Integrate the flight from ``x0`` at ``t0`` to the first descending crossing of ``ground``."""
     times, states = [np.array([t0])], [x0[None, :]]
     rc0, vc0 = ev.com(x0[None, :])
@@ -206,21 +223,27 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
         t_start = t0 + w * FLIGHT_WINDOW
         window = min(FLIGHT_WINDOW, options.max_flight_time - w * FLIGHT_WINDOW)
         n = prop.samples(window)
-        X = prop.grid(x_start, ev.p, c, window, n)
+        X = prop.grid(x_start, ev.p, c, window, n, stiff)
         t = t_start + np.linspace(0.0, window, n + 1)
         if not np.all(np.isfinite(X)):
             raise SimulationError(f"the integration blew up in flight near t = {t_start:.6g}")
         rc, vc = ev.com(X)
-        k = descending_crossing(rc[:, 1] - ground)
+        heights = rc[:, 1] - ground
+        if w == 0 and h0 == 0:  # leaves the ground going up: the start counts as above it
+            heights[0] = math.inf
+        k = descending_crossing(heights)
         if k is not None:
-            tau, x_land = _locate_landing(prop, ev, c, X[k - 1], t[k] - t[k - 1], ground)
-            times.append(np.append(t[1:k], t[k - 1] + tau))
+            xa, ta, dt = X[k - 1], t[k - 1], t[k] - t[k - 1]
+            if w == 0 and k == 1 and h0 == 0:  # up and down within the first interval
+                xa, ta, dt = _first_rise(prop, ev, c, x0, t0, dt, ground, stiff)
+            tau, x_land = _locate_landing(prop, ev, c, xa, dt, ground, stiff)
+            times.append(np.append(t[1:k], ta + tau))
             states.append(np.vstack([X[1:k], x_land]))
             return np.concatenate(times), np.vstack(states)
         times.append(t[1:])
         states.append(X[1:])
         x_start = X[-1]
-        risen = risen or bool(np.any(rc[:, 1] > ground))
+        risen = risen or bool(np.any(heights > 0))
         if not risen and vc[-1, 1] < 0:
             where = f"starts below the ground height {ground:.6g} (at {rc0[0, 1]:.6g})" if h0 < 0 else \
                 f"starts at the ground height {ground:.6g}"
@@ -229,6 +252,24 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
         f"never lands within the time limit: still above the ground height {ground:.6g} "
         f"after {options.max_flight_time:.6g} time units of flight"
     )
+
+
+def _first_rise(prop: Propagator, ev: _Evaluator, c, x0, t0: float, dt: float, ground: float, stiff: bool):
+    """A body that leaves the ground and comes back within one output interval: a sample
+    above the ground on a finer grid, and the sub-interval after it that holds the landing."""
+    n = FIRST_INTERVAL_SAMPLES
+    X = prop.grid(x0, ev.p, c, dt, n, stiff)
+    heights = ev.com(X)[0][:, 1] - ground
+    heights[0] = math.inf
+    k = descending_crossing(heights)
+    if k is None or k == 1:
+        raise SimulationError(f"rises less above the ground height {ground:.6g} than the integrator resolves")
+    return X[k - 1], t0 + (k - 1) * dt / n, dt / n
+
+
+def _stiff(c: list[float], masses: list[float]) -> bool:
+    """Whether drag is fast enough against the throw to call for BDF (max c_i / m_i)."""
+    return any(ci > STIFF_DRAG_RATE * m for ci, m in zip(c, masses) if ci > 0)
 
 
 def _flight_state(t: float, rc: np.ndarray, vc: np.ndarray) -> State:
@@ -306,6 +347,12 @@ def _check(throw: Throw, params: Mapping[str, float], p: list[float], x0: np.nda
             f"the mass matrix of {model.name!r} is singular at the initial state: "
             "every coordinate must move a mass (check the masses and the geometry)"
         )
+    rates = np.asarray(mech.ode(throw.drag.ode_law)(x0, p, throw.drag.coefficients(masses)))
+    if not np.all(np.isfinite(rates)):
+        raise InvalidThrow(f"the equations of motion of {model.name!r} are not finite at the initial state "
+                           "(check the magnitudes of the parameters)")
+    if isinstance(throw.launch, Pulses) and throw.launch.convention == "paper" and throw.launch.directions:
+        raise InvalidThrow("pulse directions belong to the impulse convention; the paper convention sets rates")
     if isinstance(throw.launch, Pulses) and np.any(x0[mech.nq :] != 0):
         raise InvalidThrow("a body launched by pulses starts at rest: give pulses or initial rates, not both")
     if model.kind == "trebuchet" and not masses[mech.point(model.payload)] > 0:
@@ -322,14 +369,19 @@ def landing_height(throw: Throw) -> float:
     """The ground height of a throw: ``throw.ground``, else the model's rule, else the launch
     height of the payload (trebuchet) or of the centre of mass (free body)."""
     if throw.ground is not None:
-        return float(throw.ground)
-    params, p, x0 = _setup(throw)
-    model, mech = throw.model, throw.model.mechanism
-    if model.ground is not None:
-        return float(model.ground(params))
-    if model.kind == "trebuchet":
-        return float(np.asarray(mech.kinematics(x0, p)[0])[1, mech.point(model.payload)])
-    return float(np.asarray(mech.centre_of_mass(x0, p)[0]).ravel()[1])
+        ground = float(throw.ground)
+    else:
+        params, p, x0 = _setup(throw)
+        model, mech = throw.model, throw.model.mechanism
+        if model.ground is not None:
+            ground = float(model.ground(params))
+        elif model.kind == "trebuchet":
+            ground = float(np.asarray(mech.kinematics(x0, p)[0])[1, mech.point(model.payload)])
+        else:
+            ground = float(np.asarray(mech.centre_of_mass(x0, p)[0]).ravel()[1])
+    if not math.isfinite(ground):
+        raise InvalidThrow(f"the ground height is not a finite number ({ground})")
+    return ground
 
 
 def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> Phase:
@@ -374,7 +426,7 @@ def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
     fprop = propagator(payload.mechanism, throw.drag.ode_law, options)
     c = throw.drag.coefficients([mass])
     xf0 = np.array([release.x, release.y, release.vx, release.vy])
-    t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options)
+    t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options, _stiff(c, [mass]))
     flight = fev.phase("flight", t, Xf, rename={"body": model.payload})
     landing = State(float(t[-1]), *map(float, Xf[-1]))
     origin = 0.0 if model.range_from == "origin" else float(np.asarray(mech.kinematics(x0, p)[0])[0, i])
@@ -410,9 +462,10 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
     ev = _Evaluator(mech, p)
     rc0, vc0 = (a[0] for a in ev.com(x0[None, :]))
     ground = landing_height(throw)
-    c = throw.drag.coefficients(mech.point_masses(p))
+    masses = mech.point_masses(p)
+    c = throw.drag.coefficients(masses)
     prop = propagator(mech, throw.drag.ode_law, options)
-    t, X = _fly(prop, ev, c, x0, 0.0, ground, options)
+    t, X = _fly(prop, ev, c, x0, 0.0, ground, options, _stiff(c, masses))
     flight = ev.phase("flight", t, X)
     rc, vc = ev.com(X[-1:])
     landing = _flight_state(t[-1], rc[0], vc[0])
@@ -433,7 +486,7 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
         origin=origin,
         range=landing.x - origin,
         flight_time=float(t[-1]),
-        revolutions=revolutions(X[0, spin], X[-1, spin]) if spin is not None else 0.0,
+        revolutions=float(revolutions(X[0, spin], X[-1, spin])) if spin is not None else 0.0,
         spin_rate=float(X[-1, nq + spin]) if spin is not None else 0.0,
         max_height=float(flight.com[:, 1].max()),
         drag=_drag_info(throw.drag),

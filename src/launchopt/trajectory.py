@@ -61,6 +61,8 @@ class Phase:
     energy
         Total mechanical energy, shape (N,): the Jacobi integral q'.dL/dq' - L, which is
         T + V whenever T is quadratic in the rates (every built-in model).
+    kinetic
+        Kinetic energy T, shape (N,): the scale against which energy drift is judged.
 
     The arrays are read-only: a result is a record, not a workspace.
     """
@@ -73,9 +75,10 @@ class Phase:
     points: Mapping[str, np.ndarray]
     com: np.ndarray
     energy: np.ndarray
+    kinetic: np.ndarray
 
     def __post_init__(self):
-        for array in (self.t, self.q, self.qdot, self.com, self.energy, *self.points.values()):
+        for array in (self.t, self.q, self.qdot, self.com, self.energy, self.kinetic, *self.points.values()):
             array.flags.writeable = False
 
     def coordinate(self, name: str) -> np.ndarray:
@@ -97,6 +100,7 @@ class Phase:
             "points": {k: v.tolist() for k, v in self.points.items()},
             "com": self.com.tolist(),
             "energy": self.energy.tolist(),
+            "kinetic": self.kinetic.tolist(),
         }
 
     @classmethod
@@ -113,6 +117,7 @@ class Phase:
             points={k: arr(v, -1, 2) for k, v in d["points"].items()},
             com=arr(d["com"], -1, 2),
             energy=arr(d["energy"], -1),
+            kinetic=arr(d["kinetic"], -1),
         )
 
 

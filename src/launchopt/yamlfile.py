@@ -67,10 +67,13 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequen
 
 def load_yaml(text: str, filename: str) -> Any:
     """Parse YAML text; syntax errors become a one-line :class:`ProblemError`."""
-    loader = _Loader(text)
-    loader.name = filename
+    loader = None
     try:
+        loader = _Loader(text)
+        loader.name = filename
         return loader.get_single_data()
+    except RecursionError:
+        raise ProblemError(f"{filename}: the YAML is nested too deeply") from None
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         line = f"{mark.line + 1}" if mark else "?"
@@ -78,7 +81,8 @@ def load_yaml(text: str, filename: str) -> Any:
     except yaml.YAMLError as err:
         raise ProblemError(f"{filename}: not valid YAML: {' '.join(str(err).split())}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def suggestion(word: str, candidates: Iterable[str]) -> str:
@@ -120,7 +124,7 @@ class Section:
 
     def __init__(self, data: Any, filename: str, path: str = "", line: int | None = None, locations=None):
         self.filename, self.path = filename, path
-        #: dotted key -> "file:line" of every expression read (shared by all sub-sections)
+        #: dotted key -> "file:line: key" of every expression read (shared by all sub-sections)
         self.locations: dict[str, str] = {} if locations is None else locations
         if not isinstance(data, dict):
             where = f"{filename}:{line or getattr(data, 'line', '?')}"
@@ -197,7 +201,7 @@ class Section:
             raise self.error(key, str(err)) from None
         for name in sorted(expr.names - allowed):
             raise self.error(key, f"unknown name {name!r} in {expr.text!r}{suggestion(name, allowed)}")
-        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}"
+        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}: {self.key_path(key)}"
         return expr
 
     def constant(self, key: str, env: dict[str, float], allowed: set[str] | None = None, default=None) -> float | None:
@@ -225,11 +229,15 @@ class Section:
                 value = None
             if value is None:
                 raise self.error(key, f"expected a number, got {describe(self.data[key])}")
+        try:
+            value = float(value)
+        except OverflowError:
+            raise self.error(key, "expected a finite number, got one too large for a float") from None
         if not math.isfinite(value):
             raise self.error(key, f"expected a finite number, got {value}")
         if positive and not value > 0:
             raise self.error(key, f"expected a positive number, got {value}")
-        return float(value)
+        return value
 
     def finish(self) -> None:
         """Reject every key that was not asked for, with a did-you-mean among those that were."""
@@ -237,4 +245,6 @@ class Section:
         for key in self.data:
             if key not in self._seen:
                 hint = suggestion(key, known) or (f"; allowed keys: {', '.join(known)}" if known else "")
+                if not key.isprintable():
+                    raise self.error(None, f"unknown key {key!r}{hint}")
                 raise self.error(key, f"unknown key{hint}")
