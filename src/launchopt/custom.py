@@ -34,7 +34,7 @@ from .errors import InvalidThrow
 from .expr import RESERVED_NAMES, Expression, ExpressionError
 from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
 from .models import Model, PulseScheme
-from .yamlfile import ProblemError, Section, describe, suggestion
+from .yamlfile import Section, describe, suggestion
 
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 
