@@ -184,10 +184,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _UsageError as err:
         print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)
         return EXIT_INPUT
-    except ProblemError as err:
-        print(f"launchopt: error: {err}", file=sys.stderr)
-        return EXIT_INPUT
-    except InvalidThrow as err:
+    except (ProblemError, InvalidThrow) as err:
         print(f"launchopt: error: {err}", file=sys.stderr)
         return EXIT_INPUT
     except SimulationError as err:
