@@ -19,6 +19,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Mapping
 
+import casadi as ca
+import numpy as np
+
 from . import models
 from .custom import Custom, build_custom
 from .errors import InvalidThrow
@@ -29,10 +32,13 @@ from .mechanics import RATE_PREFIX
 from .models import Model
 from .simulate import Pulses, Release, Throw, simulate, simulate_launch
 from .trajectory import Phase, Trajectory
+from .designfile import Expectation, read_design, read_expect, read_solver_options, variable_names
+from .optimize.nlp import SymbolicThrow
+from .optimize.spec import QUANTITY_NAMES, Design, SolverOptions
 from .yamlfile import ProblemError, Section, load_yaml, suggestion
 
-#: Top-level keys kept for the design and regression blocks of the optimization issue.
-RESERVED = ("design", "expect", "sweep")
+#: Top-level keys kept for the what-if studies of a later version.
+RESERVED = ("sweep",)
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,11 @@ class Problem:
     source: str = ""
     path: Path | None = None
     preset: str | None = None
+    design: Design | None = None
+    solver_options: SolverOptions = field(default_factory=SolverOptions)
+    expect: Mapping[str, Expectation] = field(default_factory=dict)
+    expect_status: str = "optimal"
+    _nlps: dict = field(default_factory=dict, compare=False, repr=False)
 
     def with_parameters(self, overrides: Mapping[str, float | str]) -> "Problem":
         """A copy with named parameters replaced (values or expressions)."""
@@ -107,18 +118,32 @@ class Problem:
             locations[f"parameters.{key}"] = f"{where}: parameters.{key}"
         return replace(self, parameters=params, locations=locations)
 
-    def values(self) -> dict[str, float]:
-        """Named parameters and model parameters, evaluated."""
+    def named_values(self) -> dict[str, float]:
+        """The named parameters, evaluated in file order."""
         named: dict[str, float] = {}
         for key, expr in self.parameters.items():
             named[key] = self._evaluate(expr, named, f"parameters.{key}")
+        return named
+
+    def values(self, design: Mapping[str, float] | None = None) -> dict[str, float]:
+        """Named parameters, design variables (``design``, else their guesses) and model
+        parameters, evaluated."""
+        named = self.named_values()
+        if self.design is not None and design is None:
+            design = self.design_guess(named)
+        env = {**named, **(design or {})}
+        return {**env, **self._model_values(env, self._evaluate)}
+
+    def _model_values(self, env: Mapping, evaluate) -> dict:
+        """Model parameters: defaults <- preset <- named parameters or design variables of
+        the same name <- ``model.params`` expressions."""
         model_values = dict(self.model.defaults)
         if self.preset:
             model_values.update(self.model.presets[self.preset].parameters)
-        model_values.update({k: v for k, v in named.items() if k in model_values})
+        model_values.update({k: v for k, v in env.items() if k in model_values})
         for key, expr in self.model_parameters.items():
-            model_values[key] = self._evaluate(expr, named, f"model.params.{key}")
-        return {**named, **model_values}
+            model_values[key] = evaluate(expr, env, f"model.params.{key}")
+        return model_values
 
     def _error(self, where: str, message: str) -> ProblemError:
         return ProblemError(f"{self.locations.get(where, f'{self.name}: {where}')}: {message}")
@@ -132,12 +157,12 @@ class Problem:
             raise self._error(where, f"{expr.text!r} is {value}; expected a finite number")
         return value
 
-    def throw(self) -> Throw:
-        """The :class:`~launchopt.simulate.Throw` this problem describes, all values evaluated."""
-        env = self.values()
+    def throw(self, design: Mapping[str, float] | None = None) -> Throw:
+        """The :class:`~launchopt.simulate.Throw` this problem describes, all values evaluated
+        (at the design variables' values ``design``, else at their guesses)."""
+        env = self.values(design)
         model_params = {k: env[k] for k in self.model.defaults}
-        initial = dict(self.model.presets[self.preset].initial) if self.preset else {}
-        initial.update({k: self._evaluate(e, env, f"model.initial.{k}") for k, e in self.initial.items()})
+        initial = self._initial(env, self._evaluate)
         launch: Release | Pulses | None = None
         if self.launch.kind == "release":
             t_release = self._evaluate(self.launch.t_release, env, "launch.release")
@@ -156,8 +181,116 @@ class Problem:
         ground = self._evaluate(self.ground, env, "flight.ground") if self.ground is not None else None
         return Throw(self.model, model_params, initial, launch, drag, ground)
 
+    def _initial(self, env: Mapping, evaluate) -> dict:
+        initial = dict(self.model.presets[self.preset].initial) if self.preset else {}
+        initial.update({k: evaluate(e, env, f"model.initial.{k}") for k, e in self.initial.items()})
+        for name in self.design.names if self.design else ():
+            if name in self.model.mechanism.coordinates and name not in self.initial:
+                initial[name] = env[name]
+        return initial
+
     def _where(self) -> str:
         return str(self.path) if self.path else self.name
+
+    # -- design ---------------------------------------------------------------------------
+
+    @property
+    def release_variable(self) -> str | None:
+        """The design variable that is the release time itself (scanned before IPOPT)."""
+        if self.design is None or self.launch.kind != "release":
+            return None
+        text = self.launch.t_release.text
+        return text if text in self.design.names else None
+
+    def design_guess(self, named: Mapping[str, float] | None = None) -> dict[str, float]:
+        """Starting values of the design variables."""
+        return dict(zip(self.design.names, self.variable_bounds(named)[2]))
+
+    def variable_bounds(self, named: Mapping[str, float] | None = None):
+        """Lower bounds, upper bounds and guesses of the design variables (arrays)."""
+        named = self.named_values() if named is None else named
+        nominal = {**self.model.defaults, **(self.model.presets[self.preset].parameters if self.preset else {}),
+                   **self.model.initial, **(self.model.presets[self.preset].initial if self.preset else {})}
+        lb, ub, guess = [], [], []
+        for v in self.design.variables:
+            where = f"design.variables.{v.name}"
+            lo = self._evaluate(v.lower, named, f"{where}.lower") if v.lower is not None else -math.inf
+            hi = self._evaluate(v.upper, named, f"{where}.upper") if v.upper is not None else math.inf
+            if not lo <= hi:
+                raise self._error(f"{where}.lower", f"lower bound {lo:g} is above the upper bound {hi:g}")
+            if v.guess is not None:
+                g = self._evaluate(v.guess, named, f"{where}.guess")
+            elif v.name in nominal:
+                g = nominal[v.name]
+            elif math.isfinite(lo) and math.isfinite(hi):
+                g = 0.5 * (lo + hi)
+            else:
+                g = lo if math.isfinite(lo) else hi if math.isfinite(hi) else 1.0
+            lb.append(lo)
+            ub.append(hi)
+            guess.append(min(max(g, lo), hi))
+        return np.array(lb), np.array(ub), np.array(guess)
+
+    def symbolic_throw(self, env: dict) -> SymbolicThrow:
+        """The throw as CasADi expressions of ``env`` (named parameters and design variables)."""
+        def sx(expr: Expression, values: Mapping, where: str):
+            try:
+                value = expr.to_sx(values)
+                return value if isinstance(value, ca.MX) else ca.MX(ca.DM(ca.evalf(value)))
+            except ExpressionError as err:
+                raise self._error(where, str(err)) from None
+
+        params = self._model_values(env, sx)
+        env = {**env, **params}
+        initial = self._initial(env, sx)
+        launch = self.launch
+        t_release = sx(launch.t_release, env, "launch.release") if launch.kind == "release" else None
+        pulses = {k: sx(e, env, f"launch.{k}") for k, e in launch.pulses.items()}
+        directions = {k: sx(e, env, f"launch.directions.{k}") for k, e in launch.directions.items()}
+        return SymbolicThrow(
+            model=self.model,
+            parameters=params,
+            initial=initial,
+            t_release=t_release,
+            convention=launch.convention if launch.kind == "pulses" else None,
+            pulses=pulses,
+            directions=directions,
+            drag_law=self.drag_law,
+            drag_split=self.drag_split,
+            K=sx(self.drag_K, env, "flight.drag.K"),
+            ground=sx(self.ground, env, "flight.ground") if self.ground is not None else None,
+        )
+
+    def design_throw(self, values: Mapping[str, float]) -> Throw:
+        """The numeric throw at the design variables' ``values``."""
+        return self.throw(values)
+
+    def nlp_cache(self) -> dict:
+        """NLPs built for this problem (shared by its :meth:`with_parameters` copies)."""
+        return self._nlps
+
+    def solve(self, warm=None, **options):
+        """Solve the design block; returns a frozen :class:`~launchopt.optimize.Solution`.
+
+        Parameters
+        ----------
+        warm
+            A previous :class:`~launchopt.optimize.Solution` to start from (no scan).
+        **options
+            Overrides of the solver options (``transcription="collocation"``, ``steps=200``...).
+        """
+        from .optimize.designer import solve_design
+
+        if self.design is None:
+            raise ProblemError(f"{self._where()}: has no 'design' block: nothing to optimize")
+        try:
+            opts = replace(self.solver_options, **options) if options else self.solver_options
+        except (TypeError, ValueError) as err:
+            raise ProblemError(f"{self._where()}: solver options: {err}") from None
+        try:
+            return solve_design(self, warm=warm, options=opts)
+        except InvalidThrow as err:
+            raise ProblemError(f"{self._where()}: {err}") from None
 
     def simulate(self) -> Trajectory:
         """Simulate the throw.
@@ -199,13 +332,20 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
     description = top.text("description", default="")
     for key in RESERVED:
         if key in top:
-            raise top.error(key, "design, expect and sweep blocks are not supported by this version of launchopt")
+            raise top.error(key, f"{key} blocks are not supported by this version of launchopt")
     params = _named_parameters(top)
-    model, preset, model_params, initial, custom = _model(top, params)
-    allowed = set(params) | set(model.defaults)
-    launch = _launch(top, model, params, allowed, custom)
+    variables = variable_names(top)
+    model, preset, model_params, initial, custom = _model(top, params, variables)
+    allowed = set(params) | set(model.defaults) | set(variables)
+    launch = _launch(top, model, params, allowed, custom, variables)
     drag_law, drag_K, drag_split, ground = _flight(top, params, allowed, custom)
-    integrator = _integrator(top)
+    integrator, solver_options = _integrator(top, model.kind)
+    design = read_design(top, set(params), set(model.defaults), set(model_params), set(model.mechanism.coordinates))
+    expect, expect_status = read_expect(top, set(design.names if design else ()) | set(QUANTITY_NAMES) | {"objective"})
+    if expect and design is None:
+        raise top.error("expect", "an expect block pins the optimum of a design block, and there is none")
+    if design is not None:
+        _check_variables_used(top, design, model, launch, model_params, initial, drag_K, ground)
     top.finish()
     locations = dict(top.locations)
     if custom is not None:  # expressions of the mechanism evaluated under the problem's keys
@@ -231,7 +371,28 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         locations=locations,
         source=text,
         preset=preset,
+        design=design,
+        solver_options=solver_options,
+        expect=expect,
+        expect_status=expect_status,
     )
+
+
+def _check_variables_used(top: Section, design: Design, model: Model, launch: LaunchSpec, model_params,
+                          initial, drag_K, ground) -> None:
+    """Every design variable must change the throw or appear in the objective or a constraint."""
+    used = set(design.objective.names)
+    for c in design.constraints:
+        used |= c.lhs.names | c.rhs.names
+    for expr in [*model_params.values(), *initial.values(), launch.t_release, *launch.pulses.values(),
+                 *launch.directions.values(), drag_K, ground]:
+        if expr is not None:
+            used |= expr.names
+    used |= set(model.defaults) | set(model.mechanism.coordinates)
+    for v in design.variables:
+        if v.name not in used:
+            raise top.error("design", f"design variable {v.name!r} is used nowhere: name a model parameter, a "
+                                      "coordinate, a pulse or t_release, or use it in an expression")
 
 
 def _named_parameters(top: Section) -> dict[str, Expression]:
@@ -244,7 +405,7 @@ def _named_parameters(top: Section) -> dict[str, Expression]:
     return params
 
 
-def _model(top: Section, params: Mapping[str, Expression]):
+def _model(top: Section, params: Mapping[str, Expression], variables: list[str] = ()):
     raw = top.raw("model", required=True)
     if isinstance(raw, str):
         raw_name, sec = raw, None
@@ -279,7 +440,7 @@ def _model(top: Section, params: Mapping[str, Expression]):
                                   f"{suggestion(key, model.defaults)}; parameters: {', '.join(model.defaults)}")
             if key in params:
                 raise p_sec.error(key, f"{key!r} is also a named parameter: set it in one place")
-            model_params[key] = p_sec.expression(key, set(params))
+            model_params[key] = p_sec.expression(key, set(params) | set(variables))
         i_sec = sec.section("initial")
         coords = model.mechanism.coordinates
         state_names = list(coords) + [RATE_PREFIX + c for c in coords]
@@ -287,18 +448,20 @@ def _model(top: Section, params: Mapping[str, Expression]):
             if key not in state_names:
                 raise i_sec.error(key, f"not a coordinate or rate of {model.name!r}{suggestion(key, state_names)}; "
                                   f"expected one of {', '.join(state_names)}")
-            initial[key] = i_sec.expression(key, set(params) | set(model.defaults))
+            initial[key] = i_sec.expression(key, set(params) | set(model.defaults) | set(variables))
         sec.finish()
     if preset:  # preset launch values (t_release, Px, K, ...) are defaults of named parameters
         for key, value in model.presets[preset].launch.items():
-            params.setdefault(key, parse(value))
+            if key not in variables:
+                params.setdefault(key, parse(value))
     return model, preset, model_params, initial, custom
 
 
-def _launch(top: Section, model: Model, params, allowed: set[str], custom: Custom | None) -> LaunchSpec:
+def _launch(top: Section, model: Model, params, allowed: set[str], custom: Custom | None,
+            variables: list[str] = ()) -> LaunchSpec:
     sec = top.section("launch")
     if model.kind == "trebuchet":
-        default = "t_release" if "t_release" in params else None
+        default = "t_release" if "t_release" in params or "t_release" in variables else None
         sec = sec or top.sub("launch", {})
         t_release = sec.expression("release", allowed, default=default)
         if t_release is None:
@@ -308,8 +471,10 @@ def _launch(top: Section, model: Model, params, allowed: set[str], custom: Custo
     if sec is None:
         # no launch block: the initial rates start the body, unless the named parameters
         # (from a preset, say) hold the paper-convention pulses
-        if model.pulses and model.pulses.paper and set(model.pulses.paper) <= set(params):
+        if model.pulses and model.pulses.paper and set(model.pulses.paper) <= set(params) | set(variables):
             sec = top.sub("launch", {"pulses": "paper"})
+        elif model.pulses and model.pulses.impulse and set(model.pulses.impulse) <= set(params) | set(variables):
+            sec = top.sub("launch", {"pulses": "impulse"})
         else:
             return LaunchSpec("rates")
     convention = sec.text("pulses", required=True, choices=("paper", "impulse"))
@@ -320,7 +485,8 @@ def _launch(top: Section, model: Model, params, allowed: set[str], custom: Custo
         raise sec.error("pulses", f"model {model.name!r} declares no {convention}-convention pulses")
     pulses = {}
     for name in names:
-        pulses[name] = sec.expression(name, allowed, default=name if name in params else None)
+        given = name in params or name in variables
+        pulses[name] = sec.expression(name, allowed, default=name if given else None)
         if pulses[name] is None:
             raise sec.error(None, f"missing pulse {name!r} ({convention} convention needs {', '.join(names)})")
     directions = dict(custom.directions) if custom and convention == "impulse" else {}
@@ -349,18 +515,21 @@ def _flight(top: Section, params, allowed: set[str], custom: Custom | None):
     return law, K, split, ground
 
 
-def _integrator(top: Section) -> IntegratorOptions:
+def _integrator(top: Section, kind: str) -> tuple[IntegratorOptions, SolverOptions]:
+    """Simulation options and NLP options of the ``solver`` block."""
     sec = top.section("solver")
     if sec is None:
-        return IntegratorOptions()
+        return IntegratorOptions(), read_solver_options(None, None, kind)
     defaults = IntegratorOptions()
+    given = sec.text("integrator", choices=("cvodes", "rk"))
     options = IntegratorOptions(
-        method=sec.text("integrator", default="cvodes", choices=("cvodes", "rk")),
+        method=given or "cvodes",
         rtol=sec.number("rtol", defaults.rtol, positive=True),
         atol=sec.number("atol", defaults.atol, positive=True),
         step=sec.number("step", defaults.step, positive=True),
         output_step=sec.number("output_step", defaults.output_step, positive=True),
         max_flight_time=sec.number("max_flight_time", defaults.max_flight_time, positive=True),
     )
+    nlp = read_solver_options(sec, given, kind)
     sec.finish()
-    return options
+    return options, nlp

@@ -1,0 +1,14 @@
+description: >
+  Smallest pyro impulses (J1 on load 1 along +x, J2 on load 2 along +y, rod horizontal) that
+  land the dumbbell's centre of mass `target` away under linear drag K while it turns at
+  least `turns` revolutions (seed 5.2 with h = 5, m1 = m2 = 25).
+model: {name: dumbbell, params: {h: 5, m1: 25, m2: 25}, initial: {x: 0, y: 0, w: pi/2}}
+parameters: {K: 5, target: 40, turns: 3}
+launch: {pulses: impulse}
+flight: {drag: {law: linear, K: K, split: mass}}
+design:
+  variables:
+    J1: {lower: 0, upper: 5000, guess: 700}
+    J2: {lower: 0, upper: 5000, guess: 700}
+  minimize: J1**2 + J2**2
+  subject_to: [range == target, revolutions >= turns]

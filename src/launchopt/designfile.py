@@ -1,0 +1,204 @@
+"""The optimization blocks of a problem file: ``design``, ``expect`` and the NLP keys of ``solver``.
+
+::
+
+    design:
+      variables:                      # name: {lower, upper, guess} (expressions of named parameters)
+        J1: {lower: 0, upper: 5000, guess: 600}
+      minimize: J1**2 + J2**2         # or maximize: range
+      subject_to: [range == target, revolutions >= turns]
+    expect:                           # regression values: a variable, a quantity or objective
+      J1: {value: 707.1, rtol: 1e-6, source: how the value was checked}
+      status: optimal                 # optional; out_of_reach for a target beyond reach
+
+A design variable named like a model parameter (``l1``, ``m1``), a coordinate (``u``: its
+initial value), a pulse (``J1``, ``Px``) or ``t_release`` sets that value; any other name is
+free for the file's expressions (``model.initial``, ``launch.directions``, ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
+from .optimize.spec import QUANTITY_NAMES, Constraint, Design, SolverOptions, Variable
+from .yamlfile import Section, suggestion
+
+#: Keys of ``solver`` that configure the NLP (the others configure simulation).
+NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "starts", "scan", "tol", "max_iter",
+            "verify_tol", "refinements", "jit")
+
+#: Names an ``expect`` block may pin besides design variables and quantities.
+EXPECT_EXTRA = ("objective",)
+
+STATUSES = ("optimal", "out_of_reach", "failed")
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """A pinned value: ``value`` within ``rtol`` (relative) or ``atol`` (absolute), and where it comes from."""
+
+    name: str
+    value: float
+    rtol: float | None
+    atol: float | None
+    source: str
+    where: str
+
+    @property
+    def tolerance_text(self) -> str:
+        """``rtol 1e-06`` / ``atol 0.001``."""
+        return f"rtol {self.rtol:g}" if self.rtol is not None else f"atol {self.atol:g}"
+
+    def holds(self, found: float) -> bool:
+        """Whether ``found`` matches the expected value."""
+        if not found == found:  # NaN
+            return False
+        if self.atol is not None and abs(found - self.value) <= self.atol:
+            return True
+        return self.rtol is not None and abs(found - self.value) <= self.rtol * abs(self.value)
+
+
+def variable_names(top: Section) -> list[str]:
+    """Names of the design variables, read ahead of the rest of the file (launch and model
+    expressions may use them)."""
+    design = top.data.get("design")
+    if not isinstance(design, dict) or not isinstance(design.get("variables"), dict):
+        return []
+    return [str(k) for k in design["variables"]]
+
+
+def read_design(top: Section, named: set[str], model_params: set[str], explicit_params: set[str],
+                coordinates: set[str]) -> Design | None:
+    """The ``design`` block, validated (None when the file has none)."""
+    sec = top.section("design")
+    if sec is None:
+        return None
+    v_sec = sec.section("variables", required=True)
+    variables = []
+    for name in v_sec.keys():
+        if not name.isidentifier() or name in RESERVED_NAMES or name.startswith("__"):
+            raise v_sec.error(name, f"{name!r} cannot name a variable (a constant, a function or not a name)")
+        if name in QUANTITY_NAMES:
+            raise v_sec.error(name, f"{name!r} is a quantity of the throw, not something to choose")
+        if name in named:
+            raise v_sec.error(name, f"{name!r} is a named parameter: a design variable is chosen by the optimizer; "
+                                    "remove it from 'parameters'")
+        if name in explicit_params:
+            raise v_sec.error(name, f"model parameter {name!r} is also set in model.params: set it in one place")
+        spec = v_sec.section(name) if isinstance(v_sec.data[name], dict) else None
+        if spec is None:
+            raise v_sec.error(name, "expected {lower: ..., upper: ..., guess: ...}")
+        lower = spec.expression("lower", named)
+        upper = spec.expression("upper", named)
+        guess = spec.expression("guess", named)
+        spec.finish()
+        variables.append(Variable(name, lower, upper, guess))
+    if not variables:
+        raise v_sec.error(None, "no design variables")
+    names = {v.name for v in variables}
+    allowed = named | model_params | names | set(QUANTITY_NAMES)
+    senses = [k for k in ("minimize", "maximize") if k in sec]
+    if len(senses) != 1:
+        raise sec.error(None, "give exactly one of 'minimize: <expression>' or 'maximize: <expression>'")
+    objective = sec.expression(senses[0], allowed)
+    constraints = []
+    raw = sec.raw("subject_to", default=[])
+    if isinstance(raw, str):
+        raw = [raw]
+    if not isinstance(raw, list):
+        raise sec.error("subject_to", "expected a list of comparisons, e.g. [range == target, revolutions >= 3]")
+    for item in raw:
+        if not isinstance(item, str):
+            raise sec.error("subject_to", f"expected a comparison string, got {item!r}")
+        try:
+            lhs, op, rhs = parse_comparison(item)
+        except ExpressionError as err:
+            raise sec.error("subject_to", str(err)) from None
+        for name in sorted((lhs.names | rhs.names) - allowed):
+            raise sec.error("subject_to", f"unknown name {name!r} in {item!r}{suggestion(name, allowed)}")
+        if "max_height" in lhs.names | rhs.names:
+            upper_bound = (lhs.text == "max_height" and op == "<=") or (rhs.text == "max_height" and op == ">=")
+            other = rhs if lhs.text == "max_height" else lhs
+            if not upper_bound or set(QUANTITY_NAMES) & other.names:
+                raise sec.error("subject_to", f"{item!r}: max_height can only be bounded from above, "
+                                              "as 'max_height <= <expression without quantities>'")
+        constraints.append(Constraint(item, lhs, op, rhs))
+    sec.locations["design.objective"] = sec.locations.get(f"design.{senses[0]}", "design")
+    sec.finish()
+    return Design(tuple(variables), senses[0], objective, tuple(constraints))
+
+
+#: Defaults by kind of model. Trebuchets: the range is sharply curved in the release time
+#: (the sling whips), and L-BFGS's first steps jump between its peaks, so IPOPT gets the exact
+#: Hessian; the launch needs finer steps than the flight. Free bodies: smooth, few
+#: variables, L-BFGS is cheapest.
+KIND_DEFAULTS = {"trebuchet": {"steps": 200, "hessian": "exact"}, "body": {"steps": 100, "hessian": "limited-memory"}}
+
+
+def read_solver_options(sec: Section | None, integrator_given: str | None, kind: str = "body") -> SolverOptions:
+    """The NLP keys of the ``solver`` block (defaults by the model's kind)."""
+    defaults = SolverOptions(**KIND_DEFAULTS[kind])
+    if sec is None:
+        return defaults
+    transcription = sec.text("transcription", default=defaults.transcription,
+                             choices=("multiple_shooting", "collocation"))
+    values = {}
+    for key in ("intervals", "steps", "degree", "starts", "scan", "max_iter", "refinements"):
+        if key in sec:
+            value = sec.raw(key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "refinements" else 1):
+                raise sec.error(key, f"expected a positive whole number, got {value!r}")
+            values[key] = value
+    for key in ("tol", "verify_tol"):
+        if key in sec:
+            values[key] = sec.number(key, positive=True)
+    if "hessian" in sec:
+        values["hessian"] = sec.text("hessian", choices=("limited-memory", "exact"))
+    elif transcription == "collocation":
+        values["hessian"] = "exact"  # sparse: the exact Hessian is cheap and converges fast
+    else:
+        values.setdefault("hessian", defaults.hessian)
+    values.setdefault("steps", defaults.steps)
+    if "jit" in sec:
+        jit = sec.raw("jit")
+        if not isinstance(jit, bool):
+            raise sec.error("jit", f"expected true or false, got {jit!r}")
+        values["jit"] = jit
+    if transcription == "collocation" and "intervals" not in values:
+        values["intervals"] = 40
+    if transcription == "multiple_shooting" and integrator_given == "cvodes" and "intervals" not in values:
+        values["intervals"] = 4
+    if "degree" in values and not 1 <= values["degree"] <= 9:
+        raise sec.error("degree", f"expected 1 to 9, got {values['degree']}")
+    return SolverOptions(transcription=transcription, integrator=integrator_given or "rk", **values)
+
+
+def read_expect(top: Section, allowed: set[str]) -> tuple[dict[str, Expectation], str]:
+    """The ``expect`` block: name -> Expectation, and the expected status."""
+    sec = top.section("expect")
+    if sec is None:
+        return {}, "optimal"
+    status = sec.text("status", default="optimal", choices=STATUSES)
+    out = {}
+    for name in sec.keys():
+        if name == "status":
+            continue
+        if name not in allowed:
+            raise sec.error(name, f"cannot pin {name!r}{suggestion(name, allowed)}; expected a design variable, "
+                                  f"a quantity or objective")
+        spec = sec.section(name) if isinstance(sec.data[name], dict) else None
+        if spec is None:
+            raise sec.error(name, "expected {value: ..., rtol: ... (or atol: ...), source: ...}")
+        value = spec.number("value")
+        if value is None:
+            raise spec.error(None, "missing key 'value'")
+        rtol = spec.number("rtol", positive=True)
+        atol = spec.number("atol", positive=True)
+        if rtol is None and atol is None:
+            rtol = 1e-6
+        source = spec.text("source", required=True)
+        spec.finish()
+        out[name] = Expectation(name, value, rtol, atol, source, f"{top.filename}:{sec.line_of(name)}: expect.{name}")
+    sec.finish()
+    return out, status

@@ -1,0 +1,67 @@
+"""IPOPT solvers whose functions are compiled to C, cached on disk.
+
+CasADi generates the C code of an NLP's functions (objective, constraints, their
+derivatives); gcc turns it into a shared library that IPOPT then calls instead of CasADi's
+virtual machine. Compiling costs about a second, so the library is kept in a cache keyed
+by a hash of the generated code: the next run of the same model and transcription loads
+it in milliseconds. Without a C compiler the interpreted solver is used.
+
+The cache lives in ``$LAUNCHOPT_CACHE`` (default ``~/.cache/launchopt``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+#: Flags of the C compiler (-O1 compiles in a third of the time of -O2 at the same speed here).
+CFLAGS = ("-O1", "-shared", "-fPIC")
+
+
+def cache_dir() -> Path:
+    """Where compiled NLP libraries are kept."""
+    return Path(os.environ.get("LAUNCHOPT_CACHE") or Path.home() / ".cache" / "launchopt")
+
+
+def compiler() -> str | None:
+    """The C compiler used, or None when there is none."""
+    return shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+
+
+def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True) -> tuple[ca.Function, bool]:
+    """An IPOPT ``nlpsol``; compiled (and cached) when ``jit`` and a compiler are available.
+
+    Returns
+    -------
+    (solver, compiled)
+    """
+    solver = ca.nlpsol(name, "ipopt", nlp, options)
+    cc = compiler() if jit else None
+    if cc is None:
+        return solver, False
+    with tempfile.TemporaryDirectory() as tmp:
+        here = os.getcwd()
+        try:
+            os.chdir(tmp)
+            source = Path(tmp) / solver.generate_dependencies(f"{name}.c")
+        finally:
+            os.chdir(here)
+        code = source.read_bytes()
+        key = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:24]
+        library = cache_dir() / f"{name}_{key}.so"
+        if not library.exists():
+            library.parent.mkdir(parents=True, exist_ok=True)
+            partial = library.with_suffix(f".{os.getpid()}.tmp")
+            result = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(source), "-lm"],
+                                    capture_output=True, text=True)
+            if result.returncode != 0:
+                partial.unlink(missing_ok=True)
+                return solver, False
+            os.replace(partial, library)  # atomic: a concurrent run sees all or nothing
+    return ca.nlpsol(name, "ipopt", str(library), options), True

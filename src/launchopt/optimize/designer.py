@@ -1,0 +1,350 @@
+"""Solve a design problem: scan, IPOPT from the best starts, verify, refine, report.
+
+Strategy (global before local):
+
+1. Starts: a warm start when one is given; otherwise the guess and ``starts - 1`` Halton
+   points in the bounds. When the release time is a design variable, each start's release
+   time comes from a dense release-time scan (:mod:`launchopt.optimize.scan`): the best
+   local optima of the scan (up to three for the first start) each seed an IPOPT run.
+2. IPOPT polishes every start; the best successful run wins (feasible, then objective).
+3. Verification: the design is re-simulated by tight-tolerance CVODES, independently of the
+   transcription. Each quantity the objective or a constraint names is compared; a
+   deviation above ``verify_tol`` (relative to max(1, |value|)) refines the mesh (twice as
+   fine, warm-started) up to ``refinements`` times. A design whose re-simulation breaks a
+   constraint is not reported as optimal.
+4. No successful run: an elastic NLP minimizes the total violation of the constraints. If
+   it cannot reach zero the target is ``out_of_reach`` and the constraints report the best
+   achievable values; otherwise IPOPT restarts from the feasible point, and a second
+   failure is ``failed``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Mapping, Protocol
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SimulationError
+from ..integrators import IntegratorOptions
+from ..simulate import Throw, simulate
+from ..trajectory import Trajectory
+from .nlp import DesignNLP, RawResult, SymbolicThrow
+from .scan import halton, local_optima, release_scan
+from .solution import ConstraintReport, Solution
+from .spec import QUANTITY_NAMES, Design, SolverOptions
+
+#: Options of the verification re-simulation.
+VERIFY_INTEGRATOR = IntegratorOptions(method="cvodes", rtol=1e-12, atol=1e-12)
+
+#: A constraint holds when violated by at most this, relative to max(1, |right side|).
+FEASIBILITY_TOL = 1e-6
+
+#: A constraint is active when its slack is below this, relative to max(1, |right side|).
+ACTIVE_TOL = 1e-6
+
+#: Local optima of the release scan that seed IPOPT runs (first start), at most ...
+SCAN_CANDIDATES = 3
+
+#: ... and only those whose scanned merit is within this fraction of the best one's (the scan's
+#: spacing resolves a peak's value far better than that; distinct peaks differ by more).
+SCAN_MARGIN = 0.01
+
+
+class DesignSource(Protocol):
+    """What the designer needs from a problem (see :class:`launchopt.problem.Problem`)."""
+
+    name: str
+    design: Design
+    solver_options: SolverOptions
+    release_variable: str | None
+
+    def named_values(self) -> dict[str, float]: ...
+
+    def symbolic_throw(self, env: dict) -> SymbolicThrow: ...
+
+    def design_throw(self, values: Mapping[str, float]) -> Throw: ...
+
+    def variable_bounds(self, named: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+    def nlp_cache(self) -> dict: ...
+
+
+@dataclass
+class _Verified:
+    trajectory: Trajectory | None
+    quantities: dict[str, float]
+    deviation: dict[str, float]
+    worst: float
+    objective: float
+    lhs: np.ndarray
+    message: str = ""
+
+
+def design_nlp(src: DesignSource, options: SolverOptions, named: Mapping[str, float] | None = None) -> DesignNLP:
+    """The problem's NLP for these options, built once per problem and options."""
+    cache = src.nlp_cache()
+    if options not in cache:
+        named = dict(named or src.named_values())
+        lb, ub, guess = src.variable_bounds(named)
+        scales = np.array([_scale(lo, hi, g) for lo, hi, g in zip(lb, ub, guess)])
+        cache[options] = DesignNLP(src.design, list(named), src.symbolic_throw, scales, options,
+                                   name=f"launchopt_{_c_name(src.name)}")
+    return cache[options]
+
+
+def _c_name(name: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in name)
+
+
+def _scale(lo: float, hi: float, guess: float) -> float:
+    finite = [abs(v) for v in (lo, hi) if math.isfinite(v)]
+    return max(finite + [abs(guess), 1e-3]) if finite else max(abs(guess), 1.0)
+
+
+def _describe(options: SolverOptions) -> str:
+    if options.transcription == "collocation":
+        return f"collocation degree={options.degree} intervals={options.intervals}"
+    if options.integrator == "cvodes":
+        return f"multiple_shooting/cvodes intervals={options.intervals}"
+    return f"multiple_shooting/rk intervals={options.intervals} steps={options.steps}"
+
+
+def solve_design(src: DesignSource, warm: Solution | None = None, options: SolverOptions | None = None) -> Solution:
+    """Solve the problem's design block (see the module docstring for the strategy)."""
+    options = options or src.solver_options
+    t_setup = time.perf_counter()
+    named = src.named_values()
+    nlp = design_nlp(src, options, named)
+    setup_time = time.perf_counter() - t_setup
+    t0 = time.perf_counter()
+    theta = np.array([named[n] for n in nlp.named], dtype=float)
+    lb, ub, guess = src.variable_bounds(named)
+    starts = _starts(src, nlp, theta, lb, ub, guess, warm)
+    runs = [nlp.solve(theta, lb, ub, w0, start=label) for label, w0 in starts]
+    best = _best(runs, src.design.sense)
+    iterations = sum(r.iterations for r in runs)
+    if best is None:
+        return _no_solution(src, nlp, theta, lb, ub, runs, starts, named, setup_time, t0, iterations)
+    verified = _verify(src, nlp, best, theta)
+    refinements = 0
+    while verified.worst > options.verify_tol and refinements < options.refinements and verified.trajectory:
+        refinements += 1
+        options = options.refined()
+        t_build = time.perf_counter()
+        finer = design_nlp(src, options, named)
+        setup_time += time.perf_counter() - t_build
+        run = finer.solve(theta, lb, ub, finer.initial_w(best.z, theta, best.flight_time), start=f"refined x{2**refinements}")
+        iterations += run.iterations
+        if not run.success:
+            break
+        nlp, best = finer, run
+        verified = _verify(src, nlp, best, theta)
+    return _report(src, nlp, best, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
+                   len(runs) + refinements, options)
+
+
+def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) -> list[tuple[str, np.ndarray]]:
+    names = list(src.design.names)
+    if warm is not None and warm.variables:
+        z = np.array([warm.variables.get(n, g) for n, g in zip(names, guess)])
+        w = np.asarray(warm.warm.get("w", []), dtype=float)
+        if w.size == nlp.nw:
+            w = w.copy()
+            w[: nlp.nz] = z / nlp.scales
+            return [("warm", w)]
+        D = float(warm.warm.get("flight_time", warm.quantities.get("flight_time", nlp.flight_time_guess(z, theta))))
+        return [("warm", nlp.initial_w(z, theta, D))]
+    points = [np.clip(guess, lb, ub)]
+    count = src.solver_options.starts
+    if count > 1:
+        for h in halton(count - 1, len(names)):
+            finite = np.isfinite(lb) & np.isfinite(ub)
+            spread = np.where(finite, lb + h * (ub - lb), guess * (0.5 + h))
+            points.append(np.where(np.isfinite(spread), spread, guess))
+    out = []
+    r = names.index(src.release_variable) if src.release_variable in names else None
+    for k, z in enumerate(points):
+        label = "guess" if k == 0 else f"start {k + 1}"
+        if r is None:
+            out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta))))
+            continue
+        for t_rel, D in _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], SCAN_CANDIDATES if k == 0 else 1):
+            zc = z.copy()
+            zc[r] = t_rel
+            out.append((f"{label}, scan t={t_rel:.4g}", nlp.initial_w(zc, theta, D)))
+        if not out or out[-1][0].split(",")[0] != label:  # the scan found nothing that lands
+            out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta))))
+    return out
+
+
+def _scan_candidates(src, nlp: DesignNLP, theta, z, r: int, t_low: float, t_high: float, count: int):
+    names = list(src.design.names)
+    if not (math.isfinite(t_low) and math.isfinite(t_high)):
+        return []
+    throw = src.design_throw(dict(zip(names, z)) | {names[r]: t_high})
+    try:
+        times, q = release_scan(throw, max(t_low, 1e-9), t_high, src.solver_options.scan)
+    except SimulationError:
+        return []
+    n = len(times)
+    Q = np.vstack([q[name] for name in QUANTITY_NAMES])
+    Z = np.repeat(np.asarray(z, float)[:, None], n, axis=1)
+    Z[r] = times
+    f, g = nlp.criteria.map(n)(Q, Z, np.repeat(theta[:, None], n, axis=1))
+    f, g = np.asarray(f).ravel(), np.asarray(g).reshape(-1, n)
+    sign = 1.0 if src.design.sense == "minimize" else -1.0
+    lbg, ubg = np.array(nlp.lbg_user)[:, None], np.array(nlp.ubg_user)[:, None]
+    viol = np.sum(np.maximum(0, g - ubg) + np.maximum(0, lbg - g), axis=0) if g.size else np.zeros(n)
+    margin = np.min(np.minimum(ubg - g, g - lbg), axis=0) if g.size else np.zeros(n)
+    lands = np.isfinite(q["flight_time"]) & np.isfinite(f)
+    feasible = lands & (viol <= 1e-9)
+    if feasible.any():
+        merit = np.where(feasible, sign * f, np.inf)
+        if np.ptp(merit[feasible]) <= 1e-12 * max(1.0, np.abs(merit[feasible]).max()):
+            merit = np.where(feasible, -margin, np.inf)  # the objective ignores the release time
+    else:
+        merit = np.where(lands, viol, np.inf)
+    picks = local_optima(merit, count)
+    if picks:
+        best = merit[picks[0]]
+        picks = [k for k in picks if merit[k] - best <= SCAN_MARGIN * max(abs(best), 1e-12)]
+    return [(float(times[k]), float(q["flight_time"][k])) for k in picks]
+
+
+def _best(runs: list[RawResult], sense: str) -> RawResult | None:
+    """The successful run with the best objective."""
+    good = [r for r in runs if r.success]
+    if not good:
+        return None
+    sign = 1.0 if sense == "minimize" else -1.0
+    return min(good, key=lambda r: sign * r.objective)
+
+
+def _simulated_quantities(traj: Trajectory) -> dict[str, float]:
+    return {
+        "range": traj.range,
+        "flight_time": traj.flight_time,
+        "revolutions": traj.revolutions,
+        "release_time": traj.release.t if traj.release else 0.0,
+        "release_speed": traj.departure_speed,
+        "release_angle": traj.departure_angle,
+        "impact_speed": traj.impact_speed,
+        "spin_rate": traj.spin_rate,
+        "max_height": traj.max_height,
+        "landing_x": traj.landing.x,
+        "landing_y": traj.landing.y,
+    }
+
+
+def _verify(src, nlp: DesignNLP, run: RawResult, theta) -> _Verified:
+    values = dict(zip(src.design.names, run.z))
+    try:
+        traj = simulate(src.design_throw(values), VERIFY_INTEGRATOR)
+    except (SimulationError, ValueError) as err:
+        return _Verified(None, {}, {}, math.inf, math.nan, np.full(nlp.n_user, np.nan), f"re-simulation failed: {err}")
+    q = _simulated_quantities(traj)
+    used = set(src.design.quantities_used()) | {"range", "flight_time"}
+    deviation = {k: abs(run.quantities[k] - q[k]) for k in QUANTITY_NAMES if k in used}
+    worst = max((d / max(1.0, abs(q[k])) for k, d in deviation.items()), default=0.0)
+    f, g = nlp.criteria(np.array([q[k] for k in QUANTITY_NAMES]), run.z, theta)
+    return _Verified(traj, q, deviation, worst, float(f), np.asarray(g).ravel())
+
+
+def _constraint_reports(src, nlp: DesignNLP, lhs: np.ndarray, multipliers: np.ndarray, rhs: list[float]):
+    reports = []
+    for i, con in enumerate(src.design.constraints):
+        value = float(lhs[i]) + rhs[i]
+        scale = max(1.0, abs(rhs[i]))
+        active = con.op == "==" or abs(float(lhs[i])) <= ACTIVE_TOL * scale
+        reports.append(ConstraintReport(con.text, value, rhs[i], con.op, bool(active), float(multipliers[i])))
+    return tuple(reports)
+
+
+def _rhs_values(src, nlp: DesignNLP, run: RawResult, theta, q: Mapping[str, float]) -> list[float]:
+    """Numeric right sides of the constraints at the design (for the report)."""
+    qv = np.array([q.get(k, run.quantities[k]) for k in QUANTITY_NAMES])
+    return [float(v) for v in np.asarray(nlp.sides(qv, run.z, theta)[1]).ravel()]
+
+
+def _report(src, nlp, best: RawResult, verified: _Verified, theta, named, setup_time, solve_time, iterations,
+            starts, options) -> Solution:
+    q = verified.quantities or best.quantities
+    rhs = _rhs_values(src, nlp, best, theta, q)
+    lhs = verified.lhs if verified.trajectory is not None else best.lhs
+    constraints = _constraint_reports(src, nlp, lhs, best.multipliers, rhs)
+    worst_violation = max((c.violation / max(1.0, abs(c.rhs)) for c in constraints), default=0.0)
+    if verified.trajectory is None:
+        status, message = "failed", f"IPOPT converged but the design could not be verified ({verified.message})"
+    elif verified.worst > options.verify_tol * 10 or worst_violation > FEASIBILITY_TOL:
+        status = "failed"
+        message = (f"verification failed: the re-simulation deviates by {verified.worst:.2e} (relative) and breaks "
+                   f"the constraints by {worst_violation:.2e}")
+    else:
+        status = "optimal"
+        message = f"optimal: {src.design.sense} {src.design.objective.text} = {verified.objective:.10g}"
+    return Solution(
+        status=status,
+        message=message,
+        objective=verified.objective if verified.trajectory is not None else best.objective,
+        variables=dict(zip(src.design.names, map(float, best.z))),
+        quantities=q,
+        verification=verified.deviation,
+        constraints=constraints,
+        iterations=iterations,
+        ipopt_status=best.status,
+        setup_time=setup_time,
+        solve_time=solve_time,
+        transcription=_describe(options),
+        starts=starts,
+        trajectory=verified.trajectory,
+        warm={"w": best.w, "flight_time": best.flight_time},
+        parameters=dict(named),
+    )
+
+
+def _no_solution(src, nlp: DesignNLP, theta, lb, ub, runs, starts, named, setup_time, t0, iterations) -> Solution:
+    """Tell an unreachable target from a solver failure (elastic NLP), with the best values."""
+    seed = min(runs, key=lambda r: r.max_violation) if runs else None
+    w0 = seed.w if seed is not None else starts[0][1]
+    elastic = nlp.solve_elastic(theta, lb, ub, w0)
+    iterations += elastic.iterations
+    total = float(sum(max(0.0, v) for v in _violations(nlp, elastic.lhs)))
+    scale = max([1.0] + [abs(v) for v in elastic.lhs])
+    if elastic.success and total <= FEASIBILITY_TOL * scale:
+        retry = nlp.solve(theta, lb, ub, elastic.w, start="from the elastic solution")
+        iterations += retry.iterations
+        if retry.success:
+            verified = _verify(src, nlp, retry, theta)
+            return _report(src, nlp, retry, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
+                           len(runs) + 2, nlp.options)
+        best, status = retry, "failed"
+        message = f"IPOPT failed ({retry.status}) although the constraints can be met"
+    elif elastic.success:
+        best, status = elastic, "out_of_reach"
+        verified = _verify(src, nlp, elastic, theta)
+        q = verified.quantities or elastic.quantities
+        rhs = _rhs_values(src, nlp, elastic, theta, q)
+        lhs = verified.lhs if verified.trajectory is not None else elastic.lhs
+        cons = _constraint_reports(src, nlp, lhs, np.zeros(nlp.n_user), rhs)
+        missed = [f"{c.text} (best achievable {c.lhs:.8g})" for c in cons if c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))]
+        message = "out of reach within the bounds: " + "; ".join(missed)
+        return Solution(status, message, math.nan, dict(zip(src.design.names, map(float, elastic.z))), q,
+                        verified.deviation, cons, iterations, elastic.status, setup_time, time.perf_counter() - t0,
+                        _describe(nlp.options), len(runs) + 1, verified.trajectory,
+                        {"w": elastic.w, "flight_time": elastic.flight_time}, dict(named))
+    else:
+        best, status = seed or elastic, "failed"
+        message = f"IPOPT failed ({seed.status if seed else elastic.status}); the elastic problem failed too"
+    rhs = _rhs_values(src, nlp, best, theta, best.quantities)
+    return Solution(status, message, math.nan, dict(zip(src.design.names, map(float, best.z))), best.quantities, {},
+                    _constraint_reports(src, nlp, best.lhs, np.zeros(nlp.n_user), rhs), iterations, best.status,
+                    setup_time, time.perf_counter() - t0, _describe(nlp.options), len(runs) + 1, None,
+                    {"w": best.w, "flight_time": best.flight_time}, dict(named))
+
+
+def _violations(nlp: DesignNLP, lhs: np.ndarray) -> list[float]:
+    return [max(v - hi, lo - v, 0.0) for v, lo, hi in zip(lhs, nlp.lbg_user, nlp.ubg_user)]

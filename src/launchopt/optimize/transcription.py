@@ -1,0 +1,206 @@
+"""Transcriptions of one phase of a throw into NLP variables and constraints.
+
+Every phase runs on normalized time tau in [0, 1] with its duration ``D`` as an NLP
+expression (the release time, or the free flight time), so ``dx/dtau = D f(x, p, c)``.
+
+* :class:`RKShooting` - fixed-step RK4 written in SX, ``steps`` steps per phase split over
+  ``intervals`` shooting intervals (``intervals = 1`` is single shooting);
+* :class:`CvodesShooting` - the same intervals, each integrated by CVODES with forward
+  sensitivities;
+* :class:`Collocation` - Legendre collocation of ``degree`` on ``intervals`` intervals.
+
+Each returns a :class:`PhaseResult`: the end state, the states the NLP knows along the
+phase (for path constraints such as ``max_height``), the extra variables with the
+normalized times their guesses are read at, and the defect constraints (all ``== 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from .spec import SolverOptions
+
+
+@dataclass
+class PhaseResult:
+    """One transcribed phase.
+
+    Attributes
+    ----------
+    end
+        State at tau = 1 (MX).
+    path
+        States known along the phase, one column each (MX, nx x m).
+    variables
+        Extra NLP variables (MX symbols, nx x k) ...
+    taus
+        ... and the normalized times of their columns (for guesses).
+    defects
+        Equality constraints ``== 0`` (MX column).
+    """
+
+    end: ca.MX
+    path: ca.MX
+    variables: list[ca.MX] = field(default_factory=list)
+    taus: list[np.ndarray] = field(default_factory=list)
+    defects: ca.MX = field(default_factory=lambda: ca.MX(0, 1))
+
+
+class Transcription(Protocol):
+    def phase(self, name: str, f: ca.Function, p: ca.MX, c: ca.MX, x0: ca.MX, D: ca.MX,
+              grading: float = 1.0) -> PhaseResult: ...
+
+
+def graded(n: int, grading: float) -> np.ndarray:
+    """``n + 1`` normalized times ``1 - (1 - k/n)**grading``: uniform for 1, finer towards the
+    phase's end for > 1 (a sling whips just before release)."""
+    return 1.0 - (1.0 - np.linspace(0.0, 1.0, n + 1)) ** grading
+
+
+def rk4_step(f: ca.Function, name: str) -> ca.Function:
+    """One RK4 step ``x(h) = step(x, p, c, h)`` of ``x' = f(x, p, c)``, in SX."""
+    x = ca.SX.sym("x", f.size1_in(0))
+    p = ca.SX.sym("p", f.size1_in(1))
+    c = ca.SX.sym("c", f.size1_in(2))
+    h = ca.SX.sym("h")
+    k1 = f(x, p, c)
+    k2 = f(x + h / 2 * k1, p, c)
+    k3 = f(x + h / 2 * k2, p, c)
+    k4 = f(x + h * k3, p, c)
+    return ca.Function(f"{name}_rk4", [x, p, c, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+
+def _shooting_nodes(name: str, nx: int, n: int) -> tuple[list[ca.MX], list[np.ndarray]]:
+    if n == 1:
+        return [], []
+    nodes = ca.MX.sym(f"{name}_nodes", nx, n - 1)
+    return [nodes], [np.arange(1, n) / n]
+
+
+class RKShooting:
+    """Fixed-step RK4 shooting: ``steps`` steps per phase over ``intervals`` intervals."""
+
+    def __init__(self, options: SolverOptions):
+        self.intervals = options.intervals
+        self.per_interval = max(1, -(-options.steps // options.intervals))
+        self._steps: dict[str, ca.Function] = {}
+
+    def phase(self, name, f, p, c, x0, D, grading: float = 1.0) -> PhaseResult:
+        if f.name() not in self._steps:
+            self._steps[f.name()] = rk4_step(f, f.name()).mapaccum(self.per_interval)
+        run = self._steps[f.name()]
+        n, nx, s = self.intervals, x0.numel(), self.per_interval
+        tau = graded(n * s, grading)
+        variables, taus = _shooting_nodes(name, nx, n)
+        if taus:
+            taus = [tau[s:-1:s]]
+        starts = [x0] + ([variables[0][:, k] for k in range(n - 1)] if variables else [])
+        path, defects, end = [x0], [], None
+        for k, xs in enumerate(starts):
+            h = D * ca.DM(np.diff(tau[k * s:(k + 1) * s + 1])).T
+            X = run(xs, ca.repmat(p, 1, s), ca.repmat(c, 1, s), h)
+            path.append(X)
+            end = X[:, -1]
+            if k + 1 < n:
+                defects.append(variables[0][:, k] - end)
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1))
+
+
+class CvodesShooting:
+    """Multiple shooting with one CVODES integration (forward sensitivities) per interval."""
+
+    def __init__(self, options: SolverOptions, rtol: float = 1e-10, atol: float = 1e-10):
+        self.intervals = options.intervals
+        self.rtol, self.atol = rtol, atol
+        self._integrators: dict[str, ca.Function] = {}
+
+    def _integrator(self, f: ca.Function) -> ca.Function:
+        if f.name() not in self._integrators:
+            x = ca.SX.sym("x", f.size1_in(0))
+            p = ca.SX.sym("p", f.size1_in(1))
+            c = ca.SX.sym("c", f.size1_in(2))
+            D = ca.SX.sym("D")
+            dae = {"x": x, "p": ca.vertcat(p, c, D), "ode": D * f(x, p, c)}
+            opts = dict(abstol=self.atol, reltol=self.rtol, max_num_steps=100_000, linear_multistep_method="adams",
+                        nonlinear_solver_iteration="functional", disable_internal_warnings=True,
+                        show_eval_warnings=False)
+            self._integrators[f.name()] = ca.integrator(f"{f.name()}_cvodes", "cvodes", dae, 0.0,
+                                                        1.0 / self.intervals, opts)
+        return self._integrators[f.name()]
+
+    def phase(self, name, f, p, c, x0, D, grading: float = 1.0) -> PhaseResult:
+        integ = self._integrator(f)
+        n, nx = self.intervals, x0.numel()
+        tau = graded(n, grading)
+        variables, taus = _shooting_nodes(name, nx, n)
+        if taus:
+            taus = [tau[1:-1]]
+        starts = [x0] + ([variables[0][:, k] for k in range(n - 1)] if variables else [])
+        path, defects, end = [x0], [], None
+        for k, xs in enumerate(starts):  # each interval integrated over [0, 1/n]: scale its duration
+            end = integ(x0=xs, p=ca.vertcat(p, c, D * (tau[k + 1] - tau[k]) * n))["xf"]
+            path.append(end)
+            if k + 1 < n:
+                defects.append(variables[0][:, k] - end)
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1))
+
+
+class Collocation:
+    """Direct collocation at the Legendre points of ``degree`` on ``intervals`` intervals."""
+
+    def __init__(self, options: SolverOptions):
+        self.intervals, self.degree = options.intervals, options.degree
+        tau = np.append(0.0, ca.collocation_points(self.degree, "legendre"))
+        d = self.degree
+        self.C = np.zeros((d + 1, d + 1))  # C[r, j]: derivative of basis r at point j
+        self.E = np.zeros(d + 1)  # basis values at the interval's end
+        for r in range(d + 1):
+            basis = np.poly1d([1.0])
+            for s in range(d + 1):
+                if s != r:
+                    basis *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+            self.E[r] = basis(1.0)
+            deriv = np.polyder(basis)
+            for j in range(d + 1):
+                self.C[r, j] = deriv(tau[j])
+        self.tau = tau
+
+    def phase(self, name, f, p, c, x0, D, grading: float = 1.0) -> PhaseResult:
+        n, d, nx = self.intervals, self.degree, x0.numel()
+        mesh = graded(n, grading)
+        points = ca.MX.sym(f"{name}_colloc", nx, n * d)
+        starts = ca.MX.sym(f"{name}_starts", nx, n - 1) if n > 1 else None
+        fmap = f.map(n * d)
+        rates = fmap(points, ca.repmat(p, 1, n * d), ca.repmat(c, 1, n * d))
+        defects, path, end = [], [x0], None
+        for k in range(n):
+            h = D * (mesh[k + 1] - mesh[k])
+            xk = x0 if k == 0 else starts[:, k - 1]
+            X = [xk] + [points[:, k * d + j] for j in range(d)]
+            for j in range(1, d + 1):
+                slope = sum(self.C[r, j] * X[r] for r in range(d + 1))
+                defects.append(slope - h * rates[:, k * d + j - 1])
+            end = sum(self.E[r] * X[r] for r in range(d + 1))
+            if k + 1 < n:
+                defects.append(starts[:, k] - end)
+            path.extend(X[1:])
+            path.append(end)
+        col_taus = (mesh[:-1, None] + np.diff(mesh)[:, None] * self.tau[None, 1:]).ravel()
+        variables, taus = [points], [col_taus]
+        if starts is not None:
+            variables.append(starts)
+            taus.append(mesh[1:-1])
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects))
+
+
+def transcription(options: SolverOptions) -> Transcription:
+    """The transcription the options name."""
+    if options.transcription == "collocation":
+        return Collocation(options)
+    if options.integrator == "cvodes":
+        return CvodesShooting(options)
+    return RKShooting(options)
