@@ -1,7 +1,9 @@
 """The ``launchopt`` command line: ``main(argv) -> exit code``.
 
-Exit codes: 0 success, 2 bad input (one-line message, no traceback), 4 a simulation that
-cannot be completed (e.g. never lands within the time limit), 1 an internal error.
+Exit codes: 0 success (``solve``: optimal), 2 bad input (one-line message, no traceback),
+3 a design target out of reach, 4 a simulation that cannot be completed or a solver failure
+(or a design that fails verification), 5 ``check``: a pinned value missed, 1 an internal
+error.
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ from .errors import InvalidThrow, SimulationError
 from .trajectory import Trajectory
 from .yamlfile import ProblemError
 
-EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_FAILED = 0, 1, 2, 4
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_OUT_OF_REACH, EXIT_FAILED, EXIT_MISSED = 0, 1, 2, 3, 4, 5
+
+#: Exit code of each solution status.
+STATUS_EXIT = {"optimal": EXIT_OK, "out_of_reach": EXIT_OUT_OF_REACH, "failed": EXIT_FAILED}
 
 
 class _UsageError(Exception):
@@ -35,7 +40,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="launchopt", description="Optimal launch design: simulate throws of seed-paper mechanisms.")
+    parser = _Parser(prog="launchopt", description="Optimal launch design: simulate and optimize throws of "
+                                                   "seed-paper mechanisms.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("models", help="list the built-in mechanisms and their presets")
@@ -44,6 +50,13 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
     sim.add_argument("--json", metavar="PATH", help="write the trajectory as JSON (reload with Trajectory.load)")
     sim.add_argument("--plot", metavar="PATH", help="write the trajectory picture (PNG) and phase portraits beside it")
+    solve = sub.add_parser("solve", help="solve the design block of a problem file (IPOPT), verified by re-simulation")
+    solve.add_argument("file", help="problem file (YAML) with a design block")
+    solve.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    solve.add_argument("--json", metavar="PATH", help="write the solution as JSON (reload with Solution.load)")
+    solve.add_argument("--plot", metavar="PATH", help="write the optimal throw's picture (PNG)")
+    check = sub.add_parser("check", help="solve problem files and compare with their expect blocks")
+    check.add_argument("paths", nargs="*", default=["problems"], help="problem files or directories (default: problems)")
     return parser
 
 
@@ -171,6 +184,92 @@ def _simulate(args) -> int:
     return EXIT_OK
 
 
+def solution_text(problem: Problem, sol) -> str:
+    """The human-readable result of ``launchopt solve``."""
+    model = problem.model
+    lines = [f"{problem.name}: {model.title} [{model.section}]"]
+    if problem.description:
+        lines.append(f"  {problem.description.strip()}")
+    starts = f", {sol.starts} IPOPT runs" if sol.starts > 1 else ""
+    lines += [
+        f"  status            {sol.status}: {sol.message}",
+        f"  ipopt             {sol.ipopt_status}, {sol.iterations} iterations{starts}",
+        f"  transcription     {sol.transcription}",
+    ]
+    if sol.status == "optimal":
+        lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = {sol.objective:.10g}")
+    lb, ub, _ = problem.variable_bounds(sol.parameters or None)
+    for i, (name, value) in enumerate(sol.variables.items()):
+        label = "variables" if i == 0 else ""
+        at = " (at lower bound)" if abs(value - lb[i]) <= 1e-7 * max(1, abs(lb[i])) else \
+            " (at upper bound)" if abs(value - ub[i]) <= 1e-7 * max(1, abs(ub[i])) else ""
+        lines.append(f"  {label:<17} {name} = {value:.10g}   in [{lb[i]:g}, {ub[i]:g}]{at}")
+    for i, c in enumerate(sol.constraints):
+        label = "constraints" if i == 0 else ""
+        state = "active" if c.active else "inactive"
+        lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}   {state}")
+    q = sol.quantities
+    if q:
+        shown = ["range", "flight_time", "revolutions", "release_time", "release_speed", "impact_speed", "max_height"]
+        text = ", ".join(f"{k} {q[k]:.8g}" for k in shown if k in q and (k != "revolutions" or model.spin)
+                         and (k != "release_time" or model.kind == "trebuchet"))
+        lines.append(f"  quantities        {text}   (CVODES re-simulation)")
+    if sol.verification:
+        worst = ", ".join(f"{k} {v:.2g}" for k, v in sol.verification.items())
+        lines.append(f"  verification      |NLP - CVODES rtol 1e-12|: {worst}")
+    lines.append(f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s")
+    return "\n".join(lines)
+
+
+def _solve(args) -> int:
+    json_path = _output_path("--json", args.json, (".json",))
+    plot_path = _output_path("--plot", args.plot, (".png",))
+    problem = load(args.file, parse_sets(args.set))
+    if problem.design is None:
+        raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
+    print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
+    sol = problem.solve()
+    print(solution_text(problem, sol))
+    written = _write("--json", json_path, lambda p: (sol.save(p), [p])[1]) if json_path else []
+    if plot_path and sol.trajectory is not None:
+        from .plots import save_throw_plots
+
+        written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p))
+    for path in written:
+        print(f"  wrote {path}")
+    return STATUS_EXIT[sol.status]
+
+
+def _check(args) -> int:
+    from .checking import CheckRow, check_file, problem_files, table
+
+    files = problem_files(args.paths)
+    if not files:
+        raise ProblemError(f"no problem file with an expect block under {' '.join(args.paths)}")
+    rows, codes = [], []
+    for i, path in enumerate(files, 1):
+        print(f"[{i}/{len(files)}] {path} ...", file=sys.stderr, flush=True)
+        try:
+            result = check_file(path)
+        except (ProblemError, InvalidThrow) as err:
+            print(f"launchopt: error: {err}", file=sys.stderr)
+            rows.append(CheckRow(Path(path).stem, "input", "valid", "error", "-", False))
+            codes.append(EXIT_INPUT)
+            continue
+        rows.extend(result.rows)
+        if not result.ok:
+            status_row = result.rows[0]
+            codes.append(STATUS_EXIT.get(result.solution.status, EXIT_FAILED) if not status_row.ok
+                         and result.solution.status != "optimal" else EXIT_MISSED)
+    print(table(rows))
+    missed = sum(not r.ok for r in rows)
+    print(f"{len(files)} problems, {len(rows)} values, {missed} missed")
+    for code in (EXIT_INPUT, EXIT_FAILED, EXIT_OUT_OF_REACH, EXIT_MISSED):
+        if code in codes:
+            return code
+    return EXIT_OK
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -180,6 +279,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "models":
             print(_models_text())
             return EXIT_OK
+        if args.command == "solve":
+            return _solve(args)
+        if args.command == "check":
+            return _check(args)
         return _simulate(args)
     except _UsageError as err:
         print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)

@@ -133,7 +133,7 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
 #: (the sling whips), and L-BFGS's first steps jump between its peaks, so IPOPT gets the exact
 #: Hessian; the launch needs finer steps than the flight. Free bodies: smooth, few
 #: variables, L-BFGS is cheapest.
-KIND_DEFAULTS = {"trebuchet": {"steps": 200, "hessian": "exact"}, "body": {"steps": 100, "hessian": "limited-memory"}}
+KIND_DEFAULTS = {"trebuchet": {"steps": 200, "hessian": "exact"}, "body": {"steps": 200, "hessian": "limited-memory"}}
 
 
 def read_solver_options(sec: Section | None, integrator_given: str | None, kind: str = "body") -> SolverOptions:
@@ -156,7 +156,8 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
     if "hessian" in sec:
         values["hessian"] = sec.text("hessian", choices=("limited-memory", "exact"))
     elif transcription == "collocation":
-        values["hessian"] = "exact"  # sparse: the exact Hessian is cheap and converges fast
+        # L-BFGS: the exact Hessian of M2's collocation made IPOPT's restoration fail here
+        values["hessian"] = "limited-memory"
     else:
         values.setdefault("hessian", defaults.hessian)
     values.setdefault("steps", defaults.steps)

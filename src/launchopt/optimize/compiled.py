@@ -23,6 +23,10 @@ import casadi as ca
 #: Flags of the C compiler (-O1 compiles in a third of the time of -O2 at the same speed here).
 CFLAGS = ("-O1", "-shared", "-fPIC")
 
+#: Larger generated code is interpreted: gcc's time grows faster than the code (measured here:
+#: 0.5 MB in 1 s, 1.6 MB in 3-9 s, 6.9 MB in 116 s), more than a study would win back.
+MAX_SOURCE_BYTES = 2_500_000
+
 
 def cache_dir() -> Path:
     """Where compiled NLP libraries are kept."""
@@ -53,6 +57,8 @@ def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True) -> tuple[c
         finally:
             os.chdir(here)
         code = source.read_bytes()
+        if len(code) > MAX_SOURCE_BYTES:
+            return solver, False
         key = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:24]
         library = cache_dir() / f"{name}_{key}.so"
         if not library.exists():

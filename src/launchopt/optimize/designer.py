@@ -133,7 +133,7 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     refinements = 0
     while verified.worst > options.verify_tol and refinements < options.refinements and verified.trajectory:
         refinements += 1
-        options = options.refined()
+        options = options.refined(_refinement_factor(verified.worst, options))
         t_build = time.perf_counter()
         finer = design_nlp(src, options, named)
         setup_time += time.perf_counter() - t_build
@@ -145,6 +145,14 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
         verified = _verify(src, nlp, best, theta)
     return _report(src, nlp, best, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
                    len(runs) + refinements, options)
+
+
+def _refinement_factor(worst: float, options: SolverOptions) -> int:
+    """How much finer the mesh must be: RK4's and collocation's errors fall as h**4 (degree 3:
+    h**(2d) at the mesh points), aimed at a third of the tolerance, as a power of 2 in [2, 16]."""
+    order = 4 if options.transcription == "multiple_shooting" else 2 * options.degree
+    need = (3 * worst / options.verify_tol) ** (1 / order) if math.isfinite(worst) else 2
+    return int(min(16, max(2, 2 ** math.ceil(math.log2(max(need, 1.0))))))
 
 
 def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) -> list[tuple[str, np.ndarray]]:
@@ -285,7 +293,7 @@ def _report(src, nlp, best: RawResult, verified: _Verified, theta, named, setup_
                    f"the constraints by {worst_violation:.2e}")
     else:
         status = "optimal"
-        message = f"optimal: {src.design.sense} {src.design.objective.text} = {verified.objective:.10g}"
+        message = f"verified: the CVODES re-simulation agrees to {verified.worst:.1e} (relative)"
     return Solution(
         status=status,
         message=message,
@@ -309,6 +317,12 @@ def _report(src, nlp, best: RawResult, verified: _Verified, theta, named, setup_
 def _no_solution(src, nlp: DesignNLP, theta, lb, ub, runs, starts, named, setup_time, t0, iterations) -> Solution:
     """Tell an unreachable target from a solver failure (elastic NLP), with the best values."""
     seed = min(runs, key=lambda r: r.max_violation) if runs else None
+    if nlp.n_user == 0:  # nothing the design must reach: the solver itself failed
+        best = seed
+        return Solution("failed", f"IPOPT failed ({best.status}) from every start", math.nan,
+                        dict(zip(src.design.names, map(float, best.z))), best.quantities, {}, (), iterations,
+                        best.status, setup_time, time.perf_counter() - t0, _describe(nlp.options), len(runs), None,
+                        {"w": best.w, "flight_time": best.flight_time}, dict(named))
     w0 = seed.w if seed is not None else starts[0][1]
     elastic = nlp.solve_elastic(theta, lb, ub, w0)
     iterations += elastic.iterations

@@ -309,12 +309,17 @@ class DesignNLP:
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
             "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian,
             "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
+            "show_eval_warnings": False,  # IPOPT backs off from NaN trial points by itself
+            # collocation is algebra only: expanded to SX, its sparse derivatives are cheap
+            "expand": options.transcription == "collocation",
         }
-        cvodes = options.transcription == "multiple_shooting" and options.integrator == "cvodes"
-        self.solver, self.compiled = nlp_solver(name, nlp, ipopt, jit=options.jit and not cvodes)
+        # compiled: RK shooting. CVODES cannot be compiled, and collocation's expanded sparse
+        # code compiles for longer than it saves
+        shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
+        self.solver, self.compiled = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
         self.quantity_fn = ca.Function("quantities", [w, theta], [qvec, f_raw, g_user])
-        self.departure_fn = ca.Function("departure", [zhat, theta], [graph.departure])
         self._forward = None
+        self._departure = ca.Function("departure", [zhat, theta], [graph.departure]) if not graph.variables else None
         self._build_throw = build_throw
         self._elastic = None
         self._nlp_parts = (w, pvec, g_user, graph, sign)
@@ -333,7 +338,9 @@ class DesignNLP:
 
     def flight_time_guess(self, z: np.ndarray, theta: np.ndarray) -> float:
         """Landing time of the departing payload / centre of mass as a point mass with linear drag."""
-        dh, vy, mass, K, g = (float(v) for v in np.asarray(self.departure_fn(z / self.scales, theta)).ravel())
+        if self._departure is None:  # the departure depends on transcription variables: run forward
+            self._forward_fn()
+        dh, vy, mass, K, g = (float(v) for v in np.asarray(self._departure(z / self.scales, theta)).ravel())
         try:
             t = linear_drag_landing_time(vy, mass, max(K, 0.0), drop=dh, g=g)
         except (ValueError, OverflowError, ZeroDivisionError):
@@ -351,6 +358,8 @@ class DesignNLP:
             graph = throw_graph(self._build_throw(env), RKShooting(opts), D)
             names = list(graph.paths)
             self._forward = (names, ca.Function("forward", [zhat, theta, D], [graph.paths[n] for n in names]))
+            if self._departure is None:
+                self._departure = ca.Function("departure", [zhat, theta], [graph.departure])
         return self._forward
 
     def initial_w(self, z: np.ndarray, theta: np.ndarray, D: float) -> np.ndarray:
@@ -360,7 +369,7 @@ class DesignNLP:
         parts = [zhat, [D]]
         if self.graph.variables:
             names, fwd = self._forward_fn()
-            paths = {n: np.asarray(a) for n, a in zip(names, fwd(zhat, theta, D))}
+            paths = {n: np.asarray(a) for n, a in zip(names, fwd.call([zhat, theta, D]))}
             for var, (phase, taus) in zip(self.graph.variables, self.graph.taus):
                 grid = graded(paths[phase].shape[1] - 1, LAUNCH_GRADING if phase == "launch" else 1.0)
                 block = np.array([np.interp(taus, grid, row) for row in paths[phase]])
@@ -423,7 +432,7 @@ class DesignNLP:
             nlp = {"x": ca.vertcat(w, s), "p": pvec, "f": ca.sum1(s), "g": g}
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                     "ipopt.max_iter": self.options.max_iter, "ipopt.hessian_approximation": "limited-memory",
-                    "error_on_fail": False}
+                    "error_on_fail": False, "show_eval_warnings": False}
             self._elastic, _ = nlp_solver("elastic", nlp, opts, jit=False)
         return self._elastic
 

@@ -116,7 +116,7 @@ class SolverOptions:
     scan: int = 1000
     tol: float = 1e-10
     max_iter: int = 500
-    verify_tol: float = 1e-6
+    verify_tol: float = 1e-7
     refinements: int = 3
     jit: bool = True
 
@@ -138,12 +138,12 @@ class SolverOptions:
         if not (self.tol > 0 and self.verify_tol > 0):
             raise ValueError("tol and verify_tol must be positive")
 
-    def refined(self) -> "SolverOptions":
-        """The same options on a mesh twice as fine."""
+    def refined(self, factor: int = 2) -> "SolverOptions":
+        """The same options on a mesh ``factor`` times as fine."""
         from dataclasses import replace
 
         if self.transcription == "collocation":
-            return replace(self, intervals=2 * self.intervals)
+            return replace(self, intervals=factor * self.intervals)
         if self.integrator == "rk":
-            return replace(self, steps=2 * self.steps)
-        return replace(self, intervals=2 * self.intervals)
+            return replace(self, steps=factor * self.steps)
+        return replace(self, intervals=factor * self.intervals)

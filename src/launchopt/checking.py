@@ -1,0 +1,107 @@
+"""Regression checks of optimal values: a problem's ``expect`` block against a fresh solve.
+
+``launchopt check`` and :func:`launchopt.testing.assert_optimum` both use
+:func:`check_problem`; a row per pinned value says what was expected, what was found and
+whether it holds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+from .optimize.solution import Solution
+from .problem import Problem, load
+from .yamlfile import ProblemError
+
+
+@dataclass(frozen=True)
+class CheckRow:
+    """One pinned value: expected, found, tolerance, verdict, and where the value comes from."""
+
+    problem: str
+    name: str
+    expected: float | str
+    found: float | str
+    tolerance: str
+    ok: bool
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """Every row of one problem, and its solution."""
+
+    problem: Problem
+    solution: Solution
+    rows: tuple[CheckRow, ...]
+
+    @property
+    def ok(self) -> bool:
+        """True when every pinned value holds."""
+        return all(r.ok for r in self.rows)
+
+
+def found_value(solution: Solution, name: str) -> float:
+    """The value of a design variable, quantity or ``objective`` in a solution."""
+    if name == "objective":
+        return solution.objective
+    if name in solution.variables:
+        return solution.variables[name]
+    return solution.quantities.get(name, math.nan)
+
+
+def check_problem(problem: Problem, solution: Solution | None = None) -> CheckResult:
+    """Solve ``problem`` (unless ``solution`` is given) and compare it with its ``expect`` block."""
+    if problem.design is None:
+        raise ProblemError(f"{problem.path or problem.name}: has no design block to check")
+    solution = solution or problem.solve()
+    rows = [CheckRow(problem.name, "status", problem.expect_status, solution.status, "equal",
+                     solution.status == problem.expect_status, solution.message)]
+    for name, exp in problem.expect.items():
+        value = found_value(solution, name)
+        rows.append(CheckRow(problem.name, name, exp.value, value, exp.tolerance_text, exp.holds(value), exp.source))
+    return CheckResult(problem, solution, tuple(rows))
+
+
+def problem_files(paths: Iterable[str | Path]) -> list[Path]:
+    """Problem files named directly, or found (recursively) under directories, that have an
+    ``expect`` block (files named directly are always included)."""
+    out: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            for f in sorted(path.rglob("*.yaml")):
+                try:
+                    text = f.read_text(encoding="utf-8")
+                except (OSError, UnicodeDecodeError):
+                    out.append(f)  # reported as bad input when loaded
+                    continue
+                if any(line.startswith("expect:") for line in text.splitlines()):
+                    out.append(f)
+        elif path.exists():
+            out.append(path)
+        else:
+            raise ProblemError(f"{path}: no such file or directory")
+    return out
+
+
+def check_file(path: str | Path) -> CheckResult:
+    """Load and check one problem file."""
+    return check_problem(load(path))
+
+
+def table(rows: Iterable[CheckRow]) -> str:
+    """The rows as an aligned text table."""
+    header = ("problem", "value", "expected", "found", "tolerance", "")
+    body = []
+    for r in rows:
+        exp = f"{r.expected:.10g}" if isinstance(r.expected, float) else str(r.expected)
+        got = f"{r.found:.10g}" if isinstance(r.found, float) else str(r.found)
+        body.append((r.problem, r.name, exp, got, r.tolerance, "ok" if r.ok else "MISS"))
+    widths = [max(len(str(x[i])) for x in [header, *body]) for i in range(len(header))]
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(header, widths)).rstrip()]
+    lines += ["  ".join(str(c).ljust(w) for c, w in zip(row, widths)).rstrip() for row in body]
+    return "\n".join(lines)

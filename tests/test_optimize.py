@@ -1,0 +1,265 @@
+"""Optimal design: closed forms, agreement of transcriptions, verification, local optimality,
+out-of-reach targets, warm starts and NLP reuse.
+
+Expected values come from physics or from independent routes (closed forms, brute-force
+scans through the simulator, a different transcription), never from the optimizer itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import launchopt
+from launchopt import flight
+from launchopt.optimize import Solution
+from launchopt.simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = ROOT / "problems"
+G = 9.81
+
+
+def load(name: str, **overrides) -> launchopt.Problem:
+    return launchopt.load(PROBLEMS / f"{name}.yaml", overrides or None)
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-300)
+
+
+# -- closed forms ---------------------------------------------------------------------------
+
+DUMBBELL_K0 = """
+model: {name: dumbbell, params: {h: 5, m1: 25, m2: 25}, initial: {x: 0, y: 0, w: pi/2}}
+parameters: {target: 40}
+launch: {pulses: impulse}
+flight: {drag: {law: none}}
+design:
+  variables:
+    J1: {lower: 0, upper: 5000, guess: 400}
+    J2: {lower: 0, upper: 5000, guess: 900}
+  minimize: J1**2 + J2**2
+  subject_to: [range == target]
+"""
+
+
+@pytest.mark.parametrize("target", [20.0, 40.0, 75.0])
+def test_drag_free_min_impulses_match_the_closed_form(target):
+    """K = 0, no spin constraint: the centre of mass leaves with (J1, J2) / M, so range =
+    2 J1 J2 / (M^2 g); minimizing J1^2 + J2^2 on that hyperbola gives J1 = J2 = M sqrt(R g / 2)."""
+    sol = launchopt.loads(DUMBBELL_K0).with_parameters({"target": target}).solve()
+    assert sol.status == "optimal", sol.message
+    expected = 50.0 * math.sqrt(target * G / 2)
+    assert rel(sol.variables["J1"], expected) < 1e-6
+    assert rel(sol.variables["J2"], expected) < 1e-6
+    assert sol.active == ("range == target",)
+
+
+POINT_MASS_ANGLE = """
+model: {name: point_mass, params: {m: 50}, initial: {X: 0, Y: 0, DX: V0 * cos(theta), DY: V0 * sin(theta)}}
+parameters: {V0: 24, K: 5}
+flight: {drag: {law: linear, K: K}}
+design:
+  variables:
+    theta: {lower: 0.1, upper: 1.5, guess: 0.6}
+  maximize: range
+"""
+
+
+def _closed_form_range(theta: float, V0: float, M: float, K: float) -> float:
+    vx, vy = V0 * math.cos(theta), V0 * math.sin(theta)
+    T = flight.linear_drag_landing_time(vy, M, K, 0.0, G)
+    return float(flight.linear_drag_position(T, 0.0, 0.0, vx, vy, M, K, G)[0])
+
+
+def _golden_max(f, a: float, b: float, tol: float = 1e-12) -> float:
+    phi = (math.sqrt(5) - 1) / 2
+    c, d = b - phi * (b - a), a + phi * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > tol:
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - phi * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + phi * (b - a)
+            fd = f(d)
+    return 0.5 * (a + b)
+
+
+@pytest.mark.parametrize("K", [0.5, 5.0, 20.0])
+def test_point_mass_best_angle_matches_the_lambert_w_closed_form(K):
+    """Maximize range over the launch angle under linear drag: golden-section search on the
+    closed form (eq 14 with the Lambert-W landing time) is the reference."""
+    sol = launchopt.loads(POINT_MASS_ANGLE).with_parameters({"K": K}).solve()
+    assert sol.status == "optimal", sol.message
+    best = _golden_max(lambda t: _closed_form_range(t, 24.0, 50.0, K), 0.1, 1.5)
+    assert abs(sol.variables["theta"] - best) < 1e-6
+    assert rel(sol.quantities["range"], _closed_form_range(best, 24.0, 50.0, K)) < 1e-9
+    assert best < math.pi / 4  # drag lowers the best angle below 45 degrees
+
+
+# -- shipped problems: transcriptions agree, verification agrees --------------------------
+
+TRANSCRIPTIONS = {
+    "collocation": dict(transcription="collocation", intervals=60, hessian="limited-memory"),
+    "multiple_shooting_rk": dict(intervals=4),
+    "cvodes": dict(integrator="cvodes", intervals=2),
+}
+
+
+@pytest.mark.parametrize("name, variables, others", [
+    ("dumbbell_min_pulse", ("J1", "J2"), ("collocation", "cvodes")),
+    ("dumbbell_min_pulse_paper", ("Px", "Py"), ("collocation", "multiple_shooting_rk")),
+    ("vehicle_trebuchet_release", ("t_release",), ("collocation",)),
+    ("floating_arm_release", ("t_release",), ("collocation",)),
+])
+def test_transcriptions_reach_the_same_verified_optimum(name, variables, others):
+    problem = load(name)
+    base = problem.solve()
+    assert base.status == "optimal", base.message
+    for other in others:
+        sol = problem.solve(**TRANSCRIPTIONS[other])
+        assert sol.status == "optimal", f"{other}: {sol.message}"
+        for v in variables:
+            assert rel(sol.variables[v], base.variables[v]) < 1e-6, (other, v, sol.variables[v], base.variables[v])
+        assert rel(sol.objective, base.objective) < 1e-7
+
+
+@pytest.mark.parametrize("name", ["dumbbell_min_pulse", "vehicle_trebuchet_release", "floating_arm_release"])
+def test_reported_quantities_are_an_independent_resimulation(name):
+    """The solution's quantities are those of a fresh simulation of the optimal design."""
+    problem = load(name)
+    sol = problem.solve()
+    traj = simulate(problem.throw(sol.variables), launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12))
+    assert rel(sol.quantities["range"], traj.range) < 1e-9
+    assert rel(sol.quantities["flight_time"], traj.flight_time) < 1e-9
+    assert sol.max_deviation / max(1.0, abs(traj.range)) < 1e-6
+    assert set(sol.verification) >= {"range", "flight_time"}
+
+
+# -- the optimum is a local optimum in fact -----------------------------------------------
+
+@pytest.mark.parametrize("name, K", [("vehicle_trebuchet_release", 0), ("vehicle_trebuchet_release", 10),
+                                     ("floating_arm_release", 5)])
+def test_release_optimum_beats_its_neighbours_and_a_brute_force_scan(name, K):
+    problem = load(name, K=K)
+    sol = problem.solve()
+    t = sol.variables["t_release"]
+
+    def range_at(tr: float) -> float:
+        try:
+            return simulate(problem.throw({"t_release": tr})).range
+        except launchopt.SimulationError:
+            return -math.inf
+
+    for dt in (-1e-3, -1e-4, 1e-4, 1e-3):
+        assert range_at(t + dt) < sol.quantities["range"]
+    grid = np.linspace(0.05, 2.0, 400)  # a brute-force scan over the bounds, independent of the NLP
+    assert max(range_at(tr) for tr in grid) <= sol.quantities["range"] + 1e-9
+
+
+def test_min_pulse_feasible_perturbations_do_not_improve():
+    """Move J1 a little, pick J2 so that the range stays on target (secant on the simulator):
+    every such feasible neighbour costs more, or breaks the spin requirement."""
+    problem = load("dumbbell_min_pulse")
+    sol = problem.solve()
+    J1, J2 = sol.variables["J1"], sol.variables["J2"]
+
+    def throw(j1, j2):
+        return simulate(problem.throw({"J1": j1, "J2": j2}))
+
+    for eps in (-2e-3, -5e-4, 5e-4, 2e-3):
+        j1 = J1 * (1 + eps)
+        a, b = J2 * 0.98, J2 * 1.02
+        fa, fb = throw(j1, a).range - 40, throw(j1, b).range - 40
+        for _ in range(40):
+            c = b - fb * (b - a) / (fb - fa)
+            fc = throw(j1, c).range - 40
+            a, fa, b, fb = b, fb, c, fc
+            if abs(fc) < 1e-10:
+                break
+        traj = throw(j1, b)
+        feasible = traj.revolutions >= 3 - 1e-12
+        assert not feasible or j1 ** 2 + b ** 2 > J1 ** 2 + J2 ** 2
+
+
+def test_paper_and_impulse_conventions_describe_the_same_throws():
+    """J1 = (m1 + m2) Px and J2 = m2 h Py start the same motion (rod horizontal), so the
+    paper-convention optimum, mapped to impulses, is a feasible throw of the impulse problem."""
+    paper = load("dumbbell_min_pulse_paper").solve()
+    impulse = load("dumbbell_min_pulse")
+    J1, J2 = 50 * paper.variables["Px"], 25 * 5 * paper.variables["Py"]
+    traj = simulate(impulse.throw({"J1": J1, "J2": J2}))
+    assert rel(traj.range, paper.quantities["range"]) < 1e-9
+    assert rel(traj.revolutions, paper.quantities["revolutions"]) < 1e-9
+    assert J1 ** 2 + J2 ** 2 >= impulse.solve().objective  # the impulse optimum is no worse
+
+
+# -- out of reach ------------------------------------------------------------------------
+
+def test_unreachable_range_is_out_of_reach_with_the_best_achievable_value():
+    problem = load("dumbbell_min_pulse", target=2000)
+    sol = problem.solve()
+    assert sol.status == "out_of_reach"
+    assert "best achievable" in sol.message
+    (rng,) = [c for c in sol.constraints if c.text == "range == target"]
+    at_bounds = simulate(problem.throw({"J1": 5000, "J2": 5000})).range
+    assert rng.lhs < 2000
+    assert rel(rng.lhs, at_bounds) < 1e-4  # the largest range in the box is at the strongest pulses
+
+
+def test_unreachable_spin_is_out_of_reach():
+    """A spin count the bounded pulses cannot reach while landing 40 away."""
+    text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text().replace("upper: 5000", "upper: 1000")
+    sol = launchopt.loads(text).with_parameters({"turns": 8}).solve()
+    assert sol.status == "out_of_reach", sol.message
+    assert "revolutions >= turns" in sol.message
+
+
+# -- warm starts and NLP reuse -------------------------------------------------------------
+
+def test_warm_start_reuses_the_nlp_and_reaches_the_same_optimum():
+    problem = load("dumbbell_min_pulse")
+    cold = problem.solve()
+    cache = dict(problem.nlp_cache())
+    other = problem.with_parameters({"K": 6})
+    warm = other.solve(warm=cold)
+    assert problem.nlp_cache() == cache and other.nlp_cache() is problem.nlp_cache()  # nothing rebuilt
+    again = other.solve()
+    assert warm.status == again.status == "optimal"
+    assert rel(warm.variables["J1"], again.variables["J1"]) < 1e-8
+    assert warm.variables != cold.variables  # K changed the optimum
+    assert problem.solve(warm=cold).iterations <= cold.iterations
+
+
+def test_solution_saves_and_reloads(tmp_path):
+    sol = load("dumbbell_min_pulse").solve()
+    sol.save(tmp_path / "s.json")
+    back = Solution.load(tmp_path / "s.json")
+    assert back.variables == sol.variables and back.status == sol.status
+    assert back.trajectory.range == sol.trajectory.range
+    assert back.constraints == sol.constraints
+
+
+def test_compiled_nlp_is_cached_on_disk(tmp_path, monkeypatch):
+    from launchopt.optimize import compiled
+
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("LAUNCHOPT_CACHE", str(tmp_path))
+    text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text()
+    first = launchopt.loads(text, name="cache_probe").solve()
+    libraries = list(tmp_path.glob("*.so"))
+    assert len(libraries) >= 1
+    mtimes = {p: p.stat().st_mtime_ns for p in libraries}
+    second = launchopt.loads(text, name="cache_probe").solve()
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.so")} == mtimes  # loaded, not rebuilt
+    assert second.setup_time < first.setup_time
+    assert second.variables == first.variables
