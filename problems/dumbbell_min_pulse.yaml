@@ -12,3 +12,7 @@ design:
     J2: {lower: 0, upper: 5000, guess: 700}
   minimize: J1**2 + J2**2
   subject_to: [range == target, revolutions >= turns]
+expect:
+  - J1: {value: 717.374776, rtol: 1e-6, source: placeholder}
+  - set: {target: 2000}
+    status: out_of_reach

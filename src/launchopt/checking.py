@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
+from .designfile import ExpectCase
 from .optimize.solution import Solution
 from .problem import Problem, load
 from .yamlfile import ProblemError
@@ -32,16 +33,21 @@ class CheckRow:
 
 @dataclass(frozen=True)
 class CheckResult:
-    """Every row of one problem, and its solution."""
+    """Every row of one problem, and the solution of each expected case."""
 
     problem: Problem
-    solution: Solution
+    solutions: tuple[Solution, ...]
     rows: tuple[CheckRow, ...]
 
     @property
     def ok(self) -> bool:
         """True when every pinned value holds."""
         return all(r.ok for r in self.rows)
+
+    @property
+    def statuses(self) -> tuple[str, ...]:
+        """Status of each case's solution."""
+        return tuple(s.status for s in self.solutions)
 
 
 def found_value(solution: Solution, name: str) -> float:
@@ -53,17 +59,21 @@ def found_value(solution: Solution, name: str) -> float:
     return solution.quantities.get(name, math.nan)
 
 
-def check_problem(problem: Problem, solution: Solution | None = None) -> CheckResult:
-    """Solve ``problem`` (unless ``solution`` is given) and compare it with its ``expect`` block."""
+def check_problem(problem: Problem) -> CheckResult:
+    """Solve every case of ``problem``'s ``expect`` block and compare."""
     if problem.design is None:
         raise ProblemError(f"{problem.path or problem.name}: has no design block to check")
-    solution = solution or problem.solve()
-    rows = [CheckRow(problem.name, "status", problem.expect_status, solution.status, "equal",
-                     solution.status == problem.expect_status, solution.message)]
-    for name, exp in problem.expect.items():
-        value = found_value(solution, name)
-        rows.append(CheckRow(problem.name, name, exp.value, value, exp.tolerance_text, exp.holds(value), exp.source))
-    return CheckResult(problem, solution, tuple(rows))
+    rows, solutions = [], []
+    for case in problem.expect or (ExpectCase({}, {}),):
+        solution = problem.with_parameters(case.overrides).solve() if case.overrides else problem.solve()
+        solutions.append(solution)
+        label = problem.name + "".join(f" {k}={v:g}" for k, v in case.overrides.items())
+        rows.append(CheckRow(label, "status", case.status, solution.status, "equal", solution.status == case.status,
+                             solution.message))
+        for name, exp in case.values.items():
+            value = found_value(solution, name)
+            rows.append(CheckRow(label, name, exp.value, value, exp.tolerance_text, exp.holds(value), exp.source))
+    return CheckResult(problem, tuple(solutions), tuple(rows))
 
 
 def problem_files(paths: Iterable[str | Path]) -> list[Path]:

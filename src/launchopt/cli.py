@@ -258,9 +258,8 @@ def _check(args) -> int:
             continue
         rows.extend(result.rows)
         if not result.ok:
-            status_row = result.rows[0]
-            codes.append(STATUS_EXIT.get(result.solution.status, EXIT_FAILED) if not status_row.ok
-                         and result.solution.status != "optimal" else EXIT_MISSED)
+            bad = [r.found for r in result.rows if r.name == "status" and not r.ok]
+            codes.append(STATUS_EXIT.get(bad[0], EXIT_FAILED) if bad and bad[0] != "optimal" else EXIT_MISSED)
     print(table(rows))
     missed = sum(not r.ok for r in rows)
     print(f"{len(files)} problems, {len(rows)} values, {missed} missed")

@@ -11,6 +11,9 @@
       J1: {value: 707.1, rtol: 1e-6, source: how the value was checked}
       status: optimal                 # optional; out_of_reach for a target beyond reach
 
+``expect`` may also be a list of cases, each with ``set: {NAME: value}`` overriding named
+parameters (one file pins its optimum at K = 0, 5 and 10, say).
+
 A design variable named like a model parameter (``l1``, ``m1``), a coordinate (``u``: its
 initial value), a pulse (``J1``, ``Px``) or ``t_release`` sets that value; any other name is
 free for the file's expressions (``model.initial``, ``launch.directions``, ...).
@@ -129,11 +132,11 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
     return Design(tuple(variables), senses[0], objective, tuple(constraints))
 
 
-#: Defaults by kind of model. Trebuchets: the range is sharply curved in the release time
-#: (the sling whips), and L-BFGS's first steps jump between its peaks, so IPOPT gets the exact
-#: Hessian; the launch needs finer steps than the flight. Free bodies: smooth, few
-#: variables, L-BFGS is cheapest.
-KIND_DEFAULTS = {"trebuchet": {"steps": 200, "hessian": "exact"}, "body": {"steps": 200, "hessian": "limited-memory"}}
+#: Defaults by kind of model: RK4 steps per phase (a trebuchet's launch needs finer steps than a
+#: free flight) and IPOPT's Hessian. L-BFGS is the cheapest on these small NLPs; the scanned
+#: release time is bracketed so that its first steps cannot jump between peaks (designer).
+KIND_DEFAULTS = {"trebuchet": {"steps": 300, "hessian": "limited-memory"},
+                 "body": {"steps": 200, "hessian": "limited-memory"}}
 
 
 def read_solver_options(sec: Section | None, integrator_given: str | None, kind: str = "body") -> SolverOptions:
@@ -175,15 +178,42 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
     return SolverOptions(transcription=transcription, integrator=integrator_given or "rk", **values)
 
 
-def read_expect(top: Section, allowed: set[str]) -> tuple[dict[str, Expectation], str]:
-    """The ``expect`` block: name -> Expectation, and the expected status."""
-    sec = top.section("expect")
-    if sec is None:
-        return {}, "optimal"
+@dataclass(frozen=True)
+class ExpectCase:
+    """Pinned values at one setting of the named parameters (``overrides``, as ``--set``)."""
+
+    overrides: dict
+    values: dict
+    status: str = "optimal"
+
+
+def read_expect(top: Section, allowed: set[str], named: set[str]) -> tuple[ExpectCase, ...]:
+    """The ``expect`` block: one case (a mapping) or a list of cases with ``set:``."""
+    raw = top.raw("expect")
+    if raw is None and "expect" not in top:
+        return ()
+    items = raw if isinstance(raw, list) else [raw]
+    if not items:
+        raise top.error("expect", "expected a mapping of pinned values, or a list of cases")
+    cases = []
+    for i, item in enumerate(items):
+        key = f"expect[{i}]" if isinstance(raw, list) else "expect"
+        sec = Section(item, top.filename, key, top.line_of("expect"), top.locations)
+        cases.append(_expect_case(sec, allowed, named))
+    return tuple(cases)
+
+
+def _expect_case(sec: Section, allowed: set[str], named: set[str]) -> ExpectCase:
     status = sec.text("status", default="optimal", choices=STATUSES)
+    overrides = {}
+    s_sec = sec.section("set")
+    for name in s_sec.keys() if s_sec else []:
+        if name not in named:
+            raise s_sec.error(name, f"not a named parameter{suggestion(name, named)}")
+        overrides[name] = s_sec.number(name)
     out = {}
     for name in sec.keys():
-        if name == "status":
+        if name in ("status", "set"):
             continue
         if name not in allowed:
             raise sec.error(name, f"cannot pin {name!r}{suggestion(name, allowed)}; expected a design variable, "
@@ -200,6 +230,6 @@ def read_expect(top: Section, allowed: set[str]) -> tuple[dict[str, Expectation]
             rtol = 1e-6
         source = spec.text("source", required=True)
         spec.finish()
-        out[name] = Expectation(name, value, rtol, atol, source, f"{top.filename}:{sec.line_of(name)}: expect.{name}")
+        out[name] = Expectation(name, value, rtol, atol, source, f"{sec.filename}:{sec.line_of(name)}: {sec.path}.{name}")
     sec.finish()
-    return out, status
+    return ExpectCase(overrides, out, status)

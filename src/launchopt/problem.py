@@ -32,7 +32,7 @@ from .mechanics import RATE_PREFIX
 from .models import Model
 from .simulate import Pulses, Release, Throw, simulate, simulate_launch
 from .trajectory import Phase, Trajectory
-from .designfile import Expectation, read_design, read_expect, read_solver_options, variable_names
+from .designfile import ExpectCase, read_design, read_expect, read_solver_options, variable_names
 from .optimize.nlp import SymbolicThrow
 from .optimize.spec import QUANTITY_NAMES, Design, SolverOptions
 from .yamlfile import ProblemError, Section, load_yaml, suggestion
@@ -95,8 +95,7 @@ class Problem:
     preset: str | None = None
     design: Design | None = None
     solver_options: SolverOptions = field(default_factory=SolverOptions)
-    expect: Mapping[str, Expectation] = field(default_factory=dict)
-    expect_status: str = "optimal"
+    expect: tuple[ExpectCase, ...] = ()
     _nlps: dict = field(default_factory=dict, compare=False, repr=False)
 
     def with_parameters(self, overrides: Mapping[str, float | str]) -> "Problem":
@@ -341,7 +340,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
     drag_law, drag_K, drag_split, ground = _flight(top, params, allowed, custom)
     integrator, solver_options = _integrator(top, model.kind)
     design = read_design(top, set(params), set(model.defaults), set(model_params), set(model.mechanism.coordinates))
-    expect, expect_status = read_expect(top, set(design.names if design else ()) | set(QUANTITY_NAMES) | {"objective"})
+    expect = read_expect(top, set(design.names if design else ()) | set(QUANTITY_NAMES) | {"objective"}, set(params))
     if expect and design is None:
         raise top.error("expect", "an expect block pins the optimum of a design block, and there is none")
     if design is not None:
@@ -374,7 +373,6 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         design=design,
         solver_options=solver_options,
         expect=expect,
-        expect_status=expect_status,
     )
 
 

@@ -4,7 +4,7 @@
 
     def test_min_pulse():
         assert_optimum("problems/dumbbell_min_pulse.yaml")            # its expect block
-        assert_optimum("problems/dumbbell_min_pulse.yaml", {"K": 10}, J1=(812.3, 1e-6))
+        assert_optimum("problems/dumbbell_min_pulse.yaml", {"K": 10}, J1=(812.3, 1e-6))  # or values given here
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Mapping
 
 from .checking import CheckRow, check_problem, table
-from .designfile import Expectation
+from .designfile import ExpectCase, Expectation
 from .optimize.solution import Solution
 from .problem import load
 
@@ -27,13 +27,13 @@ def assert_optimum(path: str | Path, overrides: Mapping[str, float] | None = Non
     expected against found values on any miss.
     """
     problem = load(path, overrides)
-    if expected:
+    if overrides or expected:  # the file's own cases hold at its own parameters: check only the extras
         extra = {name: Expectation(name, float(v), float(rtol), None, "assert_optimum", "test")
                  for name, (v, rtol) in expected.items()}
-        problem = replace(problem, expect={**problem.expect, **extra})
+        problem = replace(problem, expect=(ExpectCase({}, extra),))
     result = check_problem(problem)
     misses: list[CheckRow] = [r for r in result.rows if not r.ok]
     if misses:
-        raise AssertionError(f"{path}: {len(misses)} pinned value(s) missed ({result.solution.message})\n"
-                             + table(result.rows))
-    return result.solution
+        messages = "; ".join(s.message for s in result.solutions)
+        raise AssertionError(f"{path}: {len(misses)} pinned value(s) missed ({messages})\n" + table(result.rows))
+    return result.solutions[-1]

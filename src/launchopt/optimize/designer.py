@@ -49,6 +49,9 @@ ACTIVE_TOL = 1e-6
 #: Local optima of the release scan that seed IPOPT runs (first start), at most ...
 SCAN_CANDIDATES = 3
 
+#: Half-width of the bracket around a scanned peak, in scan spacings.
+BRACKET = 3
+
 #: ... and only those whose scanned merit is within this fraction of the best one's (the scan's
 #: spacing resolves a peak's value far better than that; distinct peaks differ by more).
 SCAN_MARGIN = 0.01
@@ -124,7 +127,7 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     theta = np.array([named[n] for n in nlp.named], dtype=float)
     lb, ub, guess = src.variable_bounds(named)
     starts = _starts(src, nlp, theta, lb, ub, guess, warm)
-    runs = [nlp.solve(theta, lb, ub, w0, start=label) for label, w0 in starts]
+    runs = [_polish(nlp, theta, lb, ub, w0, label, bracket) for label, w0, bracket in starts]
     best = _best(runs, src.design.sense)
     iterations = sum(r.iterations for r in runs)
     if best is None:
@@ -137,7 +140,8 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
         t_build = time.perf_counter()
         finer = design_nlp(src, options, named)
         setup_time += time.perf_counter() - t_build
-        run = finer.solve(theta, lb, ub, finer.initial_w(best.z, theta, best.flight_time), start=f"refined x{2**refinements}")
+        run = _polish(finer, theta, lb, ub, finer.initial_w(best.z, theta, best.flight_time), f"refined {options.steps}",
+                      _trust_region(best.z, lb, ub))
         iterations += run.iterations
         if not run.success:
             break
@@ -155,7 +159,33 @@ def _refinement_factor(worst: float, options: SolverOptions) -> int:
     return int(min(16, max(2, 2 ** math.ceil(math.log2(max(need, 1.0))))))
 
 
-def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) -> list[tuple[str, np.ndarray]]:
+def _polish(nlp: DesignNLP, theta, lb, ub, w0, label: str, box) -> RawResult:
+    """IPOPT from a start. With a ``box`` (lower, upper arrays) the variables are first kept
+    inside it - the bracket of a scanned peak, or a trust region around the solution being
+    refined - so that IPOPT's first steps cannot jump to another peak; they are freed if the
+    solution ends on the box's edge."""
+    if box is None:
+        return nlp.solve(theta, lb, ub, w0, start=label)
+    blb, bub = np.maximum(lb, box[0]), np.minimum(ub, box[1])
+    run = nlp.solve(theta, blb, bub, w0, start=label)
+    edge = 1e-9 * np.maximum(1.0, np.abs(bub))
+    on_edge = ((run.z - blb <= edge) & (blb > lb)) | ((bub - run.z <= edge) & (bub < ub))
+    if run.success and not on_edge.any():
+        return run
+    freed = nlp.solve(theta, lb, ub, run.w if run.success else w0, start=label + ", freed")
+    freed.iterations += run.iterations
+    return freed
+
+
+def _trust_region(z: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A small box around ``z``: a finer mesh moves the optimum by its discretization error."""
+    width = np.where(np.isfinite(ub - lb), 1e-3 * (ub - lb), 1e-3 * np.maximum(np.abs(z), 1.0))
+    width = np.maximum(width, 1e-3 * np.abs(z))
+    return z - width, z + width
+
+
+def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) -> list[tuple]:
+    """(label, initial variable vector, box or None) of every IPOPT run to make."""
     names = list(src.design.names)
     if warm is not None and warm.variables:
         z = np.array([warm.variables.get(n, g) for n, g in zip(names, guess)])
@@ -163,9 +193,9 @@ def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) ->
         if w.size == nlp.nw:
             w = w.copy()
             w[: nlp.nz] = z / nlp.scales
-            return [("warm", w)]
+            return [("warm", w, None)]
         D = float(warm.warm.get("flight_time", warm.quantities.get("flight_time", nlp.flight_time_guess(z, theta))))
-        return [("warm", nlp.initial_w(z, theta, D))]
+        return [("warm", nlp.initial_w(z, theta, D), None)]
     points = [np.clip(guess, lb, ub)]
     count = src.solver_options.starts
     if count > 1:
@@ -178,14 +208,17 @@ def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) ->
     for k, z in enumerate(points):
         label = "guess" if k == 0 else f"start {k + 1}"
         if r is None:
-            out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta))))
+            out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta)), None))
             continue
+        spacing = (ub[r] - lb[r]) / src.solver_options.scan
         for t_rel, D in _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], SCAN_CANDIDATES if k == 0 else 1):
             zc = z.copy()
             zc[r] = t_rel
-            out.append((f"{label}, scan t={t_rel:.4g}", nlp.initial_w(zc, theta, D)))
+            bracket = (np.where(np.arange(len(z)) == r, t_rel - BRACKET * spacing, -np.inf),
+                       np.where(np.arange(len(z)) == r, t_rel + BRACKET * spacing, np.inf))
+            out.append((f"{label}, scan t={t_rel:.4g}", nlp.initial_w(zc, theta, D), bracket))
         if not out or out[-1][0].split(",")[0] != label:  # the scan found nothing that lands
-            out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta))))
+            out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta)), None))
     return out
 
 
@@ -323,7 +356,7 @@ def _no_solution(src, nlp: DesignNLP, theta, lb, ub, runs, starts, named, setup_
                         dict(zip(src.design.names, map(float, best.z))), best.quantities, {}, (), iterations,
                         best.status, setup_time, time.perf_counter() - t0, _describe(nlp.options), len(runs), None,
                         {"w": best.w, "flight_time": best.flight_time}, dict(named))
-    w0 = seed.w if seed is not None else starts[0][1]
+    w0 = seed.w if seed is not None else starts[0][1]  # (label, w0, bracket)
     elastic = nlp.solve_elastic(theta, lb, ub, w0)
     iterations += elastic.iterations
     total = float(sum(max(0.0, v) for v in _violations(nlp, elastic.lhs)))
