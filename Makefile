@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: demo test install clean paper
+.PHONY: demo test install clean paper check bench
 
 $(BIN)/launchopt: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,13 +14,21 @@ $(BIN)/launchopt: pyproject.toml
 install: $(BIN)/launchopt
 
 demo: install
-	$(BIN)/launchopt simulate problems/paper/dumbbell.yaml --json out/dumbbell.json --plot out/dumbbell.png
+	$(BIN)/launchopt solve problems/dumbbell_min_pulse.yaml --json out/dumbbell_min_pulse.json --plot out/dumbbell_min_pulse.png
 
 test: install
 	$(BIN)/python -m pytest
 
 paper: install
 	$(BIN)/python scripts/paper_table.py > problems/paper/COMPARISON.md
+
+check: install
+	$(BIN)/launchopt check problems
+
+bench: install
+	$(BIN)/python -m pip install --quiet -e '.[bench]'
+	$(BIN)/python benchmarks/bench_simulate.py
+	$(BIN)/python benchmarks/bench_optimize.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

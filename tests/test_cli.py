@@ -114,8 +114,8 @@ def test_readme_demo_command_runs(tmp_path):
     exe = Path(sys.executable).with_name("launchopt")
     done = subprocess.run([str(exe), *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "range" in done.stdout
-    assert (tmp_path / "dumbbell.json").exists() and (tmp_path / "dumbbell.png").exists()
+    assert "status            optimal" in done.stdout and "range" in done.stdout
+    assert (tmp_path / "dumbbell_min_pulse.json").exists() and (tmp_path / "dumbbell_min_pulse.png").exists()
 
 
 def test_readme_python_example_runs():

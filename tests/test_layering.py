@@ -7,8 +7,10 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "launchopt"
 CORE = ["mechanics.py", "flight.py", "integrators.py", "simulate.py", "trajectory.py", *sorted(
-    str(p.relative_to(SRC)) for p in (SRC / "models").glob("*.py"))]
-FORBIDDEN = {"yaml", "matplotlib", "launchopt.cli", "launchopt.problem", "launchopt.plots", "launchopt.yamlfile"}
+    str(p.relative_to(SRC)) for p in (SRC / "models").glob("*.py")), *sorted(
+    str(p.relative_to(SRC)) for p in (SRC / "optimize").glob("*.py"))]
+FORBIDDEN = {"yaml", "matplotlib", "launchopt.cli", "launchopt.problem", "launchopt.plots", "launchopt.yamlfile",
+             "launchopt.designfile", "launchopt.checking", "launchopt.testing"}
 
 
 def imported_modules(path: Path) -> set[str]:

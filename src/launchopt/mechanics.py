@@ -131,6 +131,7 @@ class Mechanism:
         # One drag coefficient per point, used by the drag laws of ode().
         self.c = ca.SX.sym("c", len(self.points))
         self._ode_cache: dict[str, ca.Function] = {}
+        self._maps: dict[tuple[str, int], ca.Function] = {}
 
     # -- derived symbolic quantities ------------------------------------------------------
 
@@ -226,10 +227,21 @@ class Mechanism:
         dq = ca.solve(self.mass_matrix, generalized)
         return ca.Function(f"{self.name}_impulse", [self.q, self.p, J], [dq], ["q", "p", "J"], ["dq"])
 
+    @cached_property
+    def masses(self) -> ca.Function:
+        """Mass of every point ``m(p)`` (column)."""
+        return ca.Function(f"{self.name}_masses", [self.p], [ca.vertcat(*[pt.mass for pt in self.points])])
+
     def point_masses(self, p: Sequence[float]) -> list[float]:
         """Numeric mass of every point for the parameter vector ``p``."""
-        masses = ca.Function("masses", [self.p], [ca.vertcat(*[pt.mass for pt in self.points])])
-        return [float(m) for m in np.asarray(masses(p)).ravel()]
+        return [float(m) for m in np.asarray(self.masses(p)).ravel()]
+
+    def mapped(self, function: ca.Function, n: int) -> ca.Function:
+        """``function.map(n)``, built once per function and ``n``."""
+        key = (function.name(), n)
+        if key not in self._maps:
+            self._maps[key] = function.map(n)
+        return self._maps[key]
 
     def parameter_vector(self, values: Mapping[str, float]) -> list[float]:
         """Order a name -> value mapping as the parameter vector ``p``."""

@@ -147,16 +147,16 @@ class _Evaluator:
         self.mech, self.p = mechanism, p
 
     def com(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rc, vc = self.mech.centre_of_mass.map(X.shape[0])(X.T, self.p)
+        rc, vc = self.mech.mapped(self.mech.centre_of_mass, X.shape[0])(X.T, self.p)
         return np.asarray(rc).T, np.asarray(vc).T
 
     def phase(self, name: str, t: np.ndarray, X: np.ndarray, rename: Mapping[str, str] | None = None) -> Phase:
         n, nq = X.shape[0], self.mech.nq
-        drawing = np.asarray(self.mech.drawing.map(n)(X[:, :nq].T, self.p))
+        drawing = np.asarray(self.mech.mapped(self.mech.drawing, n)(X[:, :nq].T, self.p))
         names = [(rename or {}).get(k, k) for k in self.mech.drawing_names]
         points = {name: drawing[:, i::len(names)].T.copy() for i, name in enumerate(names)}
-        energy = np.asarray(self.mech.energy.map(n)(X.T, self.p)).ravel()
-        kinetic = np.asarray(self.mech.kinetic_energy.map(n)(X.T, self.p)).ravel()
+        energy = np.asarray(self.mech.mapped(self.mech.energy, n)(X.T, self.p)).ravel()
+        kinetic = np.asarray(self.mech.mapped(self.mech.kinetic_energy, n)(X.T, self.p)).ravel()
         if not (np.all(np.isfinite(energy)) and np.all(np.isfinite(drawing))):
             raise SimulationError(
                 f"the {name} phase is not finite (energy or positions): check the mechanism's terms and parameters"

@@ -23,7 +23,7 @@ def assert_optimum(path: str | Path, overrides: Mapping[str, float] | None = Non
                    **expected: tuple[float, float]) -> Solution:
     """Solve a problem file and assert its ``expect`` block (and ``name=(value, rtol)`` extras).
 
-    Returns the solution, so a test can look further; raises AssertionError with the table of
+    Returns the (first case's) solution, so a test can look further; raises AssertionError with the table of
     expected against found values on any miss.
     """
     problem = load(path, overrides)
@@ -36,4 +36,4 @@ def assert_optimum(path: str | Path, overrides: Mapping[str, float] | None = Non
     if misses:
         messages = "; ".join(s.message for s in result.solutions)
         raise AssertionError(f"{path}: {len(misses)} pinned value(s) missed ({messages})\n" + table(result.rows))
-    return result.solutions[-1]
+    return result.solutions[0]

@@ -38,6 +38,39 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
 
 
+def _library(name: str, code: bytes, source: Path) -> Path | None:
+    """The cached shared library of this C code, compiled now if it is not cached yet."""
+    cc = compiler()
+    if cc is None or len(code) > MAX_SOURCE_BYTES:
+        return None
+    key = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:24]
+    library = cache_dir() / f"{name}_{key}.so"
+    if not library.exists():
+        library.parent.mkdir(parents=True, exist_ok=True)
+        partial = library.with_suffix(f".{os.getpid()}.tmp")
+        result = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(source), "-lm"], capture_output=True, text=True)
+        if result.returncode != 0:
+            partial.unlink(missing_ok=True)
+            return None
+        os.replace(partial, library)  # atomic: a concurrent run sees all or nothing
+    return library
+
+
+def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
+    """``function`` compiled to C (cached on disk), or itself when that is not possible."""
+    if not jit or compiler() is None:
+        return function
+    with tempfile.TemporaryDirectory() as tmp:
+        here = os.getcwd()
+        try:
+            os.chdir(tmp)
+            source = Path(tmp) / function.generate(f"{function.name()}.c")
+        finally:
+            os.chdir(here)
+        library = _library(function.name(), source.read_bytes(), source)
+    return ca.external(function.name(), str(library)) if library else function
+
+
 def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True) -> tuple[ca.Function, bool]:
     """An IPOPT ``nlpsol``; compiled (and cached) when ``jit`` and a compiler are available.
 
@@ -56,18 +89,7 @@ def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True) -> tuple[c
             source = Path(tmp) / solver.generate_dependencies(f"{name}.c")
         finally:
             os.chdir(here)
-        code = source.read_bytes()
-        if len(code) > MAX_SOURCE_BYTES:
-            return solver, False
-        key = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:24]
-        library = cache_dir() / f"{name}_{key}.so"
-        if not library.exists():
-            library.parent.mkdir(parents=True, exist_ok=True)
-            partial = library.with_suffix(f".{os.getpid()}.tmp")
-            result = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(source), "-lm"],
-                                    capture_output=True, text=True)
-            if result.returncode != 0:
-                partial.unlink(missing_ok=True)
-                return solver, False
-            os.replace(partial, library)  # atomic: a concurrent run sees all or nothing
+        library = _library(name, source.read_bytes(), source)
+    if library is None:
+        return solver, False
     return ca.nlpsol(name, "ipopt", str(library), options), True

@@ -37,8 +37,9 @@ from .scan import halton, local_optima, release_scan
 from .solution import ConstraintReport, Solution
 from .spec import QUANTITY_NAMES, Design, SolverOptions
 
-#: Options of the verification re-simulation.
-VERIFY_INTEGRATOR = IntegratorOptions(method="cvodes", rtol=1e-12, atol=1e-12)
+#: Options of the verification re-simulation (the landing is located exactly whatever the
+#: output grid; 0.05 is fine enough for pictures of the flight).
+VERIFY_INTEGRATOR = IntegratorOptions(method="cvodes", rtol=1e-12, atol=1e-12, output_step=0.05)
 
 #: A constraint holds when violated by at most this, relative to max(1, |right side|).
 FEASIBILITY_TOL = 1e-6

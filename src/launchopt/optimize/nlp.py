@@ -25,7 +25,7 @@ from .. import models
 from ..flight import linear_drag_landing_time
 from ..mechanics import RATE_PREFIX
 from ..models import Model
-from .compiled import nlp_solver
+from .compiled import compiled_function, nlp_solver
 from .spec import QUANTITY_NAMES, Design, SolverOptions
 from .transcription import RKShooting, Transcription, graded, transcription
 
@@ -284,7 +284,12 @@ class DesignNLP:
         self.criteria = ca.Function("criteria", [qsym, zsym, tsym], [objective, ca.vertcat(*lhs) if lhs else ca.MX(0, 1)])
         self.sides = ca.Function("sides", [qsym, zsym, tsym], [ca.vertcat(*left) if left else ca.MX(0, 1),
                                                               ca.vertcat(*right) if right else ca.MX(0, 1)])
-        f_raw, g_user = self.criteria(qvec, z, theta)
+        # the NLP's own objective and constraints, written on the transcribed quantities directly
+        # so that their derivatives touch only what they use (J1**2 + J2**2 needs no trajectory)
+        direct = {**graph.parameters, **env, **graph.quantities}
+        f_raw = design.objective.to_sx(direct)
+        g_user = ca.vertcat(*[c.lhs.to_sx(direct) - c.rhs.to_sx(direct) for c in design.constraints]) \
+            if design.constraints else ca.MX(0, 1)
         path = []
         for _, rhs in self.path_rows:  # every known height of the flight below the bound
             bound = ca.Function("bound", [qsym, zsym, tsym], [rhs])(qvec, z, theta)
@@ -318,6 +323,9 @@ class DesignNLP:
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
         self.solver, self.compiled = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
         self.quantity_fn = ca.Function("quantities", [w, theta], [qvec, f_raw, g_user])
+        self.objective_fn = ca.Function("objective", [w, theta], [f_raw])
+        if self.compiled:  # evaluated around every solve: compiled too
+            self.quantity_fn = compiled_function(ca.Function(f"{name}_quantities", [w, theta], [qvec, f_raw, g_user]))
         self._forward = None
         self._departure = ca.Function("departure", [zhat, theta], [graph.departure]) if not graph.variables else None
         self._build_throw = build_throw
@@ -387,7 +395,7 @@ class DesignNLP:
     def solve(self, theta: np.ndarray, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
               lam_g0: np.ndarray | None = None, start: str = "") -> RawResult:
         """One IPOPT run from ``w0``."""
-        q0, f0, _ = self.evaluate(w0, theta)
+        f0 = float(self.objective_fn(w0, theta))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
         lbx = np.concatenate([lbz / self.scales, [MIN_FLIGHT_TIME], -np.inf * np.ones(self.nw - self.nz - 1)])
         ubx = np.concatenate([ubz / self.scales, [MAX_FLIGHT_TIME], np.inf * np.ones(self.nw - self.nz - 1)])
