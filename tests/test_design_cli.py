@@ -114,3 +114,12 @@ def test_bad_design_block_is_one_located_line(design, pattern):
     message = error_of(BASE + design)
     assert re.search(pattern, message), message
     assert message.startswith("bad.yaml:") and "\n" not in message
+
+
+def test_check_shipped_problems_passes(capsys):
+    code, out, _ = run(capsys, "check", PROBLEMS)
+    assert code == 0, out
+    assert "MISS" not in out
+    for name in ("dumbbell_min_pulse", "dumbbell_min_pulse_paper", "vehicle_trebuchet_release", "floating_arm_release",
+                 "vehicle_trebuchet_design", "vehicle_trebuchet_counterweight"):
+        assert name in out

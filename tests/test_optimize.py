@@ -263,3 +263,33 @@ def test_compiled_nlp_is_cached_on_disk(tmp_path, monkeypatch):
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.so")} == mtimes  # loaded, not rebuilt
     assert second.setup_time < first.setup_time
     assert second.variables == first.variables
+
+
+def test_trebuchet_design_is_a_local_optimum_in_fact():
+    """M1 design: every feasible move of the reported lengths and release time (within the
+    bounds and l1 + l2 <= 6) throws shorter, by direct simulation."""
+    problem = load("vehicle_trebuchet_design")
+    sol = problem.solve()
+    assert sol.status == "optimal", sol.message
+    v = dict(sol.variables)
+    assert "l1 + l2 <= max_lever" in sol.active
+    lb, ub, _ = problem.variable_bounds()
+    names = list(problem.design.names)
+
+    def feasible(values):
+        z = np.array([values[n] for n in names])
+        return np.all(z >= lb) and np.all(z <= ub) and values["l1"] + values["l2"] <= 6 + 1e-9
+
+    moves = []
+    for name in names:
+        for step in (-1e-3, 1e-3):
+            moves.append({name: step})
+    moves += [{"l1": -1e-3, "l2": 1e-3}, {"l1": 1e-3, "l2": -1e-3}]  # along the active constraint
+    tried = 0
+    for move in moves:
+        values = {k: v[k] + move.get(k, 0.0) for k in v}
+        if not feasible(values):
+            continue
+        tried += 1
+        assert simulate(problem.throw(values)).range < sol.quantities["range"], move
+    assert tried >= 6

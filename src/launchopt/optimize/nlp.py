@@ -408,6 +408,7 @@ class DesignNLP:
         elapsed = time.perf_counter() - t0
         stats = self.solver.stats()
         w = np.asarray(res["x"]).ravel()
+        w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
         q, f, lhs = self.evaluate(w, theta)
         g = np.asarray(res["g"]).ravel()
         viol = float(np.max(np.concatenate([[0.0], self.lbg - g, g - self.ubg])))
