@@ -25,7 +25,6 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
 import launchopt
-from launchopt import models
 from launchopt.simulate import _setup, landing_height, pulse_rates
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,8 +68,8 @@ def scipy_throw(problem: launchopt.Problem, values: dict) -> dict:
     y0c = float(np.asarray(com(x0, p)[0])[1, 0])
     x0c = float(np.asarray(com(x0, p)[0])[0, 0])
 
-    def land(t, x):
-        return float(np.asarray(com(x, p)[0])[1, 0]) - y0c if t > 1e-9 else 1.0
+    def land(t, x):  # zero at the start, then rising: only the descending crossing counts
+        return float(np.asarray(com(x, p)[0])[1, 0]) - y0c
 
     land.terminal, land.direction = True, -1
     sol = solve_ivp(lambda t, x: np.asarray(f(x, p, c)).ravel(), (0, 200), x0, method="DOP853", rtol=TOL, atol=TOL,

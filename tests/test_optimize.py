@@ -8,7 +8,6 @@ scans through the simulator, a different transcription), never from the optimize
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np

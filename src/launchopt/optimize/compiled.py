@@ -56,18 +56,24 @@ def _library(name: str, code: bytes, source: Path) -> Path | None:
     return library
 
 
-def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
-    """``function`` compiled to C (cached on disk), or itself when that is not possible."""
-    if not jit or compiler() is None:
-        return function
+def _compiled(name: str, generate) -> Path | None:
+    """Generate C code with ``generate(file name)`` (CasADi writes into the working
+    directory, so in a scratch one) and return its cached library."""
     with tempfile.TemporaryDirectory() as tmp:
         here = os.getcwd()
         try:
             os.chdir(tmp)
-            source = Path(tmp) / function.generate(f"{function.name()}.c")
+            source = Path(tmp) / generate(f"{name}.c")
         finally:
             os.chdir(here)
-        library = _library(function.name(), source.read_bytes(), source)
+        return _library(name, source.read_bytes(), source)
+
+
+def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
+    """``function`` compiled to C (cached on disk), or itself when that is not possible."""
+    if not jit or compiler() is None:
+        return function
+    library = _compiled(function.name(), function.generate)
     return ca.external(function.name(), str(library)) if library else function
 
 
@@ -79,17 +85,7 @@ def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True) -> tuple[c
     (solver, compiled)
     """
     solver = ca.nlpsol(name, "ipopt", nlp, options)
-    cc = compiler() if jit else None
-    if cc is None:
-        return solver, False
-    with tempfile.TemporaryDirectory() as tmp:
-        here = os.getcwd()
-        try:
-            os.chdir(tmp)
-            source = Path(tmp) / solver.generate_dependencies(f"{name}.c")
-        finally:
-            os.chdir(here)
-        library = _library(name, source.read_bytes(), source)
+    library = _compiled(name, solver.generate_dependencies) if jit and compiler() else None
     if library is None:
         return solver, False
     return ca.nlpsol(name, "ipopt", str(library), options), True

@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass
 from typing import Mapping, Protocol
 
-import casadi as ca
 import numpy as np
 
 from ..errors import SimulationError
@@ -127,7 +126,7 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     t0 = time.perf_counter()
     theta = np.array([named[n] for n in nlp.named], dtype=float)
     lb, ub, guess = src.variable_bounds(named)
-    starts = _starts(src, nlp, theta, lb, ub, guess, warm)
+    starts = _starts(src, nlp, theta, lb, ub, guess, warm, options)
     runs = [_polish(nlp, theta, lb, ub, w0, label, bracket) for label, w0, bracket in starts]
     best = _best(runs, src.design.sense)
     iterations = sum(r.iterations for r in runs)
@@ -185,7 +184,7 @@ def _trust_region(z: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[np.nda
     return z - width, z + width
 
 
-def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) -> list[tuple]:
+def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None, options: SolverOptions) -> list[tuple]:
     """(label, initial variable vector, box or None) of every IPOPT run to make."""
     names = list(src.design.names)
     if warm is not None and warm.variables:
@@ -198,7 +197,7 @@ def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) ->
         D = float(warm.warm.get("flight_time", warm.quantities.get("flight_time", nlp.flight_time_guess(z, theta))))
         return [("warm", nlp.initial_w(z, theta, D), None)]
     points = [np.clip(guess, lb, ub)]
-    count = src.solver_options.starts
+    count = options.starts
     if count > 1:
         for h in halton(count - 1, len(names)):
             finite = np.isfinite(lb) & np.isfinite(ub)
@@ -211,8 +210,9 @@ def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) ->
         if r is None:
             out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta)), None))
             continue
-        spacing = (ub[r] - lb[r]) / src.solver_options.scan
-        for t_rel, D in _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], SCAN_CANDIDATES if k == 0 else 1):
+        spacing = (ub[r] - lb[r]) / options.scan
+        for t_rel, D in _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], SCAN_CANDIDATES if k == 0 else 1,
+                                         options.scan):
             zc = z.copy()
             zc[r] = t_rel
             bracket = (np.where(np.arange(len(z)) == r, t_rel - BRACKET * spacing, -np.inf),
@@ -223,13 +223,13 @@ def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None) ->
     return out
 
 
-def _scan_candidates(src, nlp: DesignNLP, theta, z, r: int, t_low: float, t_high: float, count: int):
+def _scan_candidates(src, nlp: DesignNLP, theta, z, r: int, t_low: float, t_high: float, count: int, samples: int):
     names = list(src.design.names)
     if not (math.isfinite(t_low) and math.isfinite(t_high)):
         return []
     throw = src.design_throw(dict(zip(names, z)) | {names[r]: t_high})
     try:
-        times, q = release_scan(throw, max(t_low, 1e-9), t_high, src.solver_options.scan)
+        times, q = release_scan(throw, max(t_low, 1e-9), t_high, samples)
     except SimulationError:
         return []
     n = len(times)

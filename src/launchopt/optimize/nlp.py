@@ -242,8 +242,8 @@ class DesignNLP:
         Typical magnitude of each design variable.
     options
         Transcription and IPOPT options.
-    max_height_rhs
-        Right sides of the ``max_height <= ...`` constraints (indices into the constraints).
+    name
+        Name of the solver (and of its compiled library).
     """
 
     def __init__(self, design: Design, named: list[str], build_throw: Callable[[dict], SymbolicThrow],

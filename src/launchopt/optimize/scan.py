@@ -18,7 +18,6 @@ import math
 
 import numpy as np
 
-from .. import models
 from ..errors import SimulationError
 from ..integrators import IntegratorOptions, propagator
 from ..simulate import Release, Throw, _setup, landing_height
