@@ -43,13 +43,13 @@ design:
     J1: {lower: 0, upper: 5000, guess: 400}
     J2: {lower: 0, upper: 5000, guess: 900}
   minimize: J1**2 + J2**2
-  subject_to: [range == target]
+  subject_to: [range == target, revolutions >= 0.2]
 """
 
 
 @pytest.mark.parametrize("target", [20.0, 40.0, 75.0])
 def test_drag_free_min_impulses_match_the_closed_form(target):
-    """K = 0, no spin constraint: the centre of mass leaves with (J1, J2) / M, so range =
+    """K = 0, spin constraint inactive: the centre of mass leaves with (J1, J2) / M, so range =
     2 J1 J2 / (M^2 g); minimizing J1^2 + J2^2 on that hyperbola gives J1 = J2 = M sqrt(R g / 2)."""
     sol = launchopt.loads(DUMBBELL_K0).with_parameters({"target": target}).solve()
     assert sol.status == "optimal", sol.message
@@ -292,3 +292,17 @@ def test_trebuchet_design_is_a_local_optimum_in_fact():
         tried += 1
         assert simulate(problem.throw(values)).range < sol.quantities["range"], move
     assert tried >= 6
+
+
+def test_height_limit_makes_the_spin_out_of_reach():
+    """Spin and height both come from J2: under a ceiling of 12 the 3 turns cannot be had;
+    the best achievable spin is reported and the ceiling holds in the re-simulation."""
+    text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text().split("expect:")[0]
+    text = text.replace("revolutions >= turns]", "revolutions >= turns, max_height <= 12]")
+    sol = launchopt.loads(text).solve()
+    assert sol.status == "out_of_reach", sol.message
+    assert "revolutions >= turns (best achievable" in sol.message
+    assert sol.quantities["max_height"] <= 12 + 1e-6
+    assert sol.quantities["revolutions"] < 3
+    ceiling_free = launchopt.loads(text.replace(", max_height <= 12", "")).solve()
+    assert ceiling_free.quantities["max_height"] > 12  # the unconstrained optimum flies higher

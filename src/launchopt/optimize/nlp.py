@@ -90,6 +90,11 @@ class ThrowGraph:
     parameters: dict[str, Any]
 
 
+def _mx(value) -> ca.MX:
+    """An expression as MX (a constant expression comes back from ``to_sx`` as SX)."""
+    return value if isinstance(value, ca.MX) else ca.MX(ca.DM(ca.evalf(value)))
+
+
 def _initial_state(st: SymbolicThrow) -> ca.MX:
     mech = st.model.mechanism
     values = {**st.model.initial, **st.initial}
@@ -270,25 +275,26 @@ class DesignNLP:
         zsym, tsym = ca.MX.sym("zc", nz), ca.MX.sym("tc", len(self.named))
         cenv = self._criteria_env(build_throw, qsym, zsym, tsym)
         sign = 1.0 if design.sense == "minimize" else -1.0
-        objective = design.objective.to_sx(cenv)
+        objective = _mx(design.objective.to_sx(cenv))
         lhs, self.lbg_user, self.ubg_user, self.path_rows = [], [], [], []
         left, right = [], []
         for i, con in enumerate(design.constraints):
-            left.append(con.lhs.to_sx(cenv))
-            right.append(con.rhs.to_sx(cenv))
+            left.append(_mx(con.lhs.to_sx(cenv)))
+            right.append(_mx(con.rhs.to_sx(cenv)))
             lhs.append(left[-1] - right[-1])
             self.lbg_user.append(-np.inf if con.op == "<=" else 0.0)
             self.ubg_user.append(np.inf if con.op == ">=" else 0.0)
             if "max_height" in con.lhs.names | con.rhs.names:
-                self.path_rows.append((i, con.rhs.to_sx(cenv) if "max_height" in con.lhs.names else con.lhs.to_sx(cenv)))
+                bound = right[-1] if "max_height" in con.lhs.names else left[-1]
+                self.path_rows.append((i, bound))
         self.criteria = ca.Function("criteria", [qsym, zsym, tsym], [objective, ca.vertcat(*lhs) if lhs else ca.MX(0, 1)])
         self.sides = ca.Function("sides", [qsym, zsym, tsym], [ca.vertcat(*left) if left else ca.MX(0, 1),
                                                               ca.vertcat(*right) if right else ca.MX(0, 1)])
         # the NLP's own objective and constraints, written on the transcribed quantities directly
         # so that their derivatives touch only what they use (J1**2 + J2**2 needs no trajectory)
         direct = {**graph.parameters, **env, **graph.quantities}
-        f_raw = design.objective.to_sx(direct)
-        g_user = ca.vertcat(*[c.lhs.to_sx(direct) - c.rhs.to_sx(direct) for c in design.constraints]) \
+        f_raw = _mx(design.objective.to_sx(direct))
+        g_user = ca.vertcat(*[_mx(c.lhs.to_sx(direct)) - _mx(c.rhs.to_sx(direct)) for c in design.constraints]) \
             if design.constraints else ca.MX(0, 1)
         path = []
         for _, rhs in self.path_rows:  # every known height of the flight below the bound
