@@ -12,7 +12,10 @@ design:
     J2: {lower: 0, upper: 5000, guess: 700}
   minimize: J1**2 + J2**2
   subject_to: [range == target, revolutions >= turns]
-expect:
-  - J1: {value: 717.374776, rtol: 1e-6, source: placeholder}
-  - set: {target: 2000}
+expect:   # closed form: with mass-split drag the centre of mass obeys eq 14 and w' decays as exp(-K t/M);
+          # both constraints active, revolutions(J2) = 3 fixes J2 and range = 40 then fixes J1
+  - J1: {value: 717.374776494, rtol: 1e-6, source: "closed form (eq 14, Lambert-W landing, spin decay), bisection"}
+    J2: {value: 845.137247890, rtol: 1e-6, source: "closed form (eq 14, Lambert-W landing, spin decay), bisection"}
+    range: {value: 40, rtol: 1e-7, source: the constraint}
+  - set: {target: 2000}   # beyond what impulses of at most 5000 reach (802 at J1 = J2 = 5000)
     status: out_of_reach

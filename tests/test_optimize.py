@@ -306,3 +306,55 @@ def test_height_limit_makes_the_spin_out_of_reach():
     assert sol.quantities["revolutions"] < 3
     ceiling_free = launchopt.loads(text.replace(", max_height <= 12", "")).solve()
     assert ceiling_free.quantities["max_height"] > 12  # the unconstrained optimum flies higher
+
+
+# -- the shipped minimum-pulse problems against their closed forms (mass-split linear drag) --
+
+M_DB, H_DB, M2_DB, K_DB = 50.0, 5.0, 25.0, 5.0
+
+
+def _landing(vy: float) -> float:
+    return flight.linear_drag_landing_time(vy, M_DB, K_DB, 0.0, G)
+
+
+def _decay(T: float) -> float:
+    """(1 - exp(-k T)) / k: the centre of mass's drift factor and the spin's, k = K / M."""
+    k = K_DB / M_DB
+    return -math.expm1(-k * T) / k
+
+
+def _bisect(f, a: float, b: float) -> float:
+    fa = f(a)
+    for _ in range(200):
+        c = 0.5 * (a + b)
+        if (f(c) > 0) == (fa > 0):
+            a, fa = c, f(c)
+        else:
+            b = c
+    return 0.5 * (a + b)
+
+
+def test_min_impulses_match_the_closed_form_vertex():
+    """With drag split by mass the centre of mass is eq 14's point mass and the spin decays as
+    exp(-K t / M): J1 (on load 1, along x) gives vx = J1 / M, J2 (on load 2, up) gives
+    vy = J2 / M and w' = J2 / (m2 h). Both constraints are active, so the optimum is the
+    vertex: revolutions(J2) = 3 fixes J2, range = 40 then fixes J1."""
+    sol = load("dumbbell_min_pulse").solve()
+    assert set(sol.active) == {"range == target", "revolutions >= turns"}
+    J2 = _bisect(lambda j: j / (M2_DB * H_DB) * _decay(_landing(j / M_DB)) / (2 * math.pi) - 3, 1.0, 5000.0)
+    J1 = 40 * M_DB / _decay(_landing(J2 / M_DB))
+    assert rel(sol.variables["J1"], J1) < 1e-6 and rel(sol.variables["J2"], J2) < 1e-6
+
+
+def test_min_paper_pulses_match_the_closed_form():
+    """Paper convention: vx = Px, vy = m2 h Py / M, w' = Py. Only the range is active here:
+    on range = 40, Px is a closed-form function of Py; golden-section on Px(Py)^2 + Py^2."""
+    sol = load("dumbbell_min_pulse_paper").solve()
+    assert sol.active == ("range == target",)
+
+    def px(py):
+        return 40 / _decay(_landing(M2_DB * H_DB * py / M_DB))
+
+    py = _golden_max(lambda p: -(px(p) ** 2 + p ** 2), 1.0, 30.0)
+    assert rel(sol.variables["Py"], py) < 1e-6 and rel(sol.variables["Px"], px(py)) < 1e-6
+    assert py * _decay(_landing(M2_DB * H_DB * py / M_DB)) / (2 * math.pi) > 3  # the spin constraint is slack
