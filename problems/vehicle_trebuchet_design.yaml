@@ -15,3 +15,11 @@ design:
   maximize: range
   subject_to: [l1 + l2 <= max_lever]
 solver: {starts: 8}
+expect:   # single shooting from 8 starts; collocation and CVODES shooting reach the same point;
+          # every feasible move of it throws shorter by direct simulation (tests/test_optimize.py)
+  l1: {value: 0.975, rtol: 1e-6, source: "upper bound; three transcriptions agree"}
+  l2: {value: 5.025, rtol: 1e-6, source: "on l1 + l2 = 6; three transcriptions agree"}
+  l3: {value: 1.25, rtol: 1e-6, source: "lower bound; three transcriptions agree"}
+  l4: {value: 1.33150051, rtol: 1e-6, source: "three transcriptions agree (RK4 shooting, collocation, CVODES)"}
+  t_release: {value: 0.878487579, rtol: 1e-6, source: "three transcriptions agree (RK4 shooting, collocation, CVODES)"}
+  range: {value: 220.744843880, rtol: 1e-8, source: "CVODES re-simulation of the collocation optimum"}

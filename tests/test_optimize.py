@@ -110,6 +110,7 @@ TRANSCRIPTIONS = {
     "collocation": dict(transcription="collocation", intervals=60, hessian="limited-memory"),
     "multiple_shooting_rk": dict(intervals=4),
     "cvodes": dict(integrator="cvodes", intervals=2),
+    "collocation_exact": dict(transcription="collocation", intervals=60, hessian="exact"),
 }
 
 
@@ -124,10 +125,25 @@ def test_transcriptions_reach_the_same_verified_optimum(name, variables, others)
     base = problem.solve()
     assert base.status == "optimal", base.message
     for other in others:
-        sol = problem.solve(**TRANSCRIPTIONS[other])
+        sol = problem.solve(**TRANSCRIPTIONS[other])  # cold: its own scan and starts
         assert sol.status == "optimal", f"{other}: {sol.message}"
         for v in variables:
             assert rel(sol.variables[v], base.variables[v]) < 1e-6, (other, v, sol.variables[v], base.variables[v])
+        assert rel(sol.objective, base.objective) < 1e-7
+
+
+@pytest.mark.parametrize("name", ["vehicle_trebuchet_counterweight", "vehicle_trebuchet_design"])
+def test_multi_variable_optimum_is_an_optimum_of_the_other_transcriptions(name):
+    """Started from the single-shooting optimum, collocation and CVODES shooting stay there
+    (their own KKT points coincide), and each is verified by re-simulation."""
+    problem = load(name)
+    base = problem.solve()
+    assert base.status == "optimal", base.message
+    for other in ("collocation_exact", "cvodes"):
+        sol = problem.solve(warm=base, **TRANSCRIPTIONS[other])
+        assert sol.status == "optimal", f"{other}: {sol.message}"
+        for v, value in base.variables.items():
+            assert abs(sol.variables[v] - value) <= 1e-6 * max(abs(value), 1e-3), (other, v)
         assert rel(sol.objective, base.objective) < 1e-7
 
 
