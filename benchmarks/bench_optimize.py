@@ -99,8 +99,13 @@ def scipy_solve(problem: launchopt.Problem) -> tuple[float, dict, int]:
         model_values = problem.values(values)
         return {**model_values, **q}
 
-    def objective(zs):
+    def raw_objective(zs):
         return sign * design.objective.evaluate(env(zs))
+
+    fscale = max(abs(raw_objective(guess / scale)), 1e-6)  # scaled like launchopt's, or SLSQP stalls
+
+    def objective(zs):
+        return raw_objective(zs) / fscale
 
     cons = []
     for con in design.constraints:
@@ -110,6 +115,7 @@ def scipy_solve(problem: launchopt.Problem) -> tuple[float, dict, int]:
             return -d if con.op == "<=" else d
 
         cons.append({"type": "eq" if con.op == "==" else "ineq", "fun": side})
+    evaluations[0] = 0
     t0 = time.perf_counter()
     res = minimize(objective, guess / scale, method="SLSQP", bounds=list(zip(lb / scale, ub / scale)), constraints=cons,
                    options={"ftol": TOL, "maxiter": 200})
@@ -134,9 +140,9 @@ def main() -> None:
             t0 = time.perf_counter()
             sol = problem.solve()
             times.append(time.perf_counter() - t0)
-        nlp = next(iter(problem.nlp_cache().values()))
-        ipopt_times = nlp.solver.stats().get("t_wall_total", math.nan)
+            ipopt_times.append(sol.ipopt_time)
         median = statistics.median(times)
+        ipopt_times = statistics.median(ipopt_times)
         if name in args.skip_scipy:
             sp_time, sp_vars, ratio, agree = math.nan, {}, math.nan, "skipped"
         else:

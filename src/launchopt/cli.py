@@ -217,7 +217,8 @@ def solution_text(problem: Problem, sol) -> str:
     if sol.verification:
         worst = ", ".join(f"{k} {v:.2g}" for k, v in sol.verification.items())
         lines.append(f"  verification      |NLP - CVODES rtol 1e-12|: {worst}")
-    lines.append(f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s")
+    lines.append(f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s "
+                 f"(IPOPT {sol.ipopt_time:.3f} s; the rest: scan, guesses, verification)")
     return "\n".join(lines)
 
 

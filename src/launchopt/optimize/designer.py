@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Protocol
 
 import numpy as np
@@ -130,8 +130,10 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     runs = [_polish(nlp, theta, lb, ub, w0, label, bracket) for label, w0, bracket in starts]
     best = _best(runs, src.design.sense)
     iterations = sum(r.iterations for r in runs)
+    ipopt_time = sum(r.solve_time for r in runs)
     if best is None:
-        return _no_solution(src, nlp, theta, lb, ub, runs, starts, named, setup_time, t0, iterations)
+        sol = _no_solution(src, nlp, theta, lb, ub, runs, starts, named, setup_time, t0, iterations)
+        return replace(sol, ipopt_time=ipopt_time)
     verified = _verify(src, nlp, best, theta)
     refinements = 0
     while verified.worst > options.verify_tol and refinements < options.refinements and verified.trajectory:
@@ -143,12 +145,14 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
         run = _polish(finer, theta, lb, ub, finer.initial_w(best.z, theta, best.flight_time), f"refined {options.steps}",
                       _trust_region(best.z, lb, ub))
         iterations += run.iterations
+        ipopt_time += run.solve_time
         if not run.success:
             break
         nlp, best = finer, run
         verified = _verify(src, nlp, best, theta)
-    return _report(src, nlp, best, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
-                   len(runs) + refinements, options)
+    sol = _report(src, nlp, best, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
+                  len(runs) + refinements, options)
+    return replace(sol, ipopt_time=ipopt_time)
 
 
 def _refinement_factor(worst: float, options: SolverOptions) -> int:

@@ -59,6 +59,8 @@ class Solution:
         Of the IPOPT run that produced the design.
     setup_time, solve_time
         Seconds spent building (or loading) the NLP, and solving (scan, IPOPT, verification).
+    ipopt_time
+        The part of ``solve_time`` spent inside IPOPT.
     transcription
         Which transcription produced it, e.g. ``multiple_shooting/rk intervals=1 steps=100``.
     starts
@@ -85,6 +87,7 @@ class Solution:
     trajectory: Trajectory | None = None
     warm: Mapping[str, Any] = field(default_factory=dict, repr=False)
     parameters: Mapping[str, float] = field(default_factory=dict)
+    ipopt_time: float = 0.0
 
     @property
     def optimal(self) -> bool:
@@ -120,6 +123,7 @@ class Solution:
             "ipopt_status": self.ipopt_status,
             "setup_time": self.setup_time,
             "solve_time": self.solve_time,
+            "ipopt_time": self.ipopt_time,
             "transcription": self.transcription,
             "starts": self.starts,
             "parameters": {k: _num(v) for k, v in self.parameters.items()},
@@ -152,6 +156,7 @@ class Solution:
             trajectory=Trajectory.from_dict(d["trajectory"]) if d.get("trajectory") else None,
             warm={k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d.get("warm", {}).items()},
             parameters={k: _float(v) for k, v in d.get("parameters", {}).items()},
+            ipopt_time=d.get("ipopt_time", 0.0),
         )
 
     def save(self, path: str | Path) -> None:
