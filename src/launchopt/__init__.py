@@ -7,11 +7,14 @@ in CasADi SX, their throws integrated with CVODES or RK4. Typical use::
     problem = launchopt.load("problems/paper/dumbbell.yaml")
     traj = problem.with_parameters({"K": 10}).simulate()
     print(traj.range, traj.flight_time, traj.revolutions)
+    sol = launchopt.load("problems/dumbbell_min_pulse.yaml").solve()   # verified optimum
+    print(sol.status, sol.variables, sol.active)
 """
 
-from . import models
+from . import models, optimize
 from .flight import Drag
 from .integrators import IntegratorOptions
+from .optimize import Solution
 from .problem import Problem, load, loads
 from .errors import InvalidThrow, SimulationError
 from .simulate import Pulses, Release, Throw, simulate
@@ -28,12 +31,14 @@ __all__ = [
     "Pulses",
     "Release",
     "SimulationError",
+    "Solution",
     "State",
     "Throw",
     "Trajectory",
     "load",
     "loads",
     "models",
+    "optimize",
     "simulate",
 ]
 __version__ = "0.1.0"
