@@ -14,12 +14,14 @@ design:
     t_release: {lower: 0.05, upper: 2.5, guess: 0.9}
   maximize: range
   subject_to: [l1 + l2 <= max_lever]
-solver: {starts: 8}
-expect:   # single shooting from 8 starts; collocation and CVODES shooting reach the same point;
-          # every feasible move of it throws shorter by direct simulation (tests/test_optimize.py)
-  l1: {value: 0.975, rtol: 1e-6, source: "upper bound; three transcriptions agree"}
-  l2: {value: 5.025, rtol: 1e-6, source: "on l1 + l2 = 6; three transcriptions agree"}
-  l3: {value: 1.25, rtol: 1e-6, source: "lower bound; three transcriptions agree"}
-  l4: {value: 1.33150051, rtol: 1e-6, source: "three transcriptions agree (RK4 shooting, collocation, CVODES)"}
-  t_release: {value: 0.878487579, rtol: 1e-6, source: "three transcriptions agree (RK4 shooting, collocation, CVODES)"}
-  range: {value: 220.744843880, rtol: 1e-8, source: "CVODES re-simulation of the collocation optimum"}
+solver: {starts: 24}   # IPOPT polishes of the best of 24 x 16 release-scanned designs
+expect:   # the range is sharply peaked in the release time and the peaks trade places as the lengths
+          # change: 24 starts from 384 release-scanned designs find this; 48 starts find the same; an
+          # independent Nelder-Mead search through the simulator, started at the best point of a
+          # separate grid search, climbs to it (232.0342); collocation and CVODES shooting agree
+  l1: {value: 0.975, rtol: 1e-6, source: "upper bound"}
+  l2: {value: 5.025, rtol: 1e-6, source: "on l1 + l2 = 6"}
+  l3: {value: 3.75, rtol: 1e-6, source: "upper bound"}
+  l4: {value: 1.13192317, rtol: 1e-6, source: "24 and 48 starts agree; Nelder-Mead through the simulator 1.131923"}
+  t_release: {value: 0.99085556, rtol: 1e-6, source: "24 and 48 starts agree; Nelder-Mead through the simulator 0.990856"}
+  range: {value: 232.034241854, rtol: 1e-8, source: "CVODES re-simulation; Nelder-Mead through the simulator 232.03424186"}

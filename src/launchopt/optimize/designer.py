@@ -5,7 +5,9 @@ Strategy (global before local):
 1. Starts: a warm start when one is given; otherwise the guess and ``starts - 1`` Halton
    points in the bounds. When the release time is a design variable, each start's release
    time comes from a dense release-time scan (:mod:`launchopt.optimize.scan`): the best
-   local optima of the scan (up to three for the first start) each seed an IPOPT run.
+   local optima of the scan (up to three for the first start) each seed an IPOPT run. With
+   other variables too, the release time is scanned again at each converged design, and
+   IPOPT climbs again from a higher peak until there is none.
 2. IPOPT polishes every start; the best successful run wins (feasible, then objective).
 3. Verification: the design is re-simulated by tight-tolerance CVODES, independently of the
    transcription. Each quantity the objective or a constraint names is compared; a
@@ -51,6 +53,17 @@ SCAN_CANDIDATES = 3
 
 #: Half-width of the bracket around a scanned peak, in scan spacings.
 BRACKET = 3
+
+#: Designs sampled (and release-scanned) per IPOPT start on trebuchets with more variables.
+SAMPLES_PER_START = 16
+
+#: Release-time scans at a converged design (multi-variable trebuchet problems), at most.
+RESCANS = 10
+
+#: Half-width of the default trust region, as a fraction of each variable's range, and how
+#: many times it may move.
+TRUST_REGION = 0.05
+TRUST_STEPS = 20
 
 #: ... and only those whose scanned merit is within this fraction of the best one's (the scan's
 #: spacing resolves a peak's value far better than that; distinct peaks differ by more).
@@ -127,7 +140,11 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     theta = np.array([named[n] for n in nlp.named], dtype=float)
     lb, ub, guess = src.variable_bounds(named)
     starts = _starts(src, nlp, theta, lb, ub, guess, warm, options)
-    runs = [_polish(nlp, theta, lb, ub, w0, label, bracket) for label, w0, bracket in starts]
+    previous = _previous_run(warm, nlp)
+    runs = [_polish(nlp, theta, lb, ub, w0, label, bracket, previous if label == "warm" else None)
+            for label, w0, bracket in starts]
+    if src.release_variable in src.design.names and len(src.design.names) > 1:
+        runs = [_rescan(src, nlp, theta, lb, ub, run, options) if run.success else run for run in runs]
     best = _best(runs, src.design.sense)
     iterations = sum(r.iterations for r in runs)
     ipopt_time = sum(r.solve_time for r in runs)
@@ -155,6 +172,18 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     return replace(sol, ipopt_time=ipopt_time)
 
 
+def _previous_run(warm: Solution | None, nlp: DesignNLP) -> RawResult | None:
+    """The multipliers of a warm start's solution, when they belong to this NLP."""
+    if warm is None or "lam_g" not in warm.warm:
+        return None
+    lam_g, lam_x = (np.asarray(warm.warm.get(k, []), dtype=float) for k in ("lam_g", "lam_x"))
+    if lam_g.size != nlp.lbg.size or lam_x.size != nlp.nw:
+        return None
+    w = np.asarray(warm.warm["w"], dtype=float)
+    return RawResult(True, "warm", 0, w, w[: nlp.nz] * nlp.scales, float(warm.warm["flight_time"]), warm.objective,
+                     {}, np.zeros(0), np.zeros(0), 0.0, 0.0, "warm", lam_g, lam_x, float(warm.warm.get("fscale", 1.0)))
+
+
 def _refinement_factor(worst: float, options: SolverOptions) -> int:
     """How much finer the mesh must be: RK4's and collocation's errors fall as h**4 (degree 3:
     h**(2d) at the mesh points), aimed at a third of the tolerance, as a power of 2 in [2, 16]."""
@@ -163,22 +192,72 @@ def _refinement_factor(worst: float, options: SolverOptions) -> int:
     return int(min(16, max(2, 2 ** math.ceil(math.log2(max(need, 1.0))))))
 
 
-def _polish(nlp: DesignNLP, theta, lb, ub, w0, label: str, box) -> RawResult:
-    """IPOPT from a start. With a ``box`` (lower, upper arrays) the variables are first kept
-    inside it - the bracket of a scanned peak, or a trust region around the solution being
-    refined - so that IPOPT's first steps cannot jump to another peak; they are freed if the
-    solution ends on the box's edge."""
-    if box is None:
-        return nlp.solve(theta, lb, ub, w0, start=label)
-    blb, bub = np.maximum(lb, box[0]), np.minimum(ub, box[1])
-    run = nlp.solve(theta, blb, bub, w0, start=label)
-    edge = 1e-9 * np.maximum(1.0, np.abs(bub))
-    on_edge = ((run.z - blb <= edge) & (blb > lb)) | ((bub - run.z <= edge) & (bub < ub))
-    if run.success and not on_edge.any():
-        return run
-    freed = nlp.solve(theta, lb, ub, run.w if run.success else w0, start=label + ", freed")
-    freed.iterations += run.iterations
-    return freed
+def _polish(nlp: DesignNLP, theta, lb, ub, w0, label: str, box=None, warm: RawResult | None = None) -> RawResult:
+    """IPOPT from a start, inside a trust region that moves.
+
+    The range of a trebuchet is sharply peaked (in the release time, and through it in every
+    length), and IPOPT's first quasi-Newton steps can leap from one peak to another, lower
+    one. So IPOPT runs in a box around the start (``box``: the bracket of a scanned peak or a
+    refinement's trust region; by default TRUST_REGION of each variable's range); a solution
+    on the box's edge recentres a box twice as wide, and only an improvement is accepted.
+    A start whose box holds no feasible point is solved in the full bounds.
+    """
+    z0 = w0[: nlp.nz] * nlp.scales
+    width = np.where(np.isfinite(ub - lb), TRUST_REGION * (ub - lb), TRUST_REGION * np.maximum(np.abs(z0), 1.0))
+    low, high = z0 - width, z0 + width
+    if box is not None:  # a given box where it is finite, the default elsewhere
+        low = np.where(np.isfinite(box[0]), box[0], low)
+        high = np.where(np.isfinite(box[1]), box[1], high)
+    sign = 1.0 if nlp.design.sense == "minimize" else -1.0
+    current: RawResult | None = None
+    iterations = 0
+    for _ in range(TRUST_STEPS):
+        blb, bub = np.maximum(lb, low), np.minimum(ub, high)
+        run = nlp.solve(theta, blb, bub, w0, warm=warm, start=label)
+        warm = None
+        iterations += run.iterations
+        if not run.success:
+            break
+        if current is not None and sign * run.objective >= sign * current.objective:
+            break
+        current = run
+        edge = 1e-9 * np.maximum(1.0, np.abs(run.z))
+        on_edge = ((run.z - blb <= edge) & (blb > lb)) | ((bub - run.z <= edge) & (bub < ub))
+        if not on_edge.any():
+            break
+        half = np.where(np.isfinite(high - low), high - low, np.inf)  # twice as wide, centred on the new point
+        low, high = run.z - half, run.z + half
+        w0 = run.w
+    if current is None:  # no feasible point near the start: the full bounds
+        current = nlp.solve(theta, lb, ub, w0, start=label + ", unboxed")
+        iterations += current.iterations
+    current.iterations = iterations
+    return current
+
+
+def _rescan(src, nlp: DesignNLP, theta, lb, ub, run: RawResult, options: SolverOptions) -> RawResult:
+    """Once the other variables have moved, another peak of the release time may be the
+    higher one: scan again at the converged design and climb from a better peak, until the
+    scan finds none (IPOPT alone follows the peak it started on)."""
+    names = list(src.design.names)
+    r = names.index(src.release_variable)
+    sign = 1.0 if src.design.sense == "minimize" else -1.0
+    spacing = (ub[r] - lb[r]) / options.scan
+    for _ in range(RESCANS):
+        found = _scan_candidates(src, nlp, theta, run.z, r, lb[r], ub[r], 1, options.scan)
+        if not found or abs(found[0][0] - run.z[r]) <= BRACKET * spacing:
+            return run
+        t_rel, D, _ = found[0]
+        z = run.z.copy()
+        z[r] = t_rel
+        box = (np.where(np.arange(len(z)) == r, t_rel - BRACKET * spacing, -np.inf),
+               np.where(np.arange(len(z)) == r, t_rel + BRACKET * spacing, np.inf))
+        new = _polish(nlp, theta, lb, ub, nlp.initial_w(z, theta, D), run.start + ", rescanned", box)
+        new.iterations += run.iterations
+        if not (new.success and sign * new.objective < sign * run.objective - 1e-9 * max(1.0, abs(run.objective))):
+            return run
+        run = new
+    return run
 
 
 def _trust_region(z: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -200,23 +279,34 @@ def _starts(src, nlp: DesignNLP, theta, lb, ub, guess, warm: Solution | None, op
             return [("warm", w, None)]
         D = float(warm.warm.get("flight_time", warm.quantities.get("flight_time", nlp.flight_time_guess(z, theta))))
         return [("warm", nlp.initial_w(z, theta, D), None)]
-    points = [np.clip(guess, lb, ub)]
+    r = names.index(src.release_variable) if src.release_variable in names else None
     count = options.starts
-    if count > 1:
-        for h in halton(count - 1, len(names)):
+    # a trebuchet with more to choose than the release time: sample many designs, scan the
+    # release time of each, and start IPOPT from the best `starts` of them
+    sampled = count * SAMPLES_PER_START if r is not None and len(names) > 1 and count > 1 else count
+    points = [np.clip(guess, lb, ub)]
+    if sampled > 1:
+        for h in halton(sampled - 1, len(names)):
             finite = np.isfinite(lb) & np.isfinite(ub)
             spread = np.where(finite, lb + h * (ub - lb), guess * (0.5 + h))
             points.append(np.where(np.isfinite(spread), spread, guess))
     out = []
-    r = names.index(src.release_variable) if src.release_variable in names else None
+    if sampled > count:
+        ranked = []
+        for k, z in enumerate(points):
+            found = _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], 1, options.scan)
+            if found:
+                ranked.append((found[0][2], k))
+        keep = {k for _, k in sorted(ranked)[:count]} | {0}
+        points = [z for k, z in enumerate(points) if k in keep]
     for k, z in enumerate(points):
         label = "guess" if k == 0 else f"start {k + 1}"
         if r is None:
             out.append((label, nlp.initial_w(z, theta, nlp.flight_time_guess(z, theta)), None))
             continue
         spacing = (ub[r] - lb[r]) / options.scan
-        for t_rel, D in _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], SCAN_CANDIDATES if k == 0 else 1,
-                                         options.scan):
+        for t_rel, D, _ in _scan_candidates(src, nlp, theta, z, r, lb[r], ub[r], SCAN_CANDIDATES if k == 0 else 1,
+                                            options.scan):
             zc = z.copy()
             zc[r] = t_rel
             bracket = (np.where(np.arange(len(z)) == r, t_rel - BRACKET * spacing, -np.inf),
@@ -258,7 +348,8 @@ def _scan_candidates(src, nlp: DesignNLP, theta, z, r: int, t_low: float, t_high
     if picks:
         best = merit[picks[0]]
         picks = [k for k in picks if merit[k] - best <= SCAN_MARGIN * max(abs(best), 1e-12)]
-    return [(float(times[k]), float(q["flight_time"][k])) for k in picks]
+    # the rank of a pick: feasible ones by objective, before infeasible ones by violation
+    return [(float(times[k]), float(q["flight_time"][k]), (not feasible[k], float(merit[k]))) for k in picks]
 
 
 def _best(runs: list[RawResult], sense: str) -> RawResult | None:
@@ -347,7 +438,8 @@ def _report(src, nlp, best: RawResult, verified: _Verified, theta, named, setup_
         transcription=_describe(options),
         starts=starts,
         trajectory=verified.trajectory,
-        warm={"w": best.w, "flight_time": best.flight_time},
+        warm={"w": best.w, "flight_time": best.flight_time, "lam_g": best.lam_g, "lam_x": best.lam_x,
+              "fscale": best.fscale},
         parameters=dict(named),
     )
 

@@ -229,6 +229,9 @@ class RawResult:
     max_violation: float
     solve_time: float
     start: str = ""
+    lam_g: np.ndarray | None = None  # multipliers of every constraint and bound, and the
+    lam_x: np.ndarray | None = None  # objective scale they belong to: a warm start's
+    fscale: float = 1.0
 
 
 class DesignNLP:
@@ -320,6 +323,10 @@ class DesignNLP:
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
             "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian,
             "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
+            # a polish, not a search: every start comes from a scan or a previous optimum, so
+            # IPOPT starts near the central path and is not pushed off active bounds, which
+            # made it wander into other peaks of the sharply peaked range (designer)
+            "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
             "show_eval_warnings": False,  # IPOPT backs off from NaN trial points by itself
             # collocation is algebra only: expanded to SX, its sparse derivatives are cheap
             "expand": options.transcription == "collocation",
@@ -337,6 +344,8 @@ class DesignNLP:
         self._build_throw = build_throw
         self._elastic = None
         self._nlp_parts = (w, pvec, g_user, graph, sign)
+        self._nlp, self._ipopt_options, self._warm = nlp, ipopt, None
+        self._name, self._jit = name, options.jit and shooting_rk
         self.setup_time = time.perf_counter() - t0
 
     def _criteria_env(self, build_throw, qsym, zsym, tsym) -> dict:
@@ -399,20 +408,24 @@ class DesignNLP:
         return q, float(f), np.asarray(g).ravel()
 
     def solve(self, theta: np.ndarray, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
-              lam_g0: np.ndarray | None = None, start: str = "") -> RawResult:
-        """One IPOPT run from ``w0``."""
+              warm: RawResult | None = None, start: str = "") -> RawResult:
+        """One IPOPT run from ``w0``; with ``warm`` (a previous run of this NLP) IPOPT also
+        starts from its multipliers."""
         f0 = float(self.objective_fn(w0, theta))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
         lbx = np.concatenate([lbz / self.scales, [MIN_FLIGHT_TIME], -np.inf * np.ones(self.nw - self.nz - 1)])
         ubx = np.concatenate([ubz / self.scales, [MAX_FLIGHT_TIME], np.inf * np.ones(self.nw - self.nz - 1)])
         w0 = np.clip(w0, lbx, ubx)
         args = dict(x0=w0, p=np.append(theta, fscale), lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        if lam_g0 is not None:
-            args["lam_g0"] = lam_g0
+        solver = self.solver
+        if warm is not None and warm.lam_g is not None and warm.lam_g.size == self.lbg.size:
+            ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
+            args.update(lam_g0=warm.lam_g * ratio, lam_x0=warm.lam_x * ratio)
+            solver = self._warm_solver()
         t0 = time.perf_counter()
-        res = self.solver(**args)
+        res = solver(**args)
         elapsed = time.perf_counter() - t0
-        stats = self.solver.stats()
+        stats = solver.stats()
         w = np.asarray(res["x"]).ravel()
         w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
         q, f, lhs = self.evaluate(w, theta)
@@ -434,7 +447,20 @@ class DesignNLP:
             max_violation=viol,
             solve_time=elapsed,
             start=start,
+            lam_g=lam,
+            lam_x=np.asarray(res["lam_x"]).ravel(),
+            fscale=fscale,
         )
+
+    def _warm_solver(self) -> ca.Function:
+        """The same NLP with IPOPT told to start from the given multipliers (its compiled code
+        is the same, so the cached library is reused)."""
+        if self._warm is None:
+            opts = dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes",
+                                               "ipopt.warm_start_bound_push": 1e-9,
+                                               "ipopt.warm_start_mult_bound_push": 1e-9})
+            self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit)
+        return self._warm
 
     def elastic_solver(self) -> ca.Function:
         """An NLP that keeps the dynamics and the landing and minimizes the total violation of
