@@ -328,6 +328,7 @@ class DesignNLP:
             # made it wander into other peaks of the sharply peaked range (designer)
             "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
             "show_eval_warnings": False,  # IPOPT backs off from NaN trial points by itself
+            "calc_lam_p": False,  # not used; its "failed to calculate" warnings were noise
             # collocation is algebra only: expanded to SX, its sparse derivatives are cheap
             "expand": options.transcription == "collocation",
         }
