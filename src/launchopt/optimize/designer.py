@@ -6,14 +6,17 @@ Strategy (global before local):
    points in the bounds. When the release time is a design variable, each start's release
    time comes from a dense release-time scan (:mod:`launchopt.optimize.scan`): the best
    local optima of the scan (up to three for the first start) each seed an IPOPT run. With
-   other variables too, the release time is scanned again at each converged design, and
-   IPOPT climbs again from a higher peak until there is none.
-2. IPOPT polishes every start; the best successful run wins (feasible, then objective).
+   other variables too, 16 designs per start are sampled and release-scanned and the best
+   ``starts`` kept; the release time is scanned again at each converged design, and IPOPT
+   climbs again from a higher peak until there is none.
+2. IPOPT polishes every start inside a moving trust region (:func:`_polish`); the best
+   successful run wins.
 3. Verification: the design is re-simulated by tight-tolerance CVODES, independently of the
    transcription. Each quantity the objective or a constraint names is compared; a
-   deviation above ``verify_tol`` (relative to max(1, |value|)) refines the mesh (twice as
-   fine, warm-started) up to ``refinements`` times. A design whose re-simulation breaks a
-   constraint is not reported as optimal.
+   deviation above ``verify_tol`` (relative to max(1, |value|)) refines the mesh (by the
+   factor the method's order asks for, polished in a small trust region) up to
+   ``refinements`` times. A design whose re-simulation breaks a constraint is not reported
+   as optimal.
 4. No successful run: an elastic NLP minimizes the total violation of the constraints. If
    it cannot reach zero the target is ``out_of_reach`` and the constraints report the best
    achievable values; otherwise IPOPT restarts from the feasible point, and a second
