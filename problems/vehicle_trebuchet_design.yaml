@@ -17,8 +17,10 @@ design:
 solver: {starts: 24}   # IPOPT polishes of the best of 24 x 16 release-scanned designs
 expect:   # the range is sharply peaked in the release time and the peaks trade places as the lengths
           # change: 24 starts from 384 release-scanned designs find this; 48 starts find the same; an
-          # independent Nelder-Mead search through the simulator, started at the best point of a
-          # separate grid search, climbs to it (232.0342); collocation and CVODES shooting agree
+          # independent sympy derivation searched by differential evolution (25,000 throws, two
+          # seeds, release times on a 5e-4 grid) finds 232.0341 at l4 = 1.1334 with the same
+          # active bounds; Nelder-Mead through launchopt's simulator climbs to 232.0342; CVODES
+          # and multiple shooting agree
   l1: {value: 0.975, rtol: 1e-6, source: "upper bound"}
   l2: {value: 5.025, rtol: 1e-6, source: "on l1 + l2 = 6"}
   l3: {value: 3.75, rtol: 1e-6, source: "upper bound"}
