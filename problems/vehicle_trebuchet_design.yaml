@@ -1,7 +1,7 @@
 description: >
   M1 design: the lever arms l1, l2, the sling l3 and the hanger l4 within +-50 % of the
-  paper's values, and the release time, that throw the container farthest at K = 5, with
-  the lever no longer than 6 (l1 + l2 <= 6). Masses and initial angles are the paper's.
+  paper's values, and the release time within the first swing (t <= 1.3), that throw the container farthest at K = 5, with
+  the lever no longer than 6 (l1 + l2 <= 6). Masses and initial angles are the paper's. Later releases (after about 1.4 turns of the arm) reach 278 in an independent search, but only on peaks 1e-4 wide in the lengths, with the container dragged below the ground first: not a machine one can build.
 model: {name: vehicle_trebuchet, preset: paper}
 parameters: {K: 5, max_lever: 6}
 flight: {drag: {law: linear, K: K}}
@@ -11,7 +11,7 @@ design:
     l2: {lower: 0.5 * 4.2, upper: 1.5 * 4.2}
     l3: {lower: 0.5 * 2.5, upper: 1.5 * 2.5}
     l4: {lower: 0.5 * 1.5, upper: 1.5 * 1.5}
-    t_release: {lower: 0.05, upper: 2.5, guess: 0.9}
+    t_release: {lower: 0.05, upper: 1.3, guess: 0.9}   # the first swing (see the description)
   maximize: range
   subject_to: [l1 + l2 <= max_lever]
 solver: {starts: 24}   # IPOPT polishes of the best of 24 x 16 release-scanned designs
