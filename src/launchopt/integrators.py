@@ -122,7 +122,7 @@ class Propagator:
     def samples(self, duration: float) -> int:
         """Number of output intervals for a span of this duration (at least 1)."""
         spacing = self.options.step if self.options.method == "rk" else self.options.output_step
-        n = duration / spacing
+        n = abs(duration) / spacing
         if not n <= MAX_SAMPLES:
             raise InvalidThrow(
                 f"a span of {duration:.6g} time units at a spacing of {spacing:.6g} needs more than "
@@ -146,7 +146,8 @@ class Propagator:
         return np.vstack([x0, states])
 
     def advance(self, x0, p, c, dt: float, stiff: bool = False) -> np.ndarray:
-        """The state after a time ``dt`` (for ``rk``: steps of at most ``step``)."""
+        """The state after a time ``dt``, which may be negative (for ``rk``: steps of at most
+        ``step``)."""
         if dt == 0.0:
             return np.asarray(x0, dtype=float).ravel()
         n = 1 if self.options.method == "cvodes" else None
