@@ -132,9 +132,18 @@ def _describe(options: SolverOptions) -> str:
     return f"multiple_shooting/rk intervals={options.intervals} steps={options.steps}"
 
 
-def solve_design(src: DesignSource, warm: Solution | None = None, options: SolverOptions | None = None) -> Solution:
-    """Solve the problem's design block (see the module docstring for the strategy)."""
-    options = options or src.solver_options
+def solve_design(src: DesignSource, warm: Solution | None = None, options: SolverOptions | None = None,
+                 trajectory: bool = True) -> Solution:
+    """Solve the problem's design block (see the module docstring for the strategy).
+
+    ``trajectory=False`` leaves the verified throw's histories out of the solution (studies
+    keep only its quantities).
+    """
+    sol = _solve_design(src, warm, options or src.solver_options)
+    return sol if trajectory else replace(sol, trajectory=None)
+
+
+def _solve_design(src: DesignSource, warm: Solution | None, options: SolverOptions) -> Solution:
     t_setup = time.perf_counter()
     named = src.named_values()
     nlp = design_nlp(src, options, named)
@@ -166,8 +175,10 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
                       _trust_region(best.z, lb, ub))
         iterations += run.iterations
         ipopt_time += run.solve_time
-        if not run.success:
-            break
+        if not run.success:  # the coarse optimum is an artefact of its mesh (e.g. just beyond reach)
+            sol = _no_solution(src, finer, theta, lb, ub, [run], starts, named, setup_time, t0, iterations)
+            return replace(sol, ipopt_time=ipopt_time,
+                           message=f"{sol.message} (on the refined mesh: {_describe(options)})")
         nlp, best = finer, run
         verified = _verify(src, nlp, best, theta)
     sol = _report(src, nlp, best, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
@@ -214,12 +225,16 @@ def _polish(nlp: DesignNLP, theta, lb, ub, w0, label: str, box=None, warm: RawRe
     sign = 1.0 if nlp.design.sense == "minimize" else -1.0
     current: RawResult | None = None
     iterations = 0
+    on_edge = np.zeros(len(z0), dtype=bool)
     for _ in range(TRUST_STEPS):
         blb, bub = np.maximum(lb, low), np.minimum(ub, high)
         run = nlp.solve(theta, blb, bub, w0, warm=warm, start=label)
         warm = None
         iterations += run.iterations
         if not run.success:
+            if current is not None and on_edge.any():  # the last optimum was only the box's
+                current = _beyond_box(nlp, theta, lb, ub, current, sign)
+                iterations += current.iterations
             break
         if current is not None and sign * run.objective >= sign * current.objective:
             break
@@ -236,6 +251,17 @@ def _polish(nlp: DesignNLP, theta, lb, ub, w0, label: str, box=None, warm: RawRe
         iterations += current.iterations
     current.iterations = iterations
     return current
+
+
+def _beyond_box(nlp: DesignNLP, theta, lb, ub, edge: RawResult, sign: float) -> RawResult:
+    """A trust region's optimum on its edge, when the wider box failed: IPOPT in the full
+    bounds from there. If that fails too the edge point is no optimum and the run fails."""
+    full = nlp.solve(theta, lb, ub, edge.w, start=edge.start + ", unboxed")
+    if full.success and sign * full.objective <= sign * edge.objective:
+        return full
+    failed = replace(edge, success=False, status=f"{full.status} (beyond the trust region at {edge.z})")
+    failed.iterations = full.iterations
+    return failed
 
 
 def _rescan(src, nlp: DesignNLP, theta, lb, ub, run: RawResult, options: SolverOptions) -> RawResult:
