@@ -61,6 +61,18 @@ def _sequence(loader: _Loader, node: yaml.SequenceNode) -> _List:
     return out
 
 
+def _number(construct):
+    """YAML 1.1 reads ``30:40:2`` as a base-60 number (110402): keep such scalars as text (a
+    grid's START:STOP:COUNT; anywhere else it is then reported as not a number)."""
+
+    def build(loader: _Loader, node: yaml.ScalarNode):
+        return node.value if ":" in node.value else construct(loader, node)
+
+    return build
+
+
+_Loader.add_constructor("tag:yaml.org,2002:int", _number(yaml.constructor.SafeConstructor.construct_yaml_int))
+_Loader.add_constructor("tag:yaml.org,2002:float", _number(yaml.constructor.SafeConstructor.construct_yaml_float))
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
 
