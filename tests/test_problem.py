@@ -87,7 +87,7 @@ def test_set_unknown_parameter_suggests():
         ("parameters: {a: 1}\n", r"missing key 'model'"),
         (DUMBBELL + "solver: {rtol: -1}\n", r"solver.rtol: expected a positive number"),
         (DUMBBELL + "design: {}\n", r"design: missing key .variables."),
-        (DUMBBELL + "sweep: {}\n", r"sweep: .*not supported"),
+        (DUMBBELL + "sweep: {}\n", r"sweep: a sweep solves the design block"),
         (DUMBBELL.replace("K: 5}", "K: -5}"), r"flight.drag.K: must not be negative"),
     ],
 )

@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
     solve.add_argument("--json", metavar="PATH", help="write the solution as JSON (reload with Solution.load)")
     solve.add_argument("--plot", metavar="PATH", help="write the optimal throw's picture (PNG)")
+    from .studycli import add_parsers
+
+    add_parsers(sub, _output_path)
     check = sub.add_parser("check", help="solve problem files and compare with their expect blocks")
     check.add_argument("paths", nargs="*", default=["problems"], help="problem files or directories (default: problems)")
     return parser
@@ -283,6 +286,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _solve(args)
         if args.command == "check":
             return _check(args)
+        if args.command in ("sweep", "table", "aim"):
+            from . import studycli
+
+            if args.command == "sweep":
+                return studycli.run_sweep_command(args, _output_path, parse_sets)
+            if args.command == "table":
+                return studycli.run_table_command(args, _output_path, parse_sets)
+            return studycli.run_aim_command(args, _output_path, parse_sets, solution_text, STATUS_EXIT)
         return _simulate(args)
     except _UsageError as err:
         print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
 from .optimize.spec import QUANTITY_NAMES, Constraint, Design, SolverOptions, Variable
-from .yamlfile import Section, suggestion
+from .yamlfile import ProblemError, Section, describe, suggestion
 
 #: Keys of ``solver`` that configure the NLP (the others configure simulation).
 NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "starts", "scan", "tol", "max_iter",
@@ -233,3 +233,50 @@ def _expect_case(sec: Section, allowed: set[str], named: set[str]) -> ExpectCase
         out[name] = Expectation(name, value, rtol, atol, source, f"{sec.filename}:{sec.line_of(name)}: {sec.path}.{name}")
     sec.finish()
     return ExpectCase(overrides, out, status)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """The ``sweep`` block: the grid of named parameters (NAME: START:STOP:COUNT or a list)
+    and an optional results store path."""
+
+    grid: tuple[tuple[str, str], ...]
+    store: str | None = None
+
+
+def read_sweep(top: Section, named: set[str], has_design: bool) -> SweepSpec | None:
+    """The ``sweep`` block (validated against the named parameters)."""
+    sec = top.section("sweep")
+    if sec is None:
+        return None
+    if not has_design:
+        raise top.error("sweep", "a sweep solves the design block over a grid, and there is none")
+    grid_sec = sec.section("grid", required=True)
+    axes = []
+    for name in grid_sec.keys():
+        if name not in named:
+            raise grid_sec.error(name, f"not a named parameter{suggestion(name, named)}; a sweep varies the "
+                                       "file's named parameters")
+        raw = grid_sec.raw(name)
+        if isinstance(raw, list):
+            if not raw or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in raw):
+                raise grid_sec.error(name, "expected START:STOP:COUNT or a list of numbers")
+            spec = ",".join(repr(float(v)) for v in raw)
+        elif isinstance(raw, str) or (isinstance(raw, (int, float)) and not isinstance(raw, bool)):
+            spec = str(raw)
+        else:
+            raise grid_sec.error(name, f"expected START:STOP:COUNT or a list of numbers, got {describe(raw)}")
+        from .study.grid import parse_range  # the grammar of --grid (imported late: study imports this module)
+
+        try:
+            parse_range(spec, grid_sec.key_path(name))
+        except ProblemError as err:
+            raise grid_sec.error(name, str(err).split(": ", 1)[-1]) from None
+        axes.append((name, spec))
+    if not axes:
+        raise grid_sec.error(None, "expected at least one named parameter, e.g. grid: {K: 0:15:20}")
+    grid_sec.finish()
+    store = sec.text("store")
+    sec.finish()
+    return SweepSpec(tuple(axes), store)
+

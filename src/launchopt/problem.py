@@ -32,13 +32,11 @@ from .mechanics import RATE_PREFIX
 from .models import Model
 from .simulate import Pulses, Release, Throw, simulate, simulate_launch
 from .trajectory import Phase, Trajectory
-from .designfile import ExpectCase, read_design, read_expect, read_solver_options, variable_names
+from .designfile import ExpectCase, SweepSpec, read_design, read_expect, read_solver_options, read_sweep, variable_names
 from .optimize.nlp import SymbolicThrow
 from .optimize.spec import QUANTITY_NAMES, Design, SolverOptions
 from .yamlfile import ProblemError, Section, load_yaml, suggestion
 
-#: Top-level keys kept for the what-if studies of a later version.
-RESERVED = ("sweep",)
 
 
 @dataclass(frozen=True)
@@ -96,6 +94,7 @@ class Problem:
     design: Design | None = None
     solver_options: SolverOptions = field(default_factory=SolverOptions)
     expect: tuple[ExpectCase, ...] = ()
+    sweep: SweepSpec | None = None
     _nlps: dict = field(default_factory=dict, compare=False, repr=False)
 
     def with_parameters(self, overrides: Mapping[str, float | str]) -> "Problem":
@@ -268,13 +267,15 @@ class Problem:
         """NLPs built for this problem (shared by its :meth:`with_parameters` copies)."""
         return self._nlps
 
-    def solve(self, warm=None, **options):
+    def solve(self, warm=None, trajectory: bool = True, **options):
         """Solve the design block; returns a frozen :class:`~launchopt.optimize.Solution`.
 
         Parameters
         ----------
         warm
             A previous :class:`~launchopt.optimize.Solution` to start from (no scan).
+        trajectory
+            False leaves the verified throw's histories out (studies keep the quantities).
         **options
             Overrides of the solver options (``transcription="collocation"``, ``steps=200``...).
         """
@@ -287,7 +288,7 @@ class Problem:
         except (TypeError, ValueError) as err:
             raise ProblemError(f"{self._where()}: solver options: {err}") from None
         try:
-            return solve_design(self, warm=warm, options=opts)
+            return solve_design(self, warm=warm, options=opts, trajectory=trajectory)
         except InvalidThrow as err:
             raise ProblemError(f"{self._where()}: {err}") from None
 
@@ -329,9 +330,6 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
     data = load_yaml(text, filename)
     top = Section(data, filename)
     description = top.text("description", default="")
-    for key in RESERVED:
-        if key in top:
-            raise top.error(key, f"{key} blocks are not supported by this version of launchopt")
     params = _named_parameters(top)
     variables = variable_names(top)
     model, preset, model_params, initial, custom = _model(top, params, variables)
@@ -345,6 +343,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         raise top.error("expect", "an expect block pins the optimum of a design block, and there is none")
     if design is not None:
         _check_variables_used(top, design, model, launch, model_params, initial, drag_K, ground)
+    sweep = read_sweep(top, set(params), design is not None)
     top.finish()
     locations = dict(top.locations)
     if custom is not None:  # expressions of the mechanism evaluated under the problem's keys
@@ -373,6 +372,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         design=design,
         solver_options=solver_options,
         expect=expect,
+        sweep=sweep,
     )
 
 

@@ -1,0 +1,5 @@
+"""``python -m launchopt`` runs the command line."""
+
+from .cli import entry
+
+entry()

@@ -1,0 +1,148 @@
+"""Pictures of a study: maps of the objective and the design over two swept parameters (cases
+without an optimum marked), curves over one, and firing tables."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+from .store import read_store  # noqa: E402
+
+NOT_OPTIMAL = "#bdbdbd"
+
+
+def save_study_plot(store_path: str | Path, png: str | Path) -> Path:
+    """Draw the study in ``store_path`` into ``png``: a firing table, or a sweep over one or
+    two parameters (more: the first two, at the first value of the others)."""
+    meta, rows = read_store(store_path)
+    grid = json.loads(meta["grid"])
+    variables = json.loads(meta["variables"])
+    title = f"{Path(meta['problem']).stem}" + (f"  (--set {_sets(meta)})" if _sets(meta) else "")
+    if meta["kind"] == "table":
+        fig = _table_figure(rows, next(iter(grid)), variables, json.loads(meta.get("limits", "{}")), title)
+    elif len(grid) == 1:
+        fig = _curve_figure(rows, next(iter(grid)), variables, title)
+    else:
+        fig = _map_figure(rows, grid, variables, title)
+    png = Path(png)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def _sets(meta) -> str:
+    return " ".join(f"{k}={v}" for k, v in json.loads(meta.get("overrides", "{}")).items())
+
+
+def _map_figure(rows, grid: dict, variables: list[str], title: str):
+    (xn, xs), (yn, ys) = list(grid.items())[:2]
+    others = {k: v[0] for k, v in list(grid.items())[2:]}
+    xs, ys = np.array(xs), np.array(ys)
+    fields = ["objective", *variables]
+    data = {f: np.full((len(ys), len(xs)), np.nan) for f in fields}
+    status = np.full((len(ys), len(xs)), "missing", dtype=object)
+    for r in rows:
+        p = r["parameters"]
+        if any(not math.isclose(p[k], v) for k, v in others.items()):
+            continue
+        i, j = int(np.argmin(np.abs(ys - p[yn]))), int(np.argmin(np.abs(xs - p[xn])))
+        status[i, j] = r["status"]
+        if r["status"] == "optimal":
+            data["objective"][i, j] = r["objective"]
+            for v in variables:
+                data[v][i, j] = r["variables"].get(v, np.nan)
+    fig, axes = plt.subplots(1, len(fields), figsize=(4.6 * len(fields), 4.2), constrained_layout=True, squeeze=False)
+    bad = status != "optimal"
+    for ax, f in zip(axes[0], fields):
+        z = np.ma.masked_invalid(data[f])
+        mesh = ax.pcolormesh(xs, ys, z, shading="nearest", cmap="viridis")
+        if np.isfinite(data[f]).sum() >= 4 and len(xs) > 1 and len(ys) > 1:
+            cs = ax.contour(xs, ys, z, levels=8, colors="white", linewidths=0.7)
+            ax.clabel(cs, fontsize=7, fmt="%.4g")
+        if bad.any():  # every case without an optimum: grey, with its status's marker
+            ax.pcolormesh(xs, ys, np.ma.masked_where(~bad, np.ones_like(data[f])), shading="nearest",
+                          cmap=matplotlib.colors.ListedColormap([NOT_OPTIMAL]))
+            for st, marker in (("out_of_reach", "x"), ("failed", "s"), ("error", "!"), ("missing", ".")):
+                ii, jj = np.nonzero(status == st)
+                if ii.size:
+                    ax.scatter(xs[jj], ys[ii], marker=marker if marker != "!" else "v", s=18, color="#b2182b",
+                               label=st.replace("_", " "))
+        fig.colorbar(mesh, ax=ax, shrink=0.9)
+        ax.set_xlabel(xn)
+        ax.set_ylabel(yn)
+        ax.set_title("objective" if f == "objective" else f"design variable {f}")
+    handles = [Patch(color=NOT_OPTIMAL, label="no optimum")]
+    markers = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles + markers[0], ["no optimum"] + markers[1], loc="outside lower center", ncol=5, fontsize=8)
+    sliced = ", ".join(f"{k} = {v:g}" for k, v in others.items())
+    counts = f"{int((~bad).sum())} of {bad.size} cases optimal"
+    fig.suptitle(f"{title}: optimum over {xn} and {yn}" + (f" at {sliced}" if sliced else "") + f" — {counts}")
+    return fig
+
+
+def _curve_figure(rows, name: str, variables: list[str], title: str):
+    fields = ["objective", *variables]
+    rows = sorted(rows, key=lambda r: r["parameters"][name])
+    x = np.array([r["parameters"][name] for r in rows])
+    ok = np.array([r["status"] == "optimal" for r in rows])
+    fig, axes = plt.subplots(len(fields), 1, figsize=(7, 2.3 * len(fields)), sharex=True, constrained_layout=True)
+    axes = np.atleast_1d(axes)
+    for ax, f in zip(axes, fields):
+        y = np.array([r["objective"] if f == "objective" else r["variables"].get(f, np.nan) for r in rows])
+        ax.plot(x[ok], y[ok], "o-", ms=3)
+        for xi in x[~ok]:
+            ax.axvspan(xi - 0.5 * _spacing(x), xi + 0.5 * _spacing(x), color=NOT_OPTIMAL, lw=0)
+        ax.set_ylabel(f)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel(name)
+    fig.suptitle(f"{title}: optimum against {name}" + (f" (grey: {int((~ok).sum())} cases without an optimum)"
+                                                       if (~ok).any() else ""))
+    return fig
+
+
+def _spacing(x: np.ndarray) -> float:
+    return float(np.min(np.diff(np.unique(x)))) if np.unique(x).size > 1 else 1.0
+
+
+def _table_figure(rows, name: str, variables: list[str], limits: dict, title: str):
+    rows = sorted(rows, key=lambda r: r["parameters"][name])
+    x = np.array([r["parameters"][name] for r in rows])
+    ok = np.array([r["status"] == "optimal" for r in rows])
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True, constrained_layout=True,
+                                      gridspec_kw={"height_ratios": [3, 2]})
+    for v in variables:
+        y = np.array([r["variables"].get(v, np.nan) for r in rows])
+        top.plot(x[ok], y[ok], "o-", ms=3, label=v)
+    top.set_ylabel("design")
+    revs = np.array([r["quantities"].get("revolutions", np.nan) for r in rows])
+    bottom.plot(x[ok], revs[ok], "o-", ms=3, color="tab:purple", label="revolutions")
+    bottom.set_ylabel("revolutions")
+    flight = np.array([r["quantities"].get("flight_time", np.nan) for r in rows])
+    twin = bottom.twinx()
+    twin.plot(x[ok], flight[ok], "--", color="tab:gray", label="flight time")
+    twin.set_ylabel("flight time")
+    for ax in (top, bottom):
+        for key, text in (("min", "shortest reachable"), ("max", "longest reachable")):
+            value = limits.get(key)
+            if value is not None and math.isfinite(value):
+                ax.axvline(value, color="#b2182b", ls=":", lw=1.2)
+                if ax is top:
+                    ax.text(value, 0.98, f" {text}\n {value:.5g}", transform=ax.get_xaxis_transform(), va="top",
+                            ha="left" if key == "min" else "right", fontsize=8, color="#b2182b")
+        for xi in x[~ok]:
+            ax.axvspan(xi - 0.5 * _spacing(x), xi + 0.5 * _spacing(x), color=NOT_OPTIMAL, lw=0)
+        ax.grid(alpha=0.3)
+    top.legend(fontsize=8, loc="upper left")
+    lines = bottom.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
+    bottom.legend(lines, [h.get_label() for h in lines], fontsize=8, loc="upper left")
+    bottom.set_xlabel(f"target range ({name})")
+    fig.suptitle(f"{title}: firing table" + (f" (grey: {int((~ok).sum())} without an optimum)" if (~ok).any() else ""))
+    return fig

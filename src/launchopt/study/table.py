@@ -1,0 +1,236 @@
+"""Firing tables and aiming.
+
+A firing table is a one-axis sweep of the problem's *range parameter* — the named parameter
+of the constraint ``range == NAME`` (or ``>=``, ``<=``) — over target ranges, at the file's
+drag and spin requirement, plus the range limits of the launcher: the shortest and longest
+range any design within the bounds throws while meeting the other constraints (two more
+IPOPT solves, ``minimize range`` and ``maximize range``).
+
+:class:`Aimer` answers one distance at once: inside the table it interpolates the design and
+IPOPT's variables and multipliers between the two neighbouring optima, then polishes them by
+one warm-started solve (verified like every solve); outside the table it solves from the
+nearest entry; beyond the limits it says so without solving.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path as FilePath
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..expr import parse
+from ..optimize.solution import Solution
+from ..optimize.spec import Design
+from ..problem import Problem
+from ..yamlfile import ProblemError
+from .grid import Axis, Grid
+from .paths import problem_ref, warm_solution
+from .runner import SweepResult, run_sweep, study_identity
+from .store import Store, read_store
+
+
+def range_parameter(problem: Problem, name: str | None = None) -> str:
+    """The named parameter that sets the target range (``range == NAME`` in the design)."""
+    where = str(problem.path or problem.name)
+    if problem.design is None:
+        raise ProblemError(f"{where}: has no design block: no firing table to make")
+    found = [c.rhs.text.strip() for c in problem.design.constraints
+             if c.lhs.text.strip() == "range" and c.rhs.text.strip() in problem.parameters]
+    if name is not None:
+        if name not in problem.parameters:
+            raise ProblemError(f"--param {name}: {where} has no named parameter {name!r}")
+        return name
+    if not found:
+        raise ProblemError(f"{where}: no design constraint 'range == NAME' (or >=, <=) with a named parameter "
+                           "NAME: a firing table needs the target range as a parameter")
+    return found[0]
+
+
+def _limit_problem(problem: Problem, parameter: str, sense: str) -> Problem:
+    """The problem with the range constraint dropped and ``range`` as the objective."""
+    design = problem.design
+    others = tuple(c for c in design.constraints if not (c.lhs.text.strip() == "range"
+                                                         and c.rhs.text.strip() == parameter))
+    limit = Design(design.variables, sense, parse("range"), others)
+    return replace(problem, name=f"{problem.name}_{sense[:3]}_range", design=limit, expect=(), _nlps={})
+
+
+def range_limits(problem: Problem, parameter: str) -> dict[str, Any]:
+    """The shortest and longest ranges the launcher can throw within the bounds (while
+    meeting the other constraints), each with its design and status."""
+    out: dict[str, Any] = {}
+    for sense, key in (("minimize", "min"), ("maximize", "max")):
+        sol = _limit_problem(problem, parameter, sense).solve(trajectory=False)
+        out[key] = sol.quantities.get("range", math.nan) if sol.optimal else math.nan
+        out[f"{key}_status"] = sol.status
+        out[f"{key}_design"] = dict(sol.variables)
+    return out
+
+
+def table_key(problem: Problem, overrides: Mapping[str, str], ranges: Sequence[float] | None = None) -> str:
+    """A short hash of the problem file, the overrides (and the ranges)."""
+    text = json.dumps([problem.source, sorted(overrides.items()), list(ranges or [])])
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def default_table_path(problem: Problem, overrides: Mapping[str, str]) -> FilePath:
+    """Where ``launchopt table`` keeps the table of this problem and overrides by default
+    (``aim`` looks there)."""
+    return FilePath("out") / "tables" / f"{problem.name}-{table_key(problem, overrides)}.sqlite"
+
+
+@dataclass(frozen=True)
+class FiringTable:
+    """A firing table read from its store.
+
+    Attributes
+    ----------
+    parameter
+        The range parameter.
+    ranges
+        Target ranges of the optimal entries, ascending.
+    rows
+        The stored rows of those entries (same order).
+    limits
+        ``min`` and ``max``: the launcher's reachable ranges.
+    meta
+        The store's description.
+    """
+
+    parameter: str
+    ranges: np.ndarray
+    rows: tuple[dict, ...]
+    limits: Mapping[str, float]
+    meta: Mapping[str, str]
+    all_rows: tuple[dict, ...] = ()
+
+    @classmethod
+    def load(cls, path: str | FilePath) -> "FiringTable":
+        """Read a table written by :func:`build_table` (``launchopt table``)."""
+        meta, rows = read_store(path)
+        if meta.get("kind") != "table":
+            raise ProblemError(f"{path}: holds a {meta.get('kind')}, not a firing table")
+        parameter = json.loads(meta["parameters"])[0]
+        good = sorted((r for r in rows if r["status"] == "optimal"), key=lambda r: r["parameters"][parameter])
+        limits = json.loads(meta.get("limits", "{}"))
+        return cls(parameter, np.array([r["parameters"][parameter] for r in good]), tuple(good),
+                   {k: (math.nan if v is None else v) for k, v in limits.items() if k in ("min", "max")}, meta,
+                   tuple(rows))
+
+    def matches(self, problem: Problem, overrides: Mapping[str, str]) -> bool:
+        """Whether the table was made from this problem file and these overrides."""
+        ref = problem_ref(problem, overrides)
+        return (self.meta.get("problem_hash") == ref.content_hash
+                and self.meta.get("overrides") == json.dumps({k: str(v) for k, v in overrides.items()}, sort_keys=True))
+
+    def reachable(self, R: float) -> bool:
+        """Whether R lies within the launcher's limits (True when they are unknown)."""
+        lo, hi = self.limits.get("min", math.nan), self.limits.get("max", math.nan)
+        return not ((math.isfinite(lo) and R < lo) or (math.isfinite(hi) and R > hi))
+
+    def interpolate(self, R: float) -> Solution | None:
+        """A warm start at R: the design and IPOPT's variables and multipliers interpolated
+        linearly between the two neighbouring entries (None outside the table)."""
+        r = self.ranges
+        if r.size < 2 or not (r[0] <= R <= r[-1]):
+            return None
+        k = int(np.clip(np.searchsorted(r, R) - 1, 0, r.size - 2))
+        a, b = self.rows[k], self.rows[k + 1]
+        s = (R - r[k]) / (r[k + 1] - r[k]) if r[k + 1] > r[k] else 0.0
+        wa, wb = warm_solution(a), warm_solution(b)
+        if wa is None or wb is None:
+            return None
+        warm = {}
+        for key, va in wa.warm.items():
+            vb = wb.warm.get(key)
+            if isinstance(va, np.ndarray) and isinstance(vb, np.ndarray) and va.shape == vb.shape:
+                warm[key] = (1 - s) * va + s * vb
+            elif isinstance(va, float) and isinstance(vb, float):
+                warm[key] = (1 - s) * va + s * vb
+            else:
+                warm[key] = va if s < 0.5 else vb
+        mix = lambda x, y: (1 - s) * x + s * y  # noqa: E731
+        return replace(wa, objective=mix(wa.objective, wb.objective),
+                       variables={n: mix(wa.variables[n], wb.variables[n]) for n in wa.variables},
+                       quantities={q: mix(wa.quantities[q], wb.quantities[q]) for q in wa.quantities
+                                   if q in wb.quantities},
+                       warm=warm, message=f"interpolated between {r[k]:g} and {r[k + 1]:g}")
+
+    def nearest(self, R: float) -> Solution | None:
+        """The entry nearest to R, as a warm start."""
+        if self.ranges.size == 0:
+            return None
+        return warm_solution(self.rows[int(np.argmin(np.abs(self.ranges - R)))])
+
+
+def build_table(problem: Problem, ranges: Sequence[float], store_path: str | FilePath | None = None,
+                overrides: Mapping[str, str] | None = None, parameter: str | None = None,
+                workers: int | None = None, scheduler=None, progress=None) -> tuple[SweepResult, FiringTable]:
+    """Solve the firing table over ``ranges`` (resuming its store) and its range limits."""
+    overrides = dict(overrides or {})
+    parameter = range_parameter(problem, parameter)
+    grid = Grid([Axis(parameter, tuple(float(r) for r in ranges))])
+    store_path = FilePath(store_path) if store_path else default_table_path(problem, overrides)
+    identity = study_identity("table", problem, overrides, grid)
+    with Store(store_path, identity) as store:
+        if "limits" not in store.meta():
+            store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+                                                 for k, v in range_limits(problem, parameter).items()}))
+    result = run_sweep(problem, grid, store_path, overrides, workers=workers, scheduler=scheduler, progress=progress,
+                       kind="table")
+    return result, FiringTable.load(store_path)
+
+
+class Aimer:
+    """Designs for one distance at once, from a firing table when one matches.
+
+    Parameters
+    ----------
+    problem
+        The loaded problem (with its overrides).
+    overrides
+        The ``--set`` values it was loaded with.
+    table
+        A firing table (or its store's path); used only when it was made from this problem
+        file and these overrides.
+    """
+
+    def __init__(self, problem: Problem, overrides: Mapping[str, str] | None = None,
+                 table: FiringTable | str | FilePath | None = None, parameter: str | None = None):
+        self.overrides = dict(overrides or {})
+        self.problem = problem
+        self.parameter = range_parameter(problem, parameter)
+        if table is not None and not isinstance(table, FiringTable):
+            table = FiringTable.load(table)
+        self.table = table if table is not None and table.matches(problem, self.overrides) else None
+        self.unmatched = table is not None and self.table is None
+
+    def aim(self, R: float, trajectory: bool = False) -> Solution:
+        """The design that throws R: interpolated in the table and polished, or solved."""
+        case = self.problem.with_parameters({self.parameter: repr(float(R))})
+        table = self.table
+        if table is not None and not table.reachable(R):
+            lo, hi = table.limits.get("min", math.nan), table.limits.get("max", math.nan)
+            side = f"beyond the longest reachable range {hi:.6g}" if R > hi else f"below the shortest range {lo:.6g}"
+            return Solution("out_of_reach", f"R = {R:g} is {side} of this launcher (with the design's bounds and "
+                            f"other constraints; reachable {_limit(lo)} .. {_limit(hi)}, from the firing table)",
+                            math.nan, {}, {}, {}, (), 0, "not solved", 0.0, 0.0, "firing table")
+        warm = table.interpolate(R) if table is not None else None
+        how = "interpolated in the firing table, polished"
+        if warm is None and table is not None:
+            warm, how = table.nearest(R), "warm-started from the nearest table entry"
+        if warm is None:
+            how = "solved (no firing table)"
+        sol = case.solve(warm=warm, trajectory=trajectory)
+        if not sol.optimal and warm is not None:
+            sol, how = case.solve(trajectory=trajectory), "solved cold (the warm start failed)"
+        return replace(sol, message=f"{sol.message}; {how}")
+
+
+def _limit(value: float) -> str:
+    return f"{value:.6g}" if math.isfinite(value) else "not determined"

@@ -1,0 +1,226 @@
+"""The study commands of the command line: ``sweep``, ``table`` and ``aim``.
+
+Their contract for scripts::
+
+    launchopt sweep FILE [--grid NAME=START:STOP:COUNT ...] [--set ...] [--store PATH] [--csv PATH]
+                         [--plot PATH] [--workers N] [--scheduler ADDRESS]
+    launchopt table FILE --range START:STOP:COUNT [--set ...] [--store PATH] [--csv PATH] [--plot PATH]
+                         [--workers N] [--scheduler ADDRESS]
+    launchopt aim FILE --range R [--set ...] [--table PATH] [--json PATH] [--plot PATH]
+
+``sweep`` and ``table`` exit 0 once every case is stored (whatever the cases' statuses; the
+store and the CSV have them), 4 when a worker died (re-run to resume); ``aim`` exits like
+``solve``: 0 optimal, 3 out of reach, 4 failed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import statistics
+import sys
+from pathlib import Path
+from typing import Callable
+
+from .problem import Problem, load
+from .study.grid import Grid, grid_from_mapping, parse_axis, parse_range
+from .yamlfile import ProblemError
+
+
+def add_parsers(sub, output_path: Callable) -> None:
+    """Add the study commands to the CLI's subparsers."""
+    sweep = sub.add_parser("sweep", help="solve the design block over a grid of named parameters (what-if study)")
+    sweep.add_argument("file", help="problem file (YAML) with a design block")
+    sweep.add_argument("--grid", action="append", default=[], metavar="NAME=START:STOP:COUNT",
+                       help="a swept named parameter (repeat for more axes; default: the file's sweep block)")
+    _common(sweep)
+    sweep.add_argument("--store", metavar="PATH", help="SQLite results store (resumed when it holds this sweep)")
+    sweep.add_argument("--csv", metavar="PATH", help="also export every case as CSV")
+    sweep.add_argument("--plot", metavar="PATH", help="picture of the objective over the swept parameters (PNG)")
+    table = sub.add_parser("table", help="firing table: the optimal design against target range, with its limits")
+    table.add_argument("file", help="problem file (YAML) with a 'range == NAME' constraint")
+    table.add_argument("--range", required=True, metavar="START:STOP:COUNT", help="target ranges of the table")
+    table.add_argument("--param", metavar="NAME", help="the range parameter (default: from 'range == NAME')")
+    _common(table)
+    table.add_argument("--store", metavar="PATH", help="SQLite store of the table (default out/tables/...)")
+    table.add_argument("--csv", metavar="PATH", help="also export the table as CSV")
+    table.add_argument("--plot", metavar="PATH", help="picture of the table: design and revolutions against range")
+    aim = sub.add_parser("aim", help="the design for one target distance, from the firing table when there is one")
+    aim.add_argument("file", help="problem file (YAML) with a 'range == NAME' constraint")
+    aim.add_argument("--range", required=True, type=float, metavar="R", help="target range")
+    aim.add_argument("--param", metavar="NAME", help="the range parameter (default: from 'range == NAME')")
+    aim.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    aim.add_argument("--table", metavar="PATH", help="firing table store (default: the one 'launchopt table' wrote)")
+    aim.add_argument("--json", metavar="PATH", help="write status, variables, quantities as JSON (like solve)")
+    aim.add_argument("--plot", metavar="PATH", help="picture of the throw (PNG)")
+
+
+def _common(parser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    parser.add_argument("--workers", type=int, metavar="N", help="local processes (default: one per core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster (pip install 'launchopt[dask]')")
+
+
+def _key(*parts) -> str:
+    return hashlib.sha256(json.dumps(parts, default=str).encode()).hexdigest()[:12]
+
+
+def _grid(args, problem: Problem) -> Grid:
+    if args.grid:
+        return Grid([parse_axis(text) for text in args.grid])
+    if problem.sweep is None:
+        raise ProblemError(f"{args.file}: no --grid given and the file has no sweep block "
+                           "(e.g. --grid K=0:15:20 --grid target=20:60:10)")
+    return Grid(grid_from_mapping(dict(problem.sweep.grid), "sweep.grid"))
+
+
+def _check_workers(args) -> None:
+    if args.workers is not None and args.workers < 1:
+        raise ProblemError(f"--workers {args.workers}: expected at least 1")
+
+
+def _axis_text(grid: Grid) -> str:
+    return " x ".join(f"{a.name} ({len(a.values)} values {a.values[0]:g}..{a.values[-1]:g})" for a in grid.axes)
+
+
+def _status_text(rows) -> str:
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    return ", ".join(f"{n} {s}" for s, n in sorted(counts.items(), key=lambda kv: kv[0] != "optimal"))
+
+
+def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
+    """``launchopt sweep``."""
+    from .study.runner import WorkerDied, run_sweep
+
+    _check_workers(args)
+    csv_path = output_path("--csv", args.csv, (".csv",))
+    plot_path = output_path("--plot", args.plot, (".png",))
+    overrides = parse_sets(args.set)
+    problem = load(args.file, overrides)
+    grid = _grid(args, problem)
+    store = args.store or (problem.sweep.store if problem.sweep and problem.sweep.store else None)
+    store = Path(store) if store else Path("out") / "sweeps" / f"{problem.name}-{_key(problem.source, overrides, grid.to_dict())}.sqlite"
+    output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
+    print(f"{problem.name}: sweeping {grid.size} cases over {_axis_text(grid)} -> {store}", file=sys.stderr, flush=True)
+    try:
+        result = run_sweep(problem, grid, store, overrides, workers=args.workers, scheduler=args.scheduler)
+    except WorkerDied as err:
+        print(f"launchopt: {err}; the finished cases are in {store}: run the same command again to resume",
+              file=sys.stderr)
+        return 4
+    rate = f" ({result.solved / result.elapsed:.1f} cases/s)" if result.solved and result.elapsed > 0 else ""
+    iterations = [r["iterations"] for r in result.rows if r["warm_from"].startswith("case")]
+    print(f"{problem.name}: {grid.size} cases over {_axis_text(grid)}")
+    print(f"  status            {_status_text(result.rows)}")
+    print(f"  this run          solved {result.solved}, found {result.skipped} in the store, "
+          f"{result.elapsed:.2f} s{rate}, {result.backend}")
+    if iterations:
+        print(f"  warm starts       {len(iterations)} cases, median {statistics.median(iterations):g} IPOPT iterations")
+    print(f"  store             {store}")
+    _exports(result.store, csv_path, plot_path)
+    return 0
+
+
+def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) -> None:
+    from .study.store import open_store
+
+    if csv_path:
+        with open_store(store_path) as store:
+            print(f"  wrote {store.export_csv(csv_path)}")
+    if plot_path:
+        from .study import plots
+
+        try:
+            plot_path.parent.mkdir(parents=True, exist_ok=True)
+            written = plots.save_study_plot(store_path, plot_path)
+        except OSError as err:
+            raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
+        print(f"  wrote {written}")
+
+
+def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
+    """``launchopt table``."""
+    from .study.runner import WorkerDied
+    from .study.table import build_table, default_table_path
+
+    _check_workers(args)
+    csv_path = output_path("--csv", args.csv, (".csv",))
+    plot_path = output_path("--plot", args.plot, (".png",))
+    overrides = parse_sets(args.set)
+    problem = load(args.file, overrides)
+    ranges = parse_range(args.range, "--range")
+    store = Path(args.store) if args.store else default_table_path(problem, overrides)
+    output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
+    print(f"{problem.name}: firing table of {len(ranges)} ranges -> {store}", file=sys.stderr, flush=True)
+    try:
+        result, table = build_table(problem, ranges, store, overrides, args.param, args.workers, args.scheduler)
+    except WorkerDied as err:
+        print(f"launchopt: {err}; the finished entries are in {store}: run the same command again to resume",
+              file=sys.stderr)
+        return 4
+    print(table_text(problem, table))
+    print(f"  store  {store}   ({result.solved} solved in {result.elapsed:.2f} s, {result.skipped} from the store)")
+    _exports(result.store, csv_path, plot_path)
+    return 0
+
+
+def table_text(problem: Problem, table) -> str:
+    """The firing table as text, with its limits."""
+    names = list(problem.design.names)
+    p = table.parameter
+    lo, hi = table.limits.get("min", math.nan), table.limits.get("max", math.nan)
+    fmt = lambda v: f"{v:.6g}" if math.isfinite(v) else "not determined"  # noqa: E731
+    lines = [f"{problem.name}: firing table over {p}  (reachable range {fmt(lo)} .. {fmt(hi)})"]
+    head = [p, "status", *names, "revolutions", "flight_time"]
+    lines.append("  " + "".join(f"{h:>14}" for h in head))
+    for r in sorted(table.all_rows, key=lambda r: r["parameters"][p]):
+        q = r["quantities"]
+        cells = [f"{r['parameters'][p]:.6g}", r["status"], *(f"{r['variables'].get(n, math.nan):.8g}" for n in names),
+                 f"{q.get('revolutions', math.nan):.6g}", f"{q.get('flight_time', math.nan):.6g}"]
+        lines.append("  " + "".join(f"{c:>14}" for c in cells))
+    return "\n".join(lines)
+
+
+def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_text: Callable,
+                    status_exit: dict) -> int:
+    """``launchopt aim``."""
+    from .study.table import Aimer, default_table_path
+
+    json_path = output_path("--json", args.json, (".json",))
+    plot_path = output_path("--plot", args.plot, (".png",))
+    overrides = parse_sets(args.set)
+    problem = load(args.file, overrides)
+    if not math.isfinite(args.range):
+        raise ProblemError(f"--range {args.range}: expected a finite distance")
+    table_path = Path(args.table) if args.table else default_table_path(problem, overrides)
+    if args.table and not table_path.is_file():
+        raise ProblemError(f"--table {table_path}: no such firing table (make it with 'launchopt table')")
+    aimer = Aimer(problem, overrides, table_path if table_path.is_file() else None, args.param)
+    if aimer.unmatched:
+        print(f"launchopt: note: {table_path} was made from another version of the file or other --set values; "
+              "solving directly", file=sys.stderr)
+    sol = aimer.aim(args.range, trajectory=plot_path is not None)
+    case = problem.with_parameters({aimer.parameter: repr(args.range)})
+    if sol.constraints or sol.variables:
+        print(solution_text(case, sol))
+    else:
+        print(f"{problem.name}: {aimer.parameter} = {args.range:g}\n  status            {sol.status}: {sol.message}")
+    written = []
+    if json_path:
+        try:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            sol.save(json_path)
+        except OSError as err:
+            raise ProblemError(f"--json {json_path}: cannot write ({err.strerror or err})") from None
+        written.append(json_path)
+    if plot_path and sol.trajectory is not None:
+        from .plots import save_throw_plots
+
+        written += save_throw_plots(sol.trajectory, plot_path)
+    for path in written:
+        print(f"  wrote {path}")
+    return status_exit[sol.status]
+

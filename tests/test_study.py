@@ -1,0 +1,341 @@
+"""What-if studies: sweeps equal individual solves, every back end gives the same results, the
+store survives killed workers and killed sweeps, firing tables and aim."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from launchopt.cli import main
+from launchopt.problem import load
+from launchopt.study import Grid, parse_axis, run_sweep
+from launchopt.study.grid import PATH_LENGTH, Axis
+from launchopt.study.progress import Progress
+from launchopt.study.table import Aimer, FiringTable, build_table
+from launchopt.yamlfile import ProblemError
+
+ROOT = Path(__file__).resolve().parents[1]
+MIN_PULSE = ROOT / "problems" / "dumbbell_min_pulse.yaml"
+
+
+def quiet(total):
+    return Progress(total, enabled=False)
+
+
+def small_grid():
+    return Grid([parse_axis("K=0:15:3"), parse_axis("target=20:60:4")])
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load(MIN_PULSE)
+
+
+@pytest.fixture(scope="module")
+def serial_rows(problem, tmp_path_factory):
+    grid = small_grid()
+    result = run_sweep(problem, grid, tmp_path_factory.mktemp("serial") / "s.sqlite", workers=1,
+                       progress=quiet(grid.size))
+    assert result.complete and result.solved == grid.size
+    return result.rows
+
+
+# -- the plan -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shape", [(60,), (4, 7), (7, 4), (2, 3, 5), (1, 1), (1, 6)])
+def test_plan_solves_every_case_once_along_neighbours(shape):
+    grid = Grid([Axis(f"p{i}", tuple(float(v) for v in range(n))) for i, n in enumerate(shape)])
+    first, later = grid.plan()
+    seen = [c.index for p in first + later for c in p.cases]
+    assert sorted(seen) == list(range(grid.size))
+    first_cases = {c.index for p in first for c in p.cases}
+    for path in first + later:
+        if path.warm_from is not None:
+            assert path.warm_from in first_cases  # rows start from a case solved before them
+        chain = ([grid.case(path.warm_from)] if path.warm_from is not None else []) + list(path.cases)
+        for a, b in zip(chain, chain[1:]):  # neighbours: one axis, one step
+            moved = [abs(a.values[k] - b.values[k]) for k in a.values]
+            assert sorted(moved)[-1] == 1.0 and sum(moved) == 1.0, (a, b)
+    if len(shape) == 1:
+        assert max(len(p.cases) for p in first) <= PATH_LENGTH
+
+
+def test_grid_syntax_errors_are_one_line():
+    for text, pattern in [("K", "expected NAME=START:STOP:COUNT"), ("K=0:1", "START:STOP:COUNT"),
+                          ("K=0:1:0", "COUNT >= 1"), ("K=a,b", "list of numbers"), ("K=0:inf:3", "START:STOP")]:
+        with pytest.raises(ProblemError, match=pattern):
+            parse_axis(text)
+    with pytest.raises(ProblemError, match="given twice"):
+        Grid([parse_axis("K=1,2"), parse_axis("K=3")])
+    assert parse_axis("K=0:15:4").values == (0.0, 5.0, 10.0, 15.0)
+
+
+# -- results ------------------------------------------------------------------------------
+
+
+def test_sweep_equals_individual_solves(problem, serial_rows):
+    assert [r["case"] for r in serial_rows] == list(range(12))
+    for row in serial_rows:
+        direct = problem.with_parameters({k: repr(v) for k, v in row["parameters"].items()}).solve()
+        assert row["status"] == direct.status == "optimal"
+        for name, value in direct.variables.items():
+            assert row["variables"][name] == pytest.approx(value, rel=1e-6)
+        assert row["quantities"]["range"] == pytest.approx(row["parameters"]["target"], rel=1e-7)
+        assert row["quantities"]["revolutions"] >= 3 - 1e-6
+        assert row["deviation"] < 1e-6  # every case is verified by its own re-simulation
+    warm = [r for r in serial_rows if r["warm_from"].startswith("case")]
+    cold = [r for r in serial_rows if r["warm_from"] == "cold"]
+    assert len(cold) == 1 and len(warm) == 11  # one cold start, then continuation
+    assert sum(r["iterations"] for r in warm) / len(warm) < cold[0]["iterations"]
+
+
+def test_local_pool_gives_the_same_results(problem, serial_rows, tmp_path):
+    grid = small_grid()
+    result = run_sweep(problem, grid, tmp_path / "p.sqlite", workers=2, progress=quiet(grid.size))
+    assert result.backend == "processes 2"
+    assert len({r["worker"] for r in result.rows}) >= 1
+    _same_rows(result.rows, serial_rows)
+
+
+def test_dask_gives_the_same_results(problem, serial_rows, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    grid = small_grid()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        result = run_sweep(problem, grid, tmp_path / "d.sqlite", scheduler=cluster.scheduler_address,
+                           progress=quiet(grid.size))
+    assert result.backend.startswith("dask")
+    assert all(str(os.getpid()) not in r["worker"] for r in result.rows)  # solved on the cluster's workers
+    _same_rows(result.rows, serial_rows)
+
+
+def _same_rows(rows, reference):
+    assert [r["case"] for r in rows] == [r["case"] for r in reference]
+    for a, b in zip(rows, reference):
+        assert a["status"] == b["status"]
+        assert a["warm_from"] == b["warm_from"]  # the same continuation plan
+        for name in b["variables"]:
+            assert a["variables"][name] == pytest.approx(b["variables"][name], rel=1e-9)
+
+
+def test_resume_skips_stored_cases_and_changed_files_are_refused(problem, tmp_path):
+    grid = small_grid()
+    store = tmp_path / "r.sqlite"
+    first = run_sweep(problem, grid, store, workers=1, progress=quiet(grid.size))
+    again = run_sweep(problem, grid, store, workers=1, progress=quiet(grid.size))
+    assert again.solved == 0 and again.skipped == grid.size and again.rows == first.rows
+    changed = tmp_path / "changed.yaml"
+    changed.write_text(MIN_PULSE.read_text().replace("turns: 3", "turns: 4"))
+    with pytest.raises(ProblemError, match="different problem"):
+        run_sweep(load(changed), grid, store, workers=1, progress=quiet(grid.size))
+    with pytest.raises(ProblemError, match="another grid"):
+        run_sweep(problem, Grid([parse_axis("K=0:15:4"), parse_axis("target=20:60:4")]), store, workers=1,
+                  progress=quiet(16))
+    with pytest.raises(ProblemError, match="--set"):
+        run_sweep(problem.with_parameters({"turns": "4"}), grid, store, {"turns": "4"}, workers=1,
+                  progress=quiet(grid.size))
+
+
+def test_a_failing_case_does_not_stop_the_sweep(problem, tmp_path):
+    grid = Grid([parse_axis("target=40,2000,60")])  # 2000 is out of reach (best 802)
+    result = run_sweep(problem, grid, tmp_path / "f.sqlite", workers=1, progress=quiet(3))
+    status = {r["parameters"]["target"]: r for r in result.rows}
+    assert status[40.0]["status"] == status[60.0]["status"] == "optimal"
+    assert status[2000.0]["status"] == "out_of_reach"
+    assert status[2000.0]["warm_from"].startswith("cold retry")  # retried cold before it was recorded
+    assert status[60.0]["warm_from"] == "case 0"  # continues from the last optimum
+
+
+# -- killed workers and killed sweeps -----------------------------------------------------------
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _stored(store: Path) -> list[tuple]:
+    if not store.exists():
+        return []
+    try:
+        db = sqlite3.connect(str(store), timeout=5)
+        rows = db.execute('SELECT "case", status, J1, J2 FROM cases ORDER BY "case"').fetchall()
+        db.close()
+        return rows
+    except sqlite3.OperationalError:
+        return []
+
+
+def _start_sweep(store: Path, *extra):
+    cmd = [sys.executable, "-m", "launchopt", "sweep", str(MIN_PULSE), "--grid", "K=0:15:8",
+           "--grid", "target=20:60:10", "--store", str(store), *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _wait_for_rows(proc, store: Path, count: int, limit: float = 120.0) -> None:
+    t0 = time.time()
+    while len(_stored(store)) < count:
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() - t0 < limit
+        time.sleep(0.02)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the workers through /proc")
+def test_killed_worker_then_rerun_completes_every_case_exactly_once(tmp_path):
+    store = tmp_path / "k.sqlite"
+    proc = _start_sweep(store, "--workers", "2")
+    _wait_for_rows(proc, store, 12)
+    workers = _children(proc.pid)
+    assert workers, "the sweep has no worker processes"
+    os.kill(workers[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=120)
+    before = _stored(store)
+    assert proc.returncode == 4, err
+    assert "run the same command again to resume" in err
+    assert 12 <= len(before) < 80
+    again = subprocess.run([sys.executable, "-m", "launchopt", "sweep", str(MIN_PULSE), "--grid", "K=0:15:8",
+                            "--grid", "target=20:60:10", "--store", str(store), "--workers", "2"],
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    after = _stored(store)
+    assert [r[0] for r in after] == list(range(80))  # every case, exactly once (the case is the key)
+    assert set(before) <= set(after)  # nothing stored before was lost or rewritten
+    assert f"found {len(before)} in the store" in again.stdout
+
+
+def test_sigkilled_sweep_keeps_every_finished_case_and_no_half_row(tmp_path):
+    store = tmp_path / "s.sqlite"
+    proc = _start_sweep(store, "--workers", "2")
+    _wait_for_rows(proc, store, 10)
+    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, at once
+    proc.communicate(timeout=60)
+    db = sqlite3.connect(str(store))
+    assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    rows = db.execute('SELECT status, objective, J1, J2, quantities FROM cases').fetchall()
+    db.close()
+    assert len(rows) >= 10
+    for status, objective, J1, J2, quantities in rows:  # complete rows only
+        assert status == "optimal" and math.isfinite(objective) and J1 > 0 and J2 > 0
+        assert json.loads(quantities)["range"] > 0
+
+
+# -- command line, CSV, plots -------------------------------------------------------------------
+
+
+def test_sweep_cli_csv_contract_and_plot(tmp_path, capsys):
+    code = main(["sweep", str(MIN_PULSE), "--grid", "K=0:10:3", "--grid", "target=30:50:3", "--store",
+                 str(tmp_path / "c.sqlite"), "--csv", str(tmp_path / "c.csv"), "--plot", str(tmp_path / "c.png"),
+                 "--workers", "1"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "9 optimal" in out and "\r" not in err  # no progress bar when not on a terminal
+    with (tmp_path / "c.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 9
+    assert {"K", "target", "status", "objective", "J1", "J2"} <= set(rows[0])
+    for r in rows:
+        assert float(r["objective"]) == pytest.approx(float(r["J1"]) ** 2 + float(r["J2"]) ** 2, rel=1e-9)
+    assert (tmp_path / "c.png").stat().st_size > 20_000
+
+
+def test_sweep_block_in_the_file(tmp_path, capsys):
+    path = tmp_path / "block.yaml"
+    path.write_text(MIN_PULSE.read_text().split("expect:")[0] + "sweep:\n  grid: {K: [1, 2], target: 30:40:2}\n"
+                    f"  store: {tmp_path / 'b.sqlite'}\n")
+    assert main(["sweep", str(path), "--workers", "1"]) == 0
+    assert "4 optimal" in capsys.readouterr()[0]
+    assert len(_stored(tmp_path / "b.sqlite")) == 4
+
+
+@pytest.mark.parametrize("extra, pattern", [
+    (["--grid", "Q=0:1:2"], "no named parameter 'Q'"),
+    (["--grid", "K=0:1"], "expected START:STOP:COUNT"),
+    (["--workers", "0"], "--workers 0: expected at least 1"),
+    ([], "no --grid given and the file has no sweep block"),
+    (["--grid", "K=1,2", "--store", "x.txt"], "--store x.txt: expected a file name ending in"),
+])
+def test_sweep_bad_input_is_one_line(extra, pattern, capsys):
+    assert main(["sweep", str(MIN_PULSE), *extra]) == 2
+    err = capsys.readouterr()[1]
+    assert pattern in err and "Traceback" not in err and len(err.strip().splitlines()) <= 2
+
+
+# -- firing tables and aim ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def table(problem, tmp_path_factory):
+    path = tmp_path_factory.mktemp("table") / "t.sqlite"
+    result, table = build_table(problem, [20 + 10 * k for k in range(9)], path, workers=1, progress=quiet(9))
+    assert result.complete
+    return table
+
+
+def test_table_entries_and_limits(problem, table):
+    assert table.parameter == "target"
+    assert list(table.ranges) == [20 + 10 * k for k in range(9)]
+    hi = table.limits["max"]
+    # the longest throw within the bounds: both impulses at their bound, re-simulated independently
+    sim = problem.with_parameters({"target": "100"}).throw({"J1": 5000, "J2": 5000})
+    from launchopt.simulate import simulate
+
+    assert hi == pytest.approx(simulate(sim).range, rel=1e-7)
+    below = problem.with_parameters({"target": repr(hi - 1)}).solve()
+    above = problem.with_parameters({"target": repr(hi + 1)}).solve()
+    assert below.status == "optimal" and above.status == "out_of_reach"
+
+
+def test_aim_inside_the_table_matches_a_direct_solve(problem, table):
+    aimer = Aimer(problem, {}, table)
+    for R in (33.3, 47.0, 71.25):
+        sol = aimer.aim(R)
+        direct = problem.with_parameters({"target": repr(R)}).solve()
+        assert sol.status == "optimal" and "interpolated in the firing table" in sol.message
+        for name, value in direct.variables.items():
+            assert sol.variables[name] == pytest.approx(value, rel=1e-6)
+        assert sol.quantities["range"] == pytest.approx(R, rel=1e-7)
+
+
+def test_aim_outside_says_so(problem, table):
+    aimer = Aimer(problem, {}, table)
+    far = aimer.aim(table.limits["max"] + 50)
+    assert far.status == "out_of_reach" and "beyond the longest reachable range" in far.message
+    outside = aimer.aim(120.0)  # reachable, beyond the table: solved from the nearest entry
+    assert outside.status == "optimal" and "nearest table entry" in outside.message
+    other = Aimer(problem.with_parameters({"K": "7"}), {"K": "7"}, table)
+    assert other.table is None and other.unmatched  # a table of other settings is not used
+
+
+def test_aim_cli_json_contract(table, tmp_path, capsys):
+    store = tmp_path / "t.sqlite"
+    code = main(["table", str(MIN_PULSE), "--range", "20:60:5", "--store", str(store), "--workers", "1",
+                 "--plot", str(tmp_path / "t.png")])
+    out = capsys.readouterr()[0]
+    assert code == 0 and "reachable range" in out
+    code = main(["aim", str(MIN_PULSE), "--range", "45", "--table", str(store), "--json", str(tmp_path / "a.json")])
+    assert code == 0
+    d = json.loads((tmp_path / "a.json").read_text())
+    assert d["status"] == "optimal" and set(d["variables"]) == {"J1", "J2"}
+    assert d["quantities"]["range"] == pytest.approx(45, rel=1e-7)
+    assert main(["aim", str(MIN_PULSE), "--range", "5000", "--table", str(store)]) == 3
+    assert "beyond the longest reachable range" in capsys.readouterr()[0]
+    assert FiringTable.load(store).ranges.size == 5
