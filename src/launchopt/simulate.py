@@ -150,8 +150,15 @@ class _Evaluator:
         rc, vc = self.mech.mapped(self.mech.centre_of_mass, X.shape[0])(X.T, self.p)
         return np.asarray(rc).T, np.asarray(vc).T
 
-    def phase(self, name: str, t: np.ndarray, X: np.ndarray, rename: Mapping[str, str] | None = None) -> Phase:
+    def phase(self, name: str, t: np.ndarray, X: np.ndarray, rename: Mapping[str, str] | None = None,
+              histories: bool = True) -> Phase:
         n, nq = X.shape[0], self.mech.nq
+        if not histories:
+            com = self.com(X)[0]
+            if not np.all(np.isfinite(com)):
+                raise SimulationError(f"the {name} phase is not finite: check the mechanism's terms and parameters")
+            return Phase(name=name, t=t, coordinates=self.mech.coordinates, q=X[:, :nq].copy(), qdot=X[:, nq:].copy(),
+                         points={}, com=com, energy=np.zeros(0), kinetic=np.zeros(0))
         drawing = np.asarray(self.mech.mapped(self.mech.drawing, n)(X[:, :nq].T, self.p))
         names = [(rename or {}).get(k, k) for k in self.mech.drawing_names]
         points = {name: drawing[:, i::len(names)].T.copy() for i, name in enumerate(names)}
@@ -211,8 +218,13 @@ def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, xb: np.
 
 
 def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground: float, options: IntegratorOptions,
-         stiff: bool = False):
-    """Integrate the flight from ``x0`` at ``t0`` to the first descending crossing of ``ground``."""
+         stiff: bool = False, hint: float | None = None):
+    """Integrate the flight from ``x0`` at ``t0`` to the first descending crossing of ``ground``.
+
+    The flight is integrated in windows of FLIGHT_WINDOW; with ``hint`` (an expected flight
+    time) the first window ends just after it, so that a good guess costs one window. The
+    landing found is the first crossing whatever the hint.
+    """
     times, states = [np.array([t0])], [x0[None, :]]
     rc0, vc0 = ev.com(x0[None, :])
     h0, vy0 = rc0[0, 1] - ground, vc0[0, 1]
@@ -220,10 +232,15 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
         raise SimulationError(f"starts on the ground (height {ground:.6g}) without rising: nothing is thrown")
     risen = h0 > 0
     x_start = x0
-    windows = max(1, math.ceil(options.max_flight_time / FLIGHT_WINDOW - 1e-12))
+    first = FLIGHT_WINDOW
+    if hint is not None and math.isfinite(hint) and hint > 0:
+        first = hint + 2 * (options.step if options.method == "rk" else options.output_step)
+    first = min(first, options.max_flight_time)
+    windows = 1 + max(0, math.ceil((options.max_flight_time - first) / FLIGHT_WINDOW - 1e-12))
     for w in range(windows):  # a counted loop: it ends whatever the rounding of the times
-        t_start = t0 + w * FLIGHT_WINDOW
-        window = min(FLIGHT_WINDOW, options.max_flight_time - w * FLIGHT_WINDOW)
+        start = 0.0 if w == 0 else first + (w - 1) * FLIGHT_WINDOW
+        t_start = t0 + start
+        window = first if w == 0 else min(FLIGHT_WINDOW, options.max_flight_time - start)
         n = prop.samples(window)
         X = prop.grid(x_start, ev.p, c, window, n, stiff)
         t = t_start + np.linspace(0.0, window, n + 1)
@@ -278,7 +295,8 @@ def _flight_state(t: float, rc: np.ndarray, vc: np.ndarray) -> State:
     return State(float(t), float(rc[0]), float(rc[1]), float(vc[0]), float(vc[1]))
 
 
-def simulate(throw: Throw, options: IntegratorOptions | None = None) -> Trajectory:
+def simulate(throw: Throw, options: IntegratorOptions | None = None, flight_time: float | None = None,
+             histories: bool = True) -> Trajectory:
     """Simulate one throw.
 
     Parameters
@@ -287,6 +305,12 @@ def simulate(throw: Throw, options: IntegratorOptions | None = None) -> Trajecto
         Model, parameters, initial state, launch, drag and ground.
     options
         Integrator and tolerances (default: CVODES, rtol = atol = 1e-10).
+    flight_time
+        An expected flight time, when one is known (e.g. an optimizer's): the flight is then
+        integrated in one window that ends just after it. It changes the cost, not the result.
+    histories
+        False leaves out the drawing points and energies of the phases (``points`` empty,
+        ``energy`` and ``kinetic`` of length 0): quicker, when only the quantities matter.
 
     Returns
     -------
@@ -301,8 +325,8 @@ def simulate(throw: Throw, options: IntegratorOptions | None = None) -> Trajecto
     options = options or IntegratorOptions()
     params, p, x0 = _setup(throw, check=True)
     if throw.model.kind == "trebuchet":
-        return _simulate_trebuchet(throw, options, params, p, x0)
-    return _simulate_body(throw, options, params, p, x0)
+        return _simulate_trebuchet(throw, options, params, p, x0, flight_time, histories)
+    return _simulate_body(throw, options, params, p, x0, flight_time, histories)
 
 
 def _drag_info(drag: Drag) -> dict:
@@ -392,7 +416,10 @@ def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> P
     Useful to study the machine itself (phase portraits, rates) whether or not a release at
     that time would land.
     """
-    options = options or IntegratorOptions()
+    return _launch_phase(throw, options or IntegratorOptions(), True)
+
+
+def _launch_phase(throw: Throw, options: IntegratorOptions, histories: bool) -> Phase:
     model, mech = throw.model, throw.model.mechanism
     if model.kind != "trebuchet":
         raise InvalidThrow(f"{model.name!r} is a free body: it has no launch phase")
@@ -407,12 +434,12 @@ def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> P
     X = prop.grid(x0, p, [0.0] * len(mech.points), t_r, n)
     if not np.all(np.isfinite(X)):
         raise SimulationError("the integration of the launch phase blew up (check the integrator's step)")
-    return _Evaluator(mech, p).phase("launch", np.linspace(0.0, t_r, n + 1), X)
+    return _Evaluator(mech, p).phase("launch", np.linspace(0.0, t_r, n + 1), X, histories=histories)
 
 
-def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
+def _simulate_trebuchet(throw: Throw, options, params, p, x0, hint, histories) -> Trajectory:
     model, mech = throw.model, throw.model.mechanism
-    launch_phase = simulate_launch(throw, options)
+    launch_phase = _launch_phase(throw, options, histories)
     t_r = float(launch_phase.t[-1])
     X = np.hstack([launch_phase.q, launch_phase.qdot])
 
@@ -428,8 +455,8 @@ def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
     fprop = propagator(payload.mechanism, throw.drag.ode_law, options)
     c = throw.drag.coefficients([mass])
     xf0 = np.array([release.x, release.y, release.vx, release.vy])
-    t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options, _stiff(c, [mass]))
-    flight = fev.phase("flight", t, Xf, rename={"body": model.payload})
+    t, Xf = _fly(fprop, fev, c, xf0, t_r, ground, options, _stiff(c, [mass]), hint)
+    flight = fev.phase("flight", t, Xf, rename={"body": model.payload}, histories=histories)
     landing = State(float(t[-1]), *map(float, Xf[-1]))
     origin = 0.0 if model.range_from == "origin" else float(np.asarray(mech.kinematics(x0, p)[0])[0, i])
     return Trajectory(
@@ -454,7 +481,7 @@ def _simulate_trebuchet(throw: Throw, options, params, p, x0) -> Trajectory:
     )
 
 
-def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
+def _simulate_body(throw: Throw, options, params, p, x0, hint, histories) -> Trajectory:
     model, mech = throw.model, throw.model.mechanism
     nq = mech.nq
     if isinstance(throw.launch, Pulses):
@@ -467,8 +494,8 @@ def _simulate_body(throw: Throw, options, params, p, x0) -> Trajectory:
     masses = mech.point_masses(p)
     c = throw.drag.coefficients(masses)
     prop = propagator(mech, throw.drag.ode_law, options)
-    t, X = _fly(prop, ev, c, x0, 0.0, ground, options, _stiff(c, masses))
-    flight = ev.phase("flight", t, X)
+    t, X = _fly(prop, ev, c, x0, 0.0, ground, options, _stiff(c, masses), hint)
+    flight = ev.phase("flight", t, X, histories=histories)
     rc, vc = ev.com(X[-1:])
     landing = _flight_state(t[-1], rc[0], vc[0])
     origin = float(rc0[0]) if model.range_from == "launch" else 0.0

@@ -139,11 +139,11 @@ def solve_design(src: DesignSource, warm: Solution | None = None, options: Solve
     ``trajectory=False`` leaves the verified throw's histories out of the solution (studies
     keep only its quantities).
     """
-    sol = _solve_design(src, warm, options or src.solver_options)
+    sol = _solve_design(src, warm, options or src.solver_options, trajectory)
     return sol if trajectory else replace(sol, trajectory=None)
 
 
-def _solve_design(src: DesignSource, warm: Solution | None, options: SolverOptions) -> Solution:
+def _solve_design(src: DesignSource, warm: Solution | None, options: SolverOptions, histories: bool) -> Solution:
     t_setup = time.perf_counter()
     named = src.named_values()
     nlp = design_nlp(src, options, named)
@@ -163,7 +163,7 @@ def _solve_design(src: DesignSource, warm: Solution | None, options: SolverOptio
     if best is None:
         sol = _no_solution(src, nlp, theta, lb, ub, runs, starts, named, setup_time, t0, iterations)
         return replace(sol, ipopt_time=ipopt_time)
-    verified = _verify(src, nlp, best, theta)
+    verified = _verify(src, nlp, best, theta, histories)
     refinements = 0
     while verified.worst > options.verify_tol and refinements < options.refinements and verified.trajectory:
         refinements += 1
@@ -180,7 +180,7 @@ def _solve_design(src: DesignSource, warm: Solution | None, options: SolverOptio
             return replace(sol, ipopt_time=ipopt_time,
                            message=f"{sol.message} (on the refined mesh: {_describe(options)})")
         nlp, best = finer, run
-        verified = _verify(src, nlp, best, theta)
+        verified = _verify(src, nlp, best, theta, histories)
     sol = _report(src, nlp, best, verified, theta, named, setup_time, time.perf_counter() - t0, iterations,
                   len(runs) + refinements, options)
     return replace(sol, ipopt_time=ipopt_time)
@@ -406,10 +406,10 @@ def _simulated_quantities(traj: Trajectory) -> dict[str, float]:
     }
 
 
-def _verify(src, nlp: DesignNLP, run: RawResult, theta) -> _Verified:
+def _verify(src, nlp: DesignNLP, run: RawResult, theta, histories: bool = True) -> _Verified:
     values = dict(zip(src.design.names, run.z))
-    try:
-        traj = simulate(src.design_throw(values), VERIFY_INTEGRATOR)
+    try:  # the NLP's flight time only sizes the first window: the landing is found independently
+        traj = simulate(src.design_throw(values), VERIFY_INTEGRATOR, flight_time=run.flight_time, histories=histories)
     except (SimulationError, ValueError) as err:
         return _Verified(None, {}, {}, math.inf, math.nan, np.full(nlp.n_user, np.nan), f"re-simulation failed: {err}")
     q = _simulated_quantities(traj)
@@ -468,7 +468,7 @@ def _report(src, nlp, best: RawResult, verified: _Verified, theta, named, setup_
         starts=starts,
         trajectory=verified.trajectory,
         warm={"w": best.w, "flight_time": best.flight_time, "lam_g": best.lam_g, "lam_x": best.lam_x,
-              "fscale": best.fscale},
+              "fscale": best.fscale, "mesh": {"steps": options.steps, "intervals": options.intervals}},
         parameters=dict(named),
     )
 

@@ -15,7 +15,7 @@ import math
 import os
 import socket
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -99,12 +99,51 @@ def solve_case(problem: Problem, values: Mapping[str, float], warm: Solution | N
     """
     case = problem.with_parameters({k: repr(float(v)) for k, v in values.items()})
     if warm is not None:
-        sol = case.solve(warm=warm, trajectory=False)
+        sol = case.solve(warm=warm, trajectory=False, **carried_mesh(problem, warm))
         if sol.optimal:
             return sol, "warm"
         first = sol.status
         return case.solve(trajectory=False), f"cold retry ({first} from the warm start)"
     return case.solve(trajectory=False), "cold"
+
+
+def carried_mesh(problem: Problem, warm: Solution) -> dict[str, int]:
+    """The mesh a warm start's solution needed when it is finer than the file's: neighbours
+    need about the same, and starting there saves the refinements (see the designer)."""
+    mesh = warm.warm.get("mesh") or {}
+    opts = problem.solver_options
+    if int(mesh.get("steps", 0)) > opts.steps and int(mesh.get("intervals", opts.intervals)) == opts.intervals:
+        return {"steps": int(mesh["steps"])}
+    return {}
+
+
+#: A secant step is used only this far beyond the last optimum (in units of the last step).
+MAX_SECANT_RATIO = 2.0
+
+
+def secant(a: tuple[Mapping, Solution], b: tuple[Mapping, Solution], values: Mapping[str, float]) -> Solution | None:
+    """The predictor of continuation: the warm start extrapolated linearly from the optima at
+    ``a`` and ``b`` (parameter values, solution) to ``values``, when all three lie on one line
+    of one swept parameter (None otherwise)."""
+    (va, sa), (vb, sb) = a, b
+    moved = [k for k in values if va.get(k) != vb.get(k) or vb.get(k) != values[k]]
+    if len(moved) != 1 or va[moved[0]] == vb[moved[0]]:
+        return None
+    k = moved[0]
+    r = (values[k] - vb[k]) / (vb[k] - va[k])
+    if not 0 < r <= MAX_SECANT_RATIO or set(sa.variables) != set(sb.variables):
+        return None
+    warm = {}
+    for key, wb in sb.warm.items():
+        wa = sa.warm.get(key)
+        if isinstance(wb, np.ndarray) and isinstance(wa, np.ndarray) and wa.shape == wb.shape:
+            warm[key] = wb + r * (wb - wa)
+        elif isinstance(wb, float) and isinstance(wa, float) and key != "fscale":
+            warm[key] = wb + r * (wb - wa)
+        else:
+            warm[key] = wb
+    variables = {n: sb.variables[n] + r * (sb.variables[n] - sa.variables[n]) for n in sb.variables}
+    return replace(sb, variables=variables, warm=warm, objective=sb.objective + r * (sb.objective - sa.objective))
 
 
 def error_row(case, err: Exception, start: str, elapsed: float) -> dict[str, Any]:
@@ -115,20 +154,28 @@ def error_row(case, err: Exception, start: str, elapsed: float) -> dict[str, Any
 
 
 def solve_path(ref: ProblemRef, path: Path, warm_row: Mapping[str, Any] | None = None,
-               emit: Callable[[dict], None] | None = None) -> list[dict[str, Any]]:
+               emit: Callable[[dict], None] | None = None, warm_starts: bool = True) -> list[dict[str, Any]]:
     """Solve a path's cases in order; returns (and passes each to ``emit``) their rows.
 
-    ``warm_row`` is the stored row the first case warm-starts from (None: cold).
+    ``warm_row`` is the stored row the first case warm-starts from (None: cold);
+    ``warm_starts=False`` solves every case cold (for comparisons).
     """
     problem = problem_of(ref)
-    warm = warm_solution(warm_row) if warm_row else None
-    warm_case = warm_row["case"] if warm and warm_row else None
+    warm = warm_solution(warm_row) if warm_row and warm_starts else None
+    # the last optima of the chain: (case number, parameter values, solution)
+    history = [(warm_row["case"], dict(warm_row["parameters"]), warm)] if warm is not None else []
     rows = []
     for case in path.cases:
         t0 = time.perf_counter()
-        start = f"case {warm_case}" if warm is not None else "cold"
+        start, guess = "cold", None
+        if history:
+            start, guess = f"case {history[-1][0]}", history[-1][2]
+            if len(history) >= 2:
+                predicted = secant(history[-2][1:], history[-1][1:], case.values)
+                if predicted is not None:
+                    start, guess = f"case {history[-1][0]} + secant from case {history[-2][0]}", predicted
         try:
-            sol, how = solve_case(problem, case.values, warm)
+            sol, how = solve_case(problem, case.values, guess)
         except (ProblemError, InvalidThrow, SimulationError, ValueError, ArithmeticError) as err:
             row = error_row(case, err, start, time.perf_counter() - t0)
         else:
@@ -150,8 +197,8 @@ def solve_path(ref: ProblemRef, path: Path, warm_row: Mapping[str, Any] | None =
                 "warm": warm_record(sol),
                 "worker": worker_name(),
             }
-            if sol.optimal:
-                warm, warm_case = warm_solution(row), case.index
+            if sol.optimal and warm_starts:
+                history = (history + [(case.index, dict(case.values), warm_solution(row))])[-2:]
         rows.append(row)
         if emit is not None:
             emit(row)

@@ -101,7 +101,7 @@ def check_axes(problem: Problem, grid: Grid) -> None:
 
 def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, overrides: Mapping[str, str] | None = None,
               workers: int | None = None, scheduler: str | Any | None = None, progress: Progress | None = None,
-              kind: str = "sweep") -> SweepResult:
+              kind: str = "sweep", warm_starts: bool = True) -> SweepResult:
     """Solve every case of ``grid`` not yet in the store at ``store_path``.
 
     Parameters
@@ -120,6 +120,10 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, override
         A Dask scheduler address (or a ``distributed.Client``): run on that cluster instead.
     progress
         Where progress is shown (default: a bar on stderr when it is a terminal).
+    kind
+        ``sweep`` or ``table`` (what the store holds).
+    warm_starts
+        False solves every case cold (to measure what continuation saves).
     """
     t0 = time.perf_counter()
     overrides = dict(overrides or {})
@@ -137,14 +141,14 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, override
             workers = os.cpu_count() or 1
         if scheduler is not None:
             backend = f"dask {scheduler if isinstance(scheduler, str) else 'client'}"
-            _run_dask(ref, first, later, store, progress, scheduler)
+            _run_dask(ref, first, later, store, progress, scheduler, warm_starts)
         elif workers <= 1:
             backend = "serial"
-            _run_serial(ref, first, later, store, progress)
+            _run_serial(ref, first, later, store, progress, warm_starts)
         else:
             workers = min(workers, max(1, len(first) + len(later)))
             backend = f"processes {workers}"
-            _run_pool(ref, first, later, store, progress, workers, store_path, identity)
+            _run_pool(ref, first, later, store, progress, workers, store_path, identity, warm_starts)
         rows = store.rows()
     progress.finish()
     return SweepResult(store_path, rows, len(rows) - skipped, skipped, time.perf_counter() - t0, backend, grid.size)
@@ -176,7 +180,7 @@ def _ready(path: Path, done: set[int]) -> bool:
 # -- back ends ---------------------------------------------------------------------------------
 
 
-def _run_serial(ref: ProblemRef, first, later, store: Store, progress: Progress) -> None:
+def _run_serial(ref: ProblemRef, first, later, store: Store, progress: Progress, warm_starts: bool) -> None:
     for path in [*first, *later]:
         todo = _remaining(path, store, store.finished())
         if todo is None:
@@ -186,7 +190,7 @@ def _run_serial(ref: ProblemRef, first, later, store: Store, progress: Progress)
             store.add(row)
             progress.update(row)
 
-        solve_path(ref, todo[0], todo[1], emit)
+        solve_path(ref, todo[0], todo[1], emit, warm_starts)
 
 
 #: Stores opened by this worker process (pool workers write their rows themselves).
@@ -194,13 +198,14 @@ _STORES: dict[str, Store] = {}
 _LOCK = threading.Lock()
 
 
-def _pool_task(ref: ProblemRef, path: Path, warm_row, store_path: str, identity: StudyIdentity) -> int:
+def _pool_task(ref: ProblemRef, path: Path, warm_row, store_path: str, identity: StudyIdentity,
+               warm_starts: bool) -> int:
     """A pool worker: solve a path, storing each case as it finishes."""
     with _LOCK:  # solvers are not thread-safe: one path at a time per process
         if store_path not in _STORES:
             _STORES[store_path] = Store(store_path, identity)
         store = _STORES[store_path]
-        return len(solve_path(ref, path, warm_row, store.add))
+        return len(solve_path(ref, path, warm_row, store.add, warm_starts))
 
 
 def _pool_context():
@@ -210,7 +215,7 @@ def _pool_context():
 
 
 def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, workers: int,
-              store_path: FilePath, identity: StudyIdentity) -> None:
+              store_path: FilePath, identity: StudyIdentity, warm_starts: bool) -> None:
     problem_of(ref)  # built before the fork: every worker inherits it
     waiting = list(first) + list(later)
     running: dict = {}
@@ -223,7 +228,8 @@ def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, w
                     waiting.remove(path)
                     todo = _remaining(path, store, done)
                     if todo is not None:
-                        running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity)] = path
+                        running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity,
+                                                 warm_starts)] = path
                 finished, _ = wait(list(running), timeout=POLL_INTERVAL, return_when=FIRST_COMPLETED)
                 done = store.finished()
                 for row in _new_rows(store, done - seen):
@@ -243,7 +249,7 @@ def _new_rows(store: Store, cases: set[int]) -> list[dict]:
     return [r for r in (store.row(c) for c in sorted(cases)) if r is not None]
 
 
-def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, scheduler) -> None:
+def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, scheduler, warm_starts: bool) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -263,7 +269,7 @@ def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, s
                 waiting.remove(path)
                 todo = _remaining(path, store, done)
                 if todo is not None:
-                    new.append(client.submit(solve_path, ref, todo[0], todo[1], pure=False))
+                    new.append(client.submit(solve_path, ref, todo[0], todo[1], None, warm_starts, pure=False))
             return new
 
         batch = submit_ready()

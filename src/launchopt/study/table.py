@@ -29,7 +29,7 @@ from ..optimize.spec import Design
 from ..problem import Problem
 from ..yamlfile import ProblemError
 from .grid import Axis, Grid
-from .paths import problem_ref, warm_solution
+from .paths import carried_mesh, problem_ref, warm_solution
 from .runner import SweepResult, run_sweep, study_identity
 from .store import Store, read_store
 
@@ -152,6 +152,8 @@ class FiringTable:
                 warm[key] = (1 - s) * va + s * vb
             elif isinstance(va, float) and isinstance(vb, float):
                 warm[key] = (1 - s) * va + s * vb
+            elif key == "mesh" and isinstance(vb, dict):  # the finer of the two
+                warm[key] = max(va, vb, key=lambda m: m.get("steps", 0))
             else:
                 warm[key] = va if s < 0.5 else vb
         mix = lambda x, y: (1 - s) * x + s * y  # noqa: E731
@@ -226,7 +228,7 @@ class Aimer:
             warm, how = table.nearest(R), "warm-started from the nearest table entry"
         if warm is None:
             how = "solved (no firing table)"
-        sol = case.solve(warm=warm, trajectory=trajectory)
+        sol = case.solve(warm=warm, trajectory=trajectory, **(carried_mesh(self.problem, warm) if warm else {}))
         if not sol.optimal and warm is not None:
             sol, how = case.solve(trajectory=trajectory), "solved cold (the warm start failed)"
         return replace(sol, message=f"{sol.message}; {how}")
