@@ -12,6 +12,8 @@ design:
     J2: {lower: 0, upper: 5000, guess: 700}
   minimize: J1**2 + J2**2
   subject_to: [range == target, revolutions >= turns]
+sweep:    # launchopt sweep problems/dumbbell_min_pulse.yaml: every case of this grid is reachable
+  grid: {K: 0:15:20, target: 20:60:10}
 expect:   # closed form: with mass-split drag the centre of mass obeys eq 14 and w' decays as exp(-K t/M);
           # both constraints active, revolutions(J2) = 3 fixes J2 and range = 40 then fixes J1
   - J1: {value: 717.374776494, rtol: 1e-6, source: "closed form (eq 14, Lambert-W landing, spin decay), bisection"}

@@ -259,7 +259,7 @@ def test_sweep_cli_csv_contract_and_plot(tmp_path, capsys):
 
 def test_sweep_block_in_the_file(tmp_path, capsys):
     path = tmp_path / "block.yaml"
-    path.write_text(MIN_PULSE.read_text().split("expect:")[0] + "sweep:\n  grid: {K: [1, 2], target: 30:40:2}\n"
+    path.write_text(MIN_PULSE.read_text().split("sweep:")[0] + "sweep:\n  grid: {K: [1, 2], target: 30:40:2}\n"
                     f"  store: {tmp_path / 'b.sqlite'}\n")
     assert main(["sweep", str(path), "--workers", "1"]) == 0
     assert "4 optimal" in capsys.readouterr()[0]
@@ -274,7 +274,7 @@ def test_sweep_block_in_the_file(tmp_path, capsys):
     (["--grid", "K=1,2", "--store", "x.txt"], "--store x.txt: expected a file name ending in"),
 ])
 def test_sweep_bad_input_is_one_line(extra, pattern, capsys):
-    assert main(["sweep", str(MIN_PULSE), *extra]) == 2
+    assert main(["sweep", str(ROOT / "problems" / "dumbbell_min_pulse_paper.yaml"), *extra]) == 2
     err = capsys.readouterr()[1]
     assert pattern in err and "Traceback" not in err and len(err.strip().splitlines()) <= 2
 
@@ -339,3 +339,21 @@ def test_aim_cli_json_contract(table, tmp_path, capsys):
     assert main(["aim", str(MIN_PULSE), "--range", "5000", "--table", str(store)]) == 3
     assert "beyond the longest reachable range" in capsys.readouterr()[0]
     assert FiringTable.load(store).ranges.size == 5
+
+
+def test_continuation_does_not_stay_on_a_lower_release_peak(tmp_path):
+    """The range of a trebuchet is multi-peaked in the release time; along K the highest
+    peak moves to another lobe (between K = 5 and 10). The sweep must find it there too: its
+    values are the independent reference's (sympy + DOP853, problems/vehicle_trebuchet_release.yaml)."""
+    problem = load(ROOT / "problems" / "vehicle_trebuchet_release.yaml")
+    grid = Grid([parse_axis("K=0:10:6")])
+    rows = run_sweep(problem, grid, tmp_path / "t.sqlite", workers=1, progress=quiet(6)).rows
+    by_K = {r["parameters"]["K"]: r for r in rows}
+    assert all(r["warm_from"] != "cold" for r in rows[1:])  # solved by continuation
+    for case in problem.expect:
+        K = case.overrides.get("K", 5.0)
+        if K in by_K:
+            for name, pin in case.values.items():
+                found = by_K[K]["variables"].get(name, by_K[K]["quantities"].get(name))
+                assert found == pytest.approx(pin.value, rel=1e-6), (K, name)
+    assert by_K[10.0]["variables"]["t_release"] > 0.95  # the other lobe

@@ -181,14 +181,15 @@ class _Evaluator:
         )
 
 
-def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, xb: np.ndarray, dt: float, ground: float,
-                    stiff: bool):
-    """Time after ``xa`` (height above ground > 0) at which the height reaches ``ground``.
+def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, ha: float, hb: float, dt: float,
+                    ground: float, stiff: bool, guess: float | None = None):
+    """Time after ``xa`` (height above ground ``ha`` > 0) at which the height reaches ``ground``.
 
-    The crossing lies within ``(0, dt]``; ``xb`` is the state at ``dt`` (at or below the
-    ground). Newton steps on the height (its rate is the vertical velocity), kept inside the
-    shrinking bracket, bisection when Newton leaves it. Each trial state is integrated from
-    the previous one (forwards or backwards), so the spans shrink with the steps.
+    The crossing lies within ``(0, dt]``, where the height is ``hb`` <= 0. Newton steps on the
+    height (its rate is the vertical velocity) from ``guess`` (default: the linear
+    interpolation), kept inside the shrinking bracket, bisection when Newton leaves it. Each
+    trial state is integrated from the previous one (forwards or backwards), so the spans
+    shrink with the steps.
     """
     p = ev.p
 
@@ -197,8 +198,9 @@ def _locate_landing(prop: Propagator, ev: _Evaluator, c, xa: np.ndarray, xb: np.
         return float(rc[1]) - ground, float(vc[1])
 
     a, b = 0.0, dt
-    ha, hb = height(xa)[0], height(xb)[0]
     tau = dt * ha / (ha - hb) if ha != hb else dt
+    if guess is not None and 0.0 < guess < dt:
+        tau = guess
     t_cur, x_cur = 0.0, xa
     for _ in range(100):
         x_cur, t_cur = prop.advance(x_cur, p, c, tau - t_cur, stiff), tau
@@ -252,10 +254,11 @@ def _fly(prop: Propagator, ev: _Evaluator, c, x0: np.ndarray, t0: float, ground:
             heights[0] = math.inf
         k = descending_crossing(heights)
         if k is not None:
-            xa, xb, ta, dt = X[k - 1], X[k], t[k - 1], t[k] - t[k - 1]
+            xa, ha, hb, ta, dt = X[k - 1], heights[k - 1], heights[k], t[k - 1], t[k] - t[k - 1]
             if w == 0 and k == 1 and h0 == 0:  # up and down within the first interval
-                xa, xb, ta, dt = _first_rise(prop, ev, c, x0, t0, dt, ground, stiff)
-            tau, x_land = _locate_landing(prop, ev, c, xa, xb, dt, ground, stiff)
+                xa, ha, hb, ta, dt = _first_rise(prop, ev, c, x0, t0, dt, ground, stiff)
+            guess = t0 + hint - ta if hint is not None else None
+            tau, x_land = _locate_landing(prop, ev, c, xa, ha, hb, dt, ground, stiff, guess)
             times.append(np.append(t[1:k], ta + tau))
             states.append(np.vstack([X[1:k], x_land]))
             return np.concatenate(times), np.vstack(states)
@@ -283,7 +286,7 @@ def _first_rise(prop: Propagator, ev: _Evaluator, c, x0, t0: float, dt: float, g
     k = descending_crossing(heights)
     if k is None or k == 1:
         raise SimulationError(f"rises less above the ground height {ground:.6g} than the integrator resolves")
-    return X[k - 1], X[k], t0 + (k - 1) * dt / n, dt / n
+    return X[k - 1], heights[k - 1], heights[k], t0 + (k - 1) * dt / n, dt / n
 
 
 def _stiff(c: list[float], masses: list[float]) -> bool:

@@ -77,15 +77,21 @@ def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
     return ca.external(function.name(), str(library)) if library else function
 
 
-def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True) -> tuple[ca.Function, bool]:
+def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True,
+               library: Path | None = None) -> tuple[ca.Function, Path | None]:
     """An IPOPT ``nlpsol``; compiled (and cached) when ``jit`` and a compiler are available.
+
+    ``library``: the compiled functions of this same NLP (e.g. for other IPOPT options),
+    used as they are.
 
     Returns
     -------
-    (solver, compiled)
+    (solver, the library of its compiled functions or None)
     """
+    if library is not None:
+        return ca.nlpsol(name, "ipopt", str(library), options), library
     solver = ca.nlpsol(name, "ipopt", nlp, options)
     library = _compiled(name, solver.generate_dependencies) if jit and compiler() else None
     if library is None:
-        return solver, False
-    return ca.nlpsol(name, "ipopt", str(library), options), True
+        return solver, None
+    return ca.nlpsol(name, "ipopt", str(library), options), library

@@ -7,8 +7,9 @@ Strategy (global before local):
    time comes from a dense release-time scan (:mod:`launchopt.optimize.scan`): the best
    local optima of the scan (up to three for the first start) each seed an IPOPT run. With
    other variables too, 16 designs per start are sampled and release-scanned and the best
-   ``starts`` kept; the release time is scanned again at each converged design, and IPOPT
-   climbs again from a higher peak until there is none.
+   ``starts`` kept; the release time is scanned again at each converged design (and after a
+   warm start, which follows its own peak), and IPOPT climbs again from a higher peak until
+   there is none.
 2. IPOPT polishes every start inside a moving trust region (:func:`_polish`); the best
    successful run wins.
 3. Verification: the design is re-simulated by tight-tolerance CVODES, independently of the
@@ -155,7 +156,9 @@ def _solve_design(src: DesignSource, warm: Solution | None, options: SolverOptio
     previous = _previous_run(warm, nlp)
     runs = [_polish(nlp, theta, lb, ub, w0, label, bracket, previous if label == "warm" else None)
             for label, w0, bracket in starts]
-    if src.release_variable in src.design.names and len(src.design.names) > 1:
+    if src.release_variable in src.design.names and (len(src.design.names) > 1 or warm is not None):
+        # the range is multi-peaked in the release time: a warm start follows its own peak,
+        # which may no longer be the highest (a sweep over K): scan again at the optimum
         runs = [_rescan(src, nlp, theta, lb, ub, run, options) if run.success else run for run in runs]
     best = _best(runs, src.design.sense)
     iterations = sum(r.iterations for r in runs)

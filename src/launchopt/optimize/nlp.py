@@ -335,7 +335,8 @@ class DesignNLP:
         # compiled: RK shooting. CVODES cannot be compiled, and collocation's expanded sparse
         # code compiles for longer than it saves
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
-        self.solver, self.compiled = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
+        self.solver, self._library = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
+        self.compiled = self._library is not None
         self.quantity_fn = ca.Function("quantities", [w, theta], [qvec, f_raw, g_user])
         self.objective_fn = ca.Function("objective", [w, theta], [f_raw])
         if self.compiled:  # evaluated around every solve: compiled too
@@ -457,10 +458,10 @@ class DesignNLP:
         """The same NLP with IPOPT told to start from the given multipliers (its compiled code
         is the same, so the cached library is reused)."""
         if self._warm is None:
-            opts = dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes",
+            opts = dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes", "ipopt.nlp_scaling_method": "none",
                                                "ipopt.warm_start_bound_push": 1e-9,
                                                "ipopt.warm_start_mult_bound_push": 1e-9})
-            self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit)
+            self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
         return self._warm
 
     def elastic_solver(self) -> ca.Function:

@@ -36,7 +36,7 @@ from .progress import Progress
 from .store import Store, StudyIdentity
 
 #: How often the pool's driver looks at the store for newly finished cases (s).
-POLL_INTERVAL = 0.01
+POLL_INTERVAL = 0.02
 
 
 class WorkerDied(RuntimeError):
@@ -88,7 +88,7 @@ def study_identity(kind: str, problem: Problem, overrides: Mapping[str, str], gr
     ref = problem_ref(problem, overrides)
     return StudyIdentity(kind, str(problem.path or problem.name), ref.content_hash,
                          {k: str(v) for k, v in overrides.items()}, grid.to_dict(), grid.names,
-                         tuple(problem.design.names))
+                         tuple(problem.design.names), problem.source)
 
 
 def check_axes(problem: Problem, grid: Grid) -> None:
@@ -142,11 +142,11 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, override
         if scheduler is not None:
             backend = f"dask {scheduler if isinstance(scheduler, str) else 'client'}"
             _run_dask(ref, first, later, store, progress, scheduler, warm_starts)
-        elif workers <= 1:
+        elif min(workers, len(first) + len(later)) <= 1:  # one process, or one path: no pool
             backend = "serial"
             _run_serial(ref, first, later, store, progress, warm_starts)
         else:
-            workers = min(workers, max(1, len(first) + len(later)))
+            workers = min(workers, len(first) + len(later))
             backend = f"processes {workers}"
             _run_pool(ref, first, later, store, progress, workers, store_path, identity, warm_starts)
         rows = store.rows()
@@ -216,37 +216,42 @@ def _pool_context():
 
 def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, workers: int,
               store_path: FilePath, identity: StudyIdentity, warm_starts: bool) -> None:
-    problem_of(ref)  # built before the fork: every worker inherits it
+    _prepare(problem_of(ref))  # built before the fork: every worker inherits it
     waiting = list(first) + list(later)
     running: dict = {}
-    done = store.finished()
-    seen = set(done)
+    statuses = store.statuses()
     with ProcessPoolExecutor(workers, mp_context=_pool_context()) as pool:
         try:
             while waiting or running:
+                done = set(statuses)
                 for path in [p for p in waiting if _ready(p, done)]:
                     waiting.remove(path)
                     todo = _remaining(path, store, done)
                     if todo is not None:
                         running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity,
-                                                 warm_starts)] = path
+                                            warm_starts)] = path
                 finished, _ = wait(list(running), timeout=POLL_INTERVAL, return_when=FIRST_COMPLETED)
-                done = store.finished()
-                for row in _new_rows(store, done - seen):
-                    progress.update(row)
-                seen = set(done)
+                if store.count() != len(statuses):  # workers store their cases themselves
+                    now = store.statuses()
+                    for case in sorted(set(now) - set(statuses)):
+                        progress.update({"status": now[case]})
+                    statuses = now
                 for future in finished:
-                    path = running.pop(future)
+                    running.pop(future)
                     future.result()  # a worker's exception (or its death) surfaces here
-                if not running and waiting and not any(_ready(p, done) for p in waiting):
-                    for path in waiting:  # its warm case failed to store: start it cold
-                        waiting[waiting.index(path)] = Path(path.cases, None)
+                if not running and waiting and not any(_ready(p, set(statuses)) for p in waiting):
+                    waiting[:] = [Path(p.cases, None) for p in waiting]  # their warm cases failed to store: cold
         except BrokenProcessPool:
             raise WorkerDied("a worker process died (killed, or out of memory)") from None
 
 
-def _new_rows(store: Store, cases: set[int]) -> list[dict]:
-    return [r for r in (store.row(c) for c in sorted(cases)) if r is not None]
+def _prepare(problem: Problem) -> None:
+    """Build the problem's NLP and its warm-start solver (loaded from the disk cache when
+    compiled before), so that forked workers start with them."""
+    from ..optimize.designer import design_nlp
+
+    if problem.design is not None:
+        design_nlp(problem, problem.solver_options)._warm_solver()
 
 
 def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, scheduler, warm_starts: bool) -> None:

@@ -42,6 +42,7 @@ class StudyIdentity:
     grid: Mapping[str, list[float]]
     parameters: tuple[str, ...]
     variables: tuple[str, ...]
+    source: str = ""
 
     def as_meta(self) -> dict[str, str]:
         return {
@@ -53,6 +54,7 @@ class StudyIdentity:
             "grid": json.dumps(dict(self.grid)),
             "parameters": json.dumps(list(self.parameters)),
             "variables": json.dumps(list(self.variables)),
+            "source": self.source,
         }
 
 
@@ -109,7 +111,7 @@ class Store:
         columns += [f"{_quote(n)} REAL" for n in ident.variables]
         columns += ["iterations INTEGER", "wall_time REAL", "deviation REAL", "warm_from TEXT", "message TEXT",
                     "quantities TEXT", "warm TEXT", "worker TEXT"]
-        meta = ident.as_meta() | {"created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        meta = ident.as_meta() | {"created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}  # with the file's text
         with self._db:
             self._db.execute("BEGIN")
             self._db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
@@ -161,6 +163,14 @@ class Store:
     def finished(self) -> set[int]:
         """Numbers of the cases already stored."""
         return {r[0] for r in self._db.execute('SELECT "case" FROM cases')}
+
+    def count(self) -> int:
+        """How many cases are stored."""
+        return self._db.execute("SELECT count(*) FROM cases").fetchone()[0]
+
+    def statuses(self) -> dict[int, str]:
+        """Case number -> status of every stored case."""
+        return dict(self._db.execute('SELECT "case", status FROM cases'))
 
     def add(self, row: Mapping[str, Any]) -> bool:
         """Write one finished case in its own transaction; False when it was stored already."""
@@ -265,7 +275,7 @@ def open_store(path: str | Path) -> Store:
         db.close()
         identity = StudyIdentity(meta["kind"], meta["problem"], meta["problem_hash"], json.loads(meta["overrides"]),
                                  json.loads(meta["grid"]), tuple(json.loads(meta["parameters"])),
-                                 tuple(json.loads(meta["variables"])))
+                                 tuple(json.loads(meta["variables"])), meta.get("source", ""))
     except (sqlite3.Error, KeyError, ValueError) as err:
         raise ProblemError(f"{path}: not a launchopt results store ({err})") from None
     return Store(path, identity)
