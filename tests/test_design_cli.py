@@ -123,3 +123,8 @@ def test_check_shipped_problems_passes(capsys):
     for name in ("dumbbell_min_pulse", "dumbbell_min_pulse_paper", "vehicle_trebuchet_release", "floating_arm_release",
                  "vehicle_trebuchet_design", "vehicle_trebuchet_counterweight"):
         assert name in out
+
+
+def test_solve_rejects_bad_parameter_values_before_solving(capsys):
+    code, out, err = run(capsys, "solve", MIN_PULSE, "--set", "K=-1")
+    assert code == 2 and "flight.drag.K: must not be negative" in err and "Traceback" not in err

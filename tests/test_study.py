@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from launchopt.cli import main
@@ -357,3 +358,28 @@ def test_continuation_does_not_stay_on_a_lower_release_peak(tmp_path):
                 found = by_K[K]["variables"].get(name, by_K[K]["quantities"].get(name))
                 assert found == pytest.approx(pin.value, rel=1e-6), (K, name)
     assert by_K[10.0]["variables"]["t_release"] > 0.95  # the other lobe
+
+
+def test_a_case_that_raises_is_recorded_and_the_path_goes_on(problem, tmp_path):
+    grid = Grid([parse_axis("K=5,-1,6")])  # a negative drag coefficient is bad input for that case
+    rows = run_sweep(problem, grid, tmp_path / "e.sqlite", workers=1, progress=quiet(3)).rows
+    assert [r["status"] for r in rows] == ["optimal", "error", "optimal"]
+    assert "must not be negative" in rows[1]["message"]
+    assert rows[2]["warm_from"] == "case 0"  # continues from the last optimum
+
+
+def test_secant_predictor_is_exact_on_a_line_and_only_on_one_axis():
+    from launchopt.optimize.solution import Solution
+    from launchopt.study.paths import secant
+
+    def sol(J, w):
+        return Solution("optimal", "", J * J, {"J": J}, {}, {}, (), 0, "", 0, 0, "",
+                        warm={"w": np.array(w), "flight_time": 2.0 + J, "fscale": 1.0, "mesh": {"steps": 200}})
+
+    a, b = ({"K": 1.0, "t": 0.0}, sol(1.0, [1.0, 3.0])), ({"K": 2.0, "t": 0.0}, sol(2.0, [2.0, 5.0]))
+    p = secant(a, b, {"K": 3.5, "t": 0.0})
+    assert p.variables["J"] == pytest.approx(3.5)
+    assert p.warm["w"] == pytest.approx([3.5, 8.0]) and p.warm["flight_time"] == pytest.approx(5.5)
+    assert p.warm["fscale"] == 1.0 and p.warm["mesh"] == {"steps": 200}
+    assert secant(a, b, {"K": 3.0, "t": 1.0}) is None  # a turn of the path: no line through it
+    assert secant(a, b, {"K": 0.0, "t": 0.0}) is None  # backwards

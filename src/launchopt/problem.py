@@ -288,6 +288,7 @@ class Problem:
         except (TypeError, ValueError) as err:
             raise ProblemError(f"{self._where()}: solver options: {err}") from None
         try:
+            self.throw()  # the parameters' values are checked before any solve (e.g. K < 0 is bad input)
             return solve_design(self, warm=warm, options=opts, trajectory=trajectory)
         except InvalidThrow as err:
             raise ProblemError(f"{self._where()}: {err}") from None

@@ -219,7 +219,8 @@ def _polish(nlp: DesignNLP, theta, lb, ub, w0, label: str, box=None, warm: RawRe
     on the box's edge recentres a box twice as wide, and only an improvement is accepted.
     A start whose box holds no feasible point is solved in the full bounds.
     """
-    z0 = w0[: nlp.nz] * nlp.scales
+    z0 = np.clip(w0[: nlp.nz] * nlp.scales, lb, ub)  # a predicted warm start may overshoot a bound
+    w0 = np.concatenate([z0 / nlp.scales, w0[nlp.nz:]])
     width = np.where(np.isfinite(ub - lb), TRUST_REGION * (ub - lb), TRUST_REGION * np.maximum(np.abs(z0), 1.0))
     low, high = z0 - width, z0 + width
     if box is not None:  # a given box where it is finite, the default elsewhere

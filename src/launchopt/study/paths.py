@@ -20,10 +20,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..errors import InvalidThrow, SimulationError
 from ..optimize.solution import Solution
 from ..problem import Problem, loads
-from ..yamlfile import ProblemError
 from .grid import Path
 
 #: Problems rebuilt in this process, by :attr:`ProblemRef.key`.
@@ -176,7 +174,7 @@ def solve_path(ref: ProblemRef, path: Path, warm_row: Mapping[str, Any] | None =
                     start, guess = f"case {history[-1][0]} + secant from case {history[-2][0]}", predicted
         try:
             sol, how = solve_case(problem, case.values, guess)
-        except (ProblemError, InvalidThrow, SimulationError, ValueError, ArithmeticError) as err:
+        except Exception as err:  # noqa: BLE001 - one case's failure (even the solver's) never stops the path
             row = error_row(case, err, start, time.perf_counter() - t0)
         else:
             if how != "warm":

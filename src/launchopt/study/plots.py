@@ -26,12 +26,13 @@ def save_study_plot(store_path: str | Path, png: str | Path) -> Path:
     grid = json.loads(meta["grid"])
     variables = json.loads(meta["variables"])
     title = f"{Path(meta['problem']).stem}" + (f"  (--set {_sets(meta)})" if _sets(meta) else "")
+    objective = meta.get("objective") or "objective"
     if meta["kind"] == "table":
         fig = _table_figure(rows, next(iter(grid)), variables, json.loads(meta.get("limits", "{}")), title)
     elif len(grid) == 1:
-        fig = _curve_figure(rows, next(iter(grid)), variables, title)
+        fig = _curve_figure(rows, next(iter(grid)), variables, title, objective)
     else:
-        fig = _map_figure(rows, grid, variables, title)
+        fig = _map_figure(rows, grid, variables, title, objective)
     png = Path(png)
     fig.savefig(png, dpi=110)
     plt.close(fig)
@@ -42,7 +43,7 @@ def _sets(meta) -> str:
     return " ".join(f"{k}={v}" for k, v in json.loads(meta.get("overrides", "{}")).items())
 
 
-def _map_figure(rows, grid: dict, variables: list[str], title: str):
+def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: str):
     (xn, xs), (yn, ys) = list(grid.items())[:2]
     others = {k: v[0] for k, v in list(grid.items())[2:]}
     xs, ys = np.array(xs), np.array(ys)
@@ -78,7 +79,7 @@ def _map_figure(rows, grid: dict, variables: list[str], title: str):
         fig.colorbar(mesh, ax=ax, shrink=0.9)
         ax.set_xlabel(xn)
         ax.set_ylabel(yn)
-        ax.set_title("objective" if f == "objective" else f"design variable {f}")
+        ax.set_title(objective if f == "objective" else f"design variable {f}")
     handles = [Patch(color=NOT_OPTIMAL, label="no optimum")]
     markers = axes[0][0].get_legend_handles_labels()
     fig.legend(handles + markers[0], ["no optimum"] + markers[1], loc="outside lower center", ncol=5, fontsize=8)
@@ -88,7 +89,7 @@ def _map_figure(rows, grid: dict, variables: list[str], title: str):
     return fig
 
 
-def _curve_figure(rows, name: str, variables: list[str], title: str):
+def _curve_figure(rows, name: str, variables: list[str], title: str, objective: str):
     fields = ["objective", *variables]
     rows = sorted(rows, key=lambda r: r["parameters"][name])
     x = np.array([r["parameters"][name] for r in rows])
@@ -100,7 +101,7 @@ def _curve_figure(rows, name: str, variables: list[str], title: str):
         ax.plot(x[ok], y[ok], "o-", ms=3)
         for xi in x[~ok]:
             ax.axvspan(xi - 0.5 * _spacing(x), xi + 0.5 * _spacing(x), color=NOT_OPTIMAL, lw=0)
-        ax.set_ylabel(f)
+        ax.set_ylabel(objective if f == "objective" else f)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel(name)
     fig.suptitle(f"{title}: optimum against {name}" + (f" (grey: {int((~ok).sum())} cases without an optimum)"

@@ -88,7 +88,8 @@ def study_identity(kind: str, problem: Problem, overrides: Mapping[str, str], gr
     ref = problem_ref(problem, overrides)
     return StudyIdentity(kind, str(problem.path or problem.name), ref.content_hash,
                          {k: str(v) for k, v in overrides.items()}, grid.to_dict(), grid.names,
-                         tuple(problem.design.names), problem.source)
+                         tuple(problem.design.names), problem.source,
+                         f"{problem.design.sense} {problem.design.objective.text}")
 
 
 def check_axes(problem: Problem, grid: Grid) -> None:

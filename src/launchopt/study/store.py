@@ -43,6 +43,7 @@ class StudyIdentity:
     parameters: tuple[str, ...]
     variables: tuple[str, ...]
     source: str = ""
+    objective: str = ""
 
     def as_meta(self) -> dict[str, str]:
         return {
@@ -55,6 +56,7 @@ class StudyIdentity:
             "parameters": json.dumps(list(self.parameters)),
             "variables": json.dumps(list(self.variables)),
             "source": self.source,
+            "objective": self.objective,
         }
 
 
@@ -275,7 +277,8 @@ def open_store(path: str | Path) -> Store:
         db.close()
         identity = StudyIdentity(meta["kind"], meta["problem"], meta["problem_hash"], json.loads(meta["overrides"]),
                                  json.loads(meta["grid"]), tuple(json.loads(meta["parameters"])),
-                                 tuple(json.loads(meta["variables"])), meta.get("source", ""))
+                                 tuple(json.loads(meta["variables"])), meta.get("source", ""),
+                                 meta.get("objective", ""))
     except (sqlite3.Error, KeyError, ValueError) as err:
         raise ProblemError(f"{path}: not a launchopt results store ({err})") from None
     return Store(path, identity)
