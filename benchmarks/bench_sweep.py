@@ -2,7 +2,8 @@
 
 The study: the shipped ``dumbbell_min_pulse.yaml`` over K in [0, 15] x target in [20, 60]
 (20 x 10 = 200 cases; every one reachable). Each variant solves the whole grid into a fresh
-store (every case verified by its CVODES re-simulation, as always):
+store (every case verified by its CVODES re-simulation, as always), ``--repeat`` times; the
+median wall time is reported (this machine's timings scatter by +-30 % from run to run):
 
 - cold, 1 process: every case from the file's guess (the baseline of the ratios);
 - warm, 1 process: along the continuation paths of :meth:`Grid.plan`;
@@ -38,11 +39,14 @@ PROBLEM = ROOT / "problems" / "dumbbell_min_pulse.yaml"
 GRID = ["K=0:15:20", "target=20:60:10"]
 
 
-def sweep(problem, grid, tmp: Path, label: str, **kw) -> dict:
-    store = tmp / f"{label.replace(' ', '_').replace(',', '')}.sqlite"
-    t0 = time.perf_counter()
-    result = run_sweep(problem, grid, store, progress=Progress(grid.size, enabled=False), **kw)
-    wall = time.perf_counter() - t0
+def sweep(problem, grid, tmp: Path, label: str, repeat: int = 1, **kw) -> dict:
+    walls = []
+    for k in range(repeat):  # each into a fresh store; the median wall time is reported
+        store = tmp / f"{label.replace(' ', '_').replace(',', '')}_{k}.sqlite"
+        t0 = time.perf_counter()
+        result = run_sweep(problem, grid, store, progress=Progress(grid.size, enabled=False), **kw)
+        walls.append(time.perf_counter() - t0)
+    wall = statistics.median(walls)
     rows = result.rows
     warm = [r["iterations"] for r in rows if r["warm_from"].startswith("case")]
     return {
@@ -60,6 +64,7 @@ def sweep(problem, grid, tmp: Path, label: str, **kw) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
+    parser.add_argument("--repeat", type=int, default=3, help="sweeps per variant (median wall time)")
     args = parser.parse_args()
     problem = load(PROBLEM)
     grid = Grid([parse_axis(g) for g in GRID])
@@ -67,17 +72,18 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        results.append(sweep(problem, grid, tmp, "cold, 1 process", workers=1, warm_starts=False))
-        results.append(sweep(problem, grid, tmp, "warm, 1 process", workers=1))
-        results.append(sweep(problem, grid, tmp, "cold, 2 processes", workers=2, warm_starts=False))
-        results.append(sweep(problem, grid, tmp, "warm, 2 processes", workers=2))
+        n = args.repeat
+        results.append(sweep(problem, grid, tmp, "cold, 1 process", n, workers=1, warm_starts=False))
+        results.append(sweep(problem, grid, tmp, "warm, 1 process", n, workers=1))
+        results.append(sweep(problem, grid, tmp, "cold, 2 processes", n, workers=2, warm_starts=False))
+        results.append(sweep(problem, grid, tmp, "warm, 2 processes", n, workers=2))
         if not args.no_dask:
             from distributed import LocalCluster
 
             with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                               dashboard_address=None) as cluster:
                 results.append(sweep(problem, grid, tmp, "warm, dask 2 workers, first", scheduler=cluster.scheduler_address))
-                results.append(sweep(problem, grid, tmp, "warm, dask 2 workers", scheduler=cluster.scheduler_address))
+                results.append(sweep(problem, grid, tmp, "warm, dask 2 workers", n, scheduler=cluster.scheduler_address))
         base = results[0]
         print(f"sweep of {PROBLEM.name} over {' x '.join(GRID)} ({grid.size} cases, each verified)\n")
         print("| variant | wall (s) | solves/s | ratio | not optimal | mean iterations | median warm iterations | median case (ms) |")

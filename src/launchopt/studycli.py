@@ -111,6 +111,10 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
         print(f"launchopt: {err}; the finished cases are in {store}: run the same command again to resume",
               file=sys.stderr)
         return 4
+    except KeyboardInterrupt:
+        print(f"launchopt: interrupted; the finished cases are in {store}: run the same command again to resume",
+              file=sys.stderr)
+        return 130
     rate = f" ({result.solved / result.elapsed:.1f} cases/s)" if result.solved and result.elapsed > 0 else ""
     iterations = [r["iterations"] for r in result.rows if r["warm_from"].startswith("case")]
     print(f"{problem.name}: {grid.size} cases over {_axis_text(grid)}")
@@ -161,6 +165,10 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
         print(f"launchopt: {err}; the finished entries are in {store}: run the same command again to resume",
               file=sys.stderr)
         return 4
+    except KeyboardInterrupt:
+        print(f"launchopt: interrupted; the finished entries are in {store}: run the same command again to resume",
+              file=sys.stderr)
+        return 130
     print(table_text(problem, table))
     print(f"  store  {store}   ({result.solved} solved in {result.elapsed:.2f} s, {result.skipped} from the store)")
     _exports(result.store, csv_path, plot_path)

@@ -221,29 +221,34 @@ def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, w
     waiting = list(first) + list(later)
     running: dict = {}
     statuses = store.statuses()
-    with ProcessPoolExecutor(workers, mp_context=_pool_context()) as pool:
-        try:
-            while waiting or running:
-                done = set(statuses)
-                for path in [p for p in waiting if _ready(p, done)]:
-                    waiting.remove(path)
-                    todo = _remaining(path, store, done)
-                    if todo is not None:
-                        running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity,
-                                            warm_starts)] = path
-                finished, _ = wait(list(running), timeout=POLL_INTERVAL, return_when=FIRST_COMPLETED)
-                if store.count() != len(statuses):  # workers store their cases themselves
-                    now = store.statuses()
-                    for case in sorted(set(now) - set(statuses)):
-                        progress.update({"status": now[case]})
-                    statuses = now
-                for future in finished:
-                    running.pop(future)
-                    future.result()  # a worker's exception (or its death) surfaces here
-                if not running and waiting and not any(_ready(p, set(statuses)) for p in waiting):
-                    waiting[:] = [Path(p.cases, None) for p in waiting]  # their warm cases failed to store: cold
-        except BrokenProcessPool:
-            raise WorkerDied("a worker process died (killed, or out of memory)") from None
+    pool = ProcessPoolExecutor(workers, mp_context=_pool_context())
+    try:
+        while waiting or running:
+            done = set(statuses)
+            for path in [p for p in waiting if _ready(p, done)]:
+                waiting.remove(path)
+                todo = _remaining(path, store, done)
+                if todo is not None:
+                    running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity,
+                                        warm_starts)] = path
+            finished, _ = wait(list(running), timeout=POLL_INTERVAL, return_when=FIRST_COMPLETED)
+            if store.count() != len(statuses):  # workers store their cases themselves
+                now = store.statuses()
+                for case in sorted(set(now) - set(statuses)):
+                    progress.update({"status": now[case]})
+                statuses = now
+            for future in finished:
+                running.pop(future)
+                future.result()  # a worker's exception (or its death) surfaces here
+            if not running and waiting and not any(_ready(p, set(statuses)) for p in waiting):
+                waiting[:] = [Path(p.cases, None) for p in waiting]  # their warm cases failed to store: cold
+    except BrokenProcessPool:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise WorkerDied("a worker process died (killed, or out of memory)") from None
+    except BaseException:  # interrupted: stop at once; the stored cases stay
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _prepare(problem: Problem) -> None:
