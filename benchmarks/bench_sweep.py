@@ -104,10 +104,10 @@ def main() -> None:
         K5 = problem.with_parameters({"K": "5"})
         table_store = tmp / "table.sqlite"
         t0 = time.perf_counter()
-        _, table = build_table(K5, np.linspace(20, 60, 41), table_store, {"K": "5"}, workers=1,
+        _, table = build_table(K5, np.linspace(20, 60, 41), table_store, workers=1,
                                progress=Progress(41, enabled=False))
         build = time.perf_counter() - t0
-        aimer = Aimer(K5, {"K": "5"}, table)
+        aimer = Aimer(K5, table)
         rng = np.random.default_rng(1)
         times, iterations, worst = [], [], 0.0
         for R in rng.uniform(20, 60, 100):

@@ -143,9 +143,8 @@ def test_resume_skips_stored_cases_and_changed_files_are_refused(problem, tmp_pa
     with pytest.raises(ProblemError, match="another grid"):
         run_sweep(problem, Grid([parse_axis("K=0:15:4"), parse_axis("target=20:60:4")]), store, workers=1,
                   progress=quiet(16))
-    with pytest.raises(ProblemError, match="--set"):
-        run_sweep(problem.with_parameters({"turns": "4"}), grid, store, {"turns": "4"}, workers=1,
-                  progress=quiet(grid.size))
+    with pytest.raises(ProblemError, match="named parameters"):  # changed in memory, not in the file
+        run_sweep(problem.with_parameters({"turns": "4"}), grid, store, workers=1, progress=quiet(grid.size))
 
 
 def test_a_failing_case_does_not_stop_the_sweep(problem, tmp_path):
@@ -306,7 +305,7 @@ def test_table_entries_and_limits(problem, table):
 
 
 def test_aim_inside_the_table_matches_a_direct_solve(problem, table):
-    aimer = Aimer(problem, {}, table)
+    aimer = Aimer(problem, table)
     for R in (33.3, 47.0, 71.25):
         sol = aimer.aim(R)
         direct = problem.with_parameters({"target": repr(R)}).solve()
@@ -317,12 +316,12 @@ def test_aim_inside_the_table_matches_a_direct_solve(problem, table):
 
 
 def test_aim_outside_says_so(problem, table):
-    aimer = Aimer(problem, {}, table)
+    aimer = Aimer(problem, table)
     far = aimer.aim(table.limits["max"] + 50)
     assert far.status == "out_of_reach" and "beyond the longest reachable range" in far.message
     outside = aimer.aim(120.0)  # reachable, beyond the table: solved from the nearest entry
     assert outside.status == "optimal" and "nearest table entry" in outside.message
-    other = Aimer(problem.with_parameters({"K": "7"}), {"K": "7"}, table)
+    other = Aimer(problem.with_parameters({"K": "7"}), table)
     assert other.table is None and other.unmatched  # a table of other settings is not used
 
 
@@ -383,3 +382,76 @@ def test_secant_predictor_is_exact_on_a_line_and_only_on_one_axis():
     assert p.warm["fscale"] == 1.0 and p.warm["mesh"] == {"steps": 200}
     assert secant(a, b, {"K": 3.0, "t": 1.0}) is None  # a turn of the path: no line through it
     assert secant(a, b, {"K": 0.0, "t": 0.0}) is None  # backwards
+
+
+def test_a_problem_changed_in_memory_is_its_own_study(problem, tmp_path):
+    """with_parameters in Python counts like --set: another study, never mixed, never cached as the file."""
+    grid = Grid([parse_axis("target=30,40")])
+    two = run_sweep(problem.with_parameters({"turns": "2"}), grid, tmp_path / "a.sqlite", workers=1, progress=quiet(2))
+    three = run_sweep(problem, grid, tmp_path / "b.sqlite", workers=1, progress=quiet(2))
+    assert all(r["quantities"]["revolutions"] >= 3 - 1e-6 for r in three.rows)
+    assert min(r["quantities"]["revolutions"] for r in two.rows) < 3 - 1e-3  # turns = 2 binds lower
+    with pytest.raises(ProblemError, match="named parameters"):
+        run_sweep(problem, grid, tmp_path / "a.sqlite", workers=1, progress=quiet(2))
+
+
+def test_resume_continues_with_the_same_secant(problem, tmp_path):
+    grid = Grid([parse_axis("K=1:4:7")])
+    store = tmp_path / "s.sqlite"
+    full = run_sweep(problem, grid, store, workers=1, progress=quiet(7)).rows
+    db = sqlite3.connect(str(store))
+    with db:
+        db.execute('DELETE FROM cases WHERE "case" IN (3, 4)')
+    db.close()
+    resumed = run_sweep(problem, grid, store, workers=1, progress=quiet(7)).rows
+    assert [r["case"] for r in resumed] == list(range(7))
+    assert resumed[3]["warm_from"] == full[3]["warm_from"] == "case 2 + secant from case 1"
+    assert resumed[3]["variables"] == full[3]["variables"]  # the same start: the same result, bit for bit
+
+
+def test_table_parameter_must_be_a_range_target(problem):
+    from launchopt.study.table import range_parameter
+
+    assert range_parameter(problem) == "target"
+    with pytest.raises(ProblemError, match="--param turns: not the target of a range constraint"):
+        range_parameter(problem, "turns")
+
+
+def test_store_paths_with_uri_characters_and_foreign_databases(problem, tmp_path, capsys):
+    odd = tmp_path / "a#b%c.sqlite"
+    code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,40", "--store", str(odd), "--csv",
+                 str(tmp_path / "o.csv"), "--workers", "1"])
+    assert code == 0, capsys.readouterr()[1]
+    assert (tmp_path / "o.csv").read_text().count("\n") == 3
+    foreign = tmp_path / "foreign.sqlite"
+    db = sqlite3.connect(str(foreign))
+    db.execute("CREATE TABLE meta (a, b)")
+    db.close()
+    assert main(["sweep", str(MIN_PULSE), "--grid", "target=30", "--store", str(foreign)]) == 2
+    assert "not a launchopt results store" in capsys.readouterr()[1]
+    assert main(["sweep", str(MIN_PULSE), "--grid", "K=0:1:100000000000"]) == 2
+    assert "more than" in capsys.readouterr()[1]
+
+
+def test_dask_workers_with_several_threads(problem, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    grid = Grid([parse_axis("K=0:15:4"), parse_axis("target=20:60:3")])
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=3, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        rows = run_sweep(problem, grid, tmp_path / "t.sqlite", scheduler=cluster.scheduler_address,
+                         progress=quiet(grid.size)).rows
+    assert [r["status"] for r in rows] == ["optimal"] * grid.size
+
+
+def test_ctrl_c_in_process_stops_between_cases(tmp_path):
+    store = tmp_path / "i.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "launchopt", "sweep", str(MIN_PULSE), "--grid", "K=0:15:40",
+                             "--store", str(store), "--workers", "1"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    _wait_for_rows(proc, store, 3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command again to resume" in err
+    rows = _stored(store)
+    assert 3 <= len(rows) < 40 and all(r[1] == "optimal" for r in rows)  # no case stored as an error

@@ -102,11 +102,15 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
     problem = load(args.file, overrides)
     grid = _grid(args, problem)
     store = args.store or (problem.sweep.store if problem.sweep and problem.sweep.store else None)
-    store = Path(store) if store else Path("out") / "sweeps" / f"{problem.name}-{_key(problem.source, overrides, grid.to_dict())}.sqlite"
+    if not store:
+        from .study.paths import problem_ref
+
+        store = Path("out") / "sweeps" / f"{problem.name}-{_key(problem_ref(problem).key, grid.to_dict())}.sqlite"
+    store = Path(store)
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
     print(f"{problem.name}: sweeping {grid.size} cases over {_axis_text(grid)} -> {store}", file=sys.stderr, flush=True)
     try:
-        result = run_sweep(problem, grid, store, overrides, workers=args.workers, scheduler=args.scheduler)
+        result = run_sweep(problem, grid, store, workers=args.workers, scheduler=args.scheduler)
     except WorkerDied as err:
         print(f"launchopt: {err}; the finished cases are in {store}: run the same command again to resume",
               file=sys.stderr)
@@ -156,11 +160,11 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
     overrides = parse_sets(args.set)
     problem = load(args.file, overrides)
     ranges = parse_range(args.range, "--range")
-    store = Path(args.store) if args.store else default_table_path(problem, overrides)
+    store = Path(args.store) if args.store else default_table_path(problem, ranges)
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
     print(f"{problem.name}: firing table of {len(ranges)} ranges -> {store}", file=sys.stderr, flush=True)
     try:
-        result, table = build_table(problem, ranges, store, overrides, args.param, args.workers, args.scheduler)
+        result, table = build_table(problem, ranges, store, args.param, args.workers, args.scheduler)
     except WorkerDied as err:
         print(f"launchopt: {err}; the finished entries are in {store}: run the same command again to resume",
               file=sys.stderr)
@@ -195,7 +199,7 @@ def table_text(problem: Problem, table) -> str:
 def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_text: Callable,
                     status_exit: dict) -> int:
     """``launchopt aim``."""
-    from .study.table import Aimer, default_table_path
+    from .study.table import Aimer, find_table
 
     json_path = output_path("--json", args.json, (".json",))
     plot_path = output_path("--plot", args.plot, (".png",))
@@ -203,10 +207,10 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
     problem = load(args.file, overrides)
     if not math.isfinite(args.range):
         raise ProblemError(f"--range {args.range}: expected a finite distance")
-    table_path = Path(args.table) if args.table else default_table_path(problem, overrides)
+    table_path = Path(args.table) if args.table else find_table(problem)
     if args.table and not table_path.is_file():
         raise ProblemError(f"--table {table_path}: no such firing table (make it with 'launchopt table')")
-    aimer = Aimer(problem, overrides, table_path if table_path.is_file() else None, args.param)
+    aimer = Aimer(problem, table_path, args.param)
     if aimer.unmatched:
         print(f"launchopt: note: {table_path} was made from another version of the file or other --set values; "
               "solving directly", file=sys.stderr)

@@ -16,6 +16,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 import casadi as ca
@@ -56,10 +57,15 @@ def _library(name: str, code: bytes, source: Path) -> Path | None:
     return library
 
 
+#: CasADi writes generated code into the working directory, which is the whole process's:
+#: threads (e.g. of a Dask worker) take turns.
+_CWD_LOCK = threading.Lock()
+
+
 def _compiled(name: str, generate) -> Path | None:
     """Generate C code with ``generate(file name)`` (CasADi writes into the working
     directory, so in a scratch one) and return its cached library."""
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, _CWD_LOCK:
         here = os.getcwd()
         try:
             os.chdir(tmp)

@@ -458,7 +458,9 @@ class DesignNLP:
         """The same NLP with IPOPT told to start from the given multipliers (its compiled code
         is the same, so the cached library is reused)."""
         if self._warm is None:
-            opts = dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes", "ipopt.nlp_scaling_method": "none",
+            # near the optimum: no gradient-based scaling pass (it costs a Jacobian per solve)
+            opts = dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes",
+                                               "ipopt.nlp_scaling_method": "none",
                                                "ipopt.warm_start_bound_push": 1e-9,
                                                "ipopt.warm_start_mult_bound_push": 1e-9})
             self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)

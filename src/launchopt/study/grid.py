@@ -56,6 +56,7 @@ class Path:
 def parse_range(text: str, what: str) -> tuple[float, ...]:
     """``START:STOP:COUNT`` (COUNT evenly spaced values, both ends included), or a comma list."""
     text = str(text).strip()
+    too_many = 0
     try:
         if ":" in text:
             parts = text.split(":")
@@ -63,6 +64,9 @@ def parse_range(text: str, what: str) -> tuple[float, ...]:
                 raise ValueError
             start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
             if count < 1 or not (math.isfinite(start) and math.isfinite(stop)):
+                raise ValueError
+            if count > MAX_CASES:
+                too_many = count
                 raise ValueError
             if count == 1:
                 return (start,)
@@ -72,6 +76,8 @@ def parse_range(text: str, what: str) -> tuple[float, ...]:
             raise ValueError
         return values
     except ValueError:
+        if too_many:
+            raise ProblemError(f"{what}: COUNT {too_many} is more than {MAX_CASES} values") from None
         raise ProblemError(f"{what}: expected START:STOP:COUNT (e.g. 0:15:20, COUNT >= 1) or a list "
                            f"of numbers (e.g. 20,40,60), got {text!r}") from None
 

@@ -16,11 +16,12 @@ import os
 import socket
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from ..optimize.solution import Solution
+from ..optimize.spec import SolverOptions
 from ..problem import Problem, loads
 from .grid import Path
 
@@ -30,12 +31,14 @@ _PROBLEMS: dict[str, Problem] = {}
 
 @dataclass(frozen=True)
 class ProblemRef:
-    """What a worker needs to rebuild a problem: its file's text and the overrides."""
+    """What a worker needs to rebuild a problem: its file's text, the named parameters that
+    differ from the file's (``--set``, ``with_parameters``) and the solver options."""
 
     source: str
     filename: str
     name: str
     overrides: tuple[tuple[str, str], ...] = ()
+    solver_options: SolverOptions | None = None
 
     @property
     def content_hash(self) -> str:
@@ -44,14 +47,18 @@ class ProblemRef:
 
     @property
     def key(self) -> str:
-        """Identifies the problem and its overrides."""
-        return hashlib.sha256(json.dumps([self.source, self.filename, list(self.overrides)]).encode()).hexdigest()
+        """Identifies the problem as it is solved: file, overrides and solver options."""
+        text = json.dumps([self.source, self.filename, list(self.overrides), repr(self.solver_options)])
+        return hashlib.sha256(text.encode()).hexdigest()
 
 
-def problem_ref(problem: Problem, overrides: Mapping[str, str] | None = None) -> ProblemRef:
-    """The reference of a loaded problem (keeps it in this process's cache too)."""
-    ref = ProblemRef(problem.source, str(problem.path or problem.name), problem.name,
-                     tuple(sorted((k, str(v)) for k, v in (overrides or {}).items())))
+def problem_ref(problem: Problem) -> ProblemRef:
+    """The reference of a loaded problem, as it is now (keeps it in this process's cache)."""
+    filename = str(problem.path or problem.name)
+    file = loads(problem.source, filename=filename, name=problem.name)
+    overrides = tuple(sorted((k, e.text) for k, e in problem.parameters.items()
+                             if k not in file.parameters or file.parameters[k].text != e.text))
+    ref = ProblemRef(problem.source, filename, problem.name, overrides, problem.solver_options)
     _PROBLEMS.setdefault(ref.key, problem)
     return ref
 
@@ -60,7 +67,11 @@ def problem_of(ref: ProblemRef) -> Problem:
     """The problem of a reference, rebuilt once per process."""
     if ref.key not in _PROBLEMS:
         problem = loads(ref.source, filename=ref.filename, name=ref.name)
-        _PROBLEMS[ref.key] = problem.with_parameters(dict(ref.overrides)) if ref.overrides else problem
+        if ref.overrides:
+            problem = problem.with_parameters(dict(ref.overrides))
+        if ref.solver_options is not None:
+            problem = replace(problem, solver_options=ref.solver_options)
+        _PROBLEMS[ref.key] = problem
     return _PROBLEMS[ref.key]
 
 
@@ -151,17 +162,18 @@ def error_row(case, err: Exception, start: str, elapsed: float) -> dict[str, Any
             "message": f"{type(err).__name__}: {err}", "quantities": {}, "warm": {}, "worker": worker_name()}
 
 
-def solve_path(ref: ProblemRef, path: Path, warm_row: Mapping[str, Any] | None = None,
+def solve_path(ref: ProblemRef, path: Path, warm_rows: Sequence[Mapping[str, Any]] = (),
                emit: Callable[[dict], None] | None = None, warm_starts: bool = True) -> list[dict[str, Any]]:
     """Solve a path's cases in order; returns (and passes each to ``emit``) their rows.
 
-    ``warm_row`` is the stored row the first case warm-starts from (None: cold);
-    ``warm_starts=False`` solves every case cold (for comparisons).
+    ``warm_rows`` are the stored optima before the first case along the continuation (the
+    last one, or the last two for a secant; none: cold); ``warm_starts=False`` solves every
+    case cold (for comparisons).
     """
     problem = problem_of(ref)
-    warm = warm_solution(warm_row) if warm_row and warm_starts else None
     # the last optima of the chain: (case number, parameter values, solution)
-    history = [(warm_row["case"], dict(warm_row["parameters"]), warm)] if warm is not None else []
+    history = [(row["case"], dict(row["parameters"]), warm_solution(row)) for row in warm_rows] if warm_starts else []
+    history = [h for h in history if h[2] is not None][-2:]
     rows = []
     for case in path.cases:
         t0 = time.perf_counter()

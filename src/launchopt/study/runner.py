@@ -17,19 +17,21 @@ skips the stored cases and resumes each path from its last stored optimum.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path as FilePath
-from typing import Any, Mapping
+from typing import Any
 
 import multiprocessing
 
 from ..problem import Problem
-from ..yamlfile import ProblemError
+from ..yamlfile import ProblemError, suggestion
 from .grid import Grid, Path
 from .paths import ProblemRef, problem_of, problem_ref, solve_path
 from .progress import Progress
@@ -83,13 +85,13 @@ class SweepResult:
         return out
 
 
-def study_identity(kind: str, problem: Problem, overrides: Mapping[str, str], grid: Grid) -> StudyIdentity:
-    """The identity of a sweep of ``problem`` (see :class:`StudyIdentity`)."""
-    ref = problem_ref(problem, overrides)
-    return StudyIdentity(kind, str(problem.path or problem.name), ref.content_hash,
-                         {k: str(v) for k, v in overrides.items()}, grid.to_dict(), grid.names,
-                         tuple(problem.design.names), problem.source,
-                         f"{problem.design.sense} {problem.design.objective.text}")
+def study_identity(kind: str, problem: Problem, grid: Grid) -> StudyIdentity:
+    """The identity of a study of ``problem`` as it is (file, named parameters that differ
+    from the file's, solver options) over ``grid`` (see :class:`StudyIdentity`)."""
+    ref = problem_ref(problem)
+    return StudyIdentity(kind, str(problem.path or problem.name), ref.content_hash, dict(ref.overrides),
+                         grid.to_dict(), grid.names, tuple(problem.design.names), problem.source,
+                         f"{problem.design.sense} {problem.design.objective.text}", repr(problem.solver_options))
 
 
 def check_axes(problem: Problem, grid: Grid) -> None:
@@ -97,24 +99,24 @@ def check_axes(problem: Problem, grid: Grid) -> None:
     if problem.design is None:
         raise ProblemError(f"{problem.path or problem.name}: has no design block: nothing to sweep")
     for name in grid.names:
-        problem.with_parameters({name: "0"})  # raises with a did-you-mean when it is not one
+        if name not in problem.parameters:
+            hint = suggestion(name, problem.parameters) or f"; named parameters: {', '.join(problem.parameters)}"
+            raise ProblemError(f"--grid {name}: {problem.path or problem.name} has no named parameter {name!r}{hint}")
 
 
-def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, overrides: Mapping[str, str] | None = None,
-              workers: int | None = None, scheduler: str | Any | None = None, progress: Progress | None = None,
+def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, workers: int | None = None, scheduler: str | Any | None = None, progress: Progress | None = None,
               kind: str = "sweep", warm_starts: bool = True) -> SweepResult:
     """Solve every case of ``grid`` not yet in the store at ``store_path``.
 
     Parameters
     ----------
     problem
-        The loaded problem (with ``overrides`` applied).
+        The loaded problem, as it is to be solved (``--set`` / ``with_parameters`` applied;
+        the values the grid sets are replaced case by case).
     grid
         The swept named parameters and their values.
     store_path
         The SQLite results store (created, or resumed when it holds this same study).
-    overrides
-        The ``--set`` values the problem was loaded with (part of the study's identity).
     workers
         Processes of the local pool (default: one per core; 1: this process).
     scheduler
@@ -127,12 +129,12 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, override
         False solves every case cold (to measure what continuation saves).
     """
     t0 = time.perf_counter()
-    overrides = dict(overrides or {})
     check_axes(problem, grid)
-    identity = study_identity(kind, problem, overrides, grid)
-    ref = problem_ref(problem, overrides)
+    identity = study_identity(kind, problem, grid)
+    ref = problem_ref(problem)
     store_path = FilePath(store_path)
     with Store(store_path, identity) as store:
+        store.forget_errors()  # cases that raised are tried again
         done = store.finished()
         skipped = len(done & set(range(grid.size)))
         progress = progress or Progress(grid.size, skipped, label=problem.name)
@@ -158,20 +160,23 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, override
 # -- what is left to do ----------------------------------------------------------------------
 
 
-def _remaining(path: Path, store: Store, done: set[int]) -> tuple[Path, dict | None] | None:
-    """The path's unfinished cases and the stored row they warm-start from (None: all done)."""
+def _remaining(path: Path, store: Store, done: set[int]) -> tuple[Path, list[dict]] | None:
+    """The path's unfinished cases, and the stored optima they continue from (the last two
+    before the first unfinished case along the path, its warm case included), or None when
+    every case is done."""
     left = tuple(c for c in path.cases if c.index not in done)
     if not left:
         return None
-    warm = path.warm_from
-    for c in path.cases:  # the last stored optimum before the first unfinished case
-        if c.index == left[0].index:
-            break
-        row = store.row(c.index)
+    chain = ([path.warm_from] if path.warm_from is not None else []) + [c.index for c in path.cases]
+    before = chain[: chain.index(left[0].index)]
+    optima: list[dict] = []
+    for k in reversed(before):  # the chain's last two optima, as an uninterrupted run had them
+        row = store.row(k)
         if row is not None and row["status"] == "optimal":
-            warm = c.index
-    row = store.row(warm) if warm is not None else None
-    return Path(left, path.warm_from), row
+            optima.insert(0, row)
+            if len(optima) == 2:
+                break
+    return Path(left, path.warm_from), optima
 
 
 def _ready(path: Path, done: set[int]) -> bool:
@@ -182,16 +187,41 @@ def _ready(path: Path, done: set[int]) -> bool:
 
 
 def _run_serial(ref: ProblemRef, first, later, store: Store, progress: Progress, warm_starts: bool) -> None:
-    for path in [*first, *later]:
-        todo = _remaining(path, store, store.finished())
-        if todo is None:
-            continue
+    with _deferred_interrupts() as interrupted:
+        for path in [*first, *later]:
+            todo = _remaining(path, store, store.finished())
+            if todo is None:
+                continue
 
-        def emit(row):
-            store.add(row)
-            progress.update(row)
+            def emit(row):
+                store.add(row)
+                progress.update(row)
+                if interrupted():
+                    raise KeyboardInterrupt
 
-        solve_path(ref, todo[0], todo[1], emit, warm_starts)
+            solve_path(ref, todo[0], todo[1], emit, warm_starts)
+
+
+@contextlib.contextmanager
+def _deferred_interrupts():
+    """Ctrl-C stops a study between two cases: CasADi swallows an interrupt inside IPOPT
+    (and a case interrupted half-way would be stored as an error). A second Ctrl-C stops at
+    once."""
+    flag = []
+
+    def handler(signum, frame):
+        if flag:
+            raise KeyboardInterrupt
+        flag.append(signum)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield lambda: bool(flag)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 #: Stores opened by this worker process (pool workers write their rows themselves).
@@ -199,14 +229,19 @@ _STORES: dict[str, Store] = {}
 _LOCK = threading.Lock()
 
 
-def _pool_task(ref: ProblemRef, path: Path, warm_row, store_path: str, identity: StudyIdentity,
+def _pool_task(ref: ProblemRef, path: Path, warm_rows, store_path: str, identity: StudyIdentity,
                warm_starts: bool) -> int:
     """A pool worker: solve a path, storing each case as it finishes."""
     with _LOCK:  # solvers are not thread-safe: one path at a time per process
         if store_path not in _STORES:
             _STORES[store_path] = Store(store_path, identity)
         store = _STORES[store_path]
-        return len(solve_path(ref, path, warm_row, store.add, warm_starts))
+        return len(solve_path(ref, path, warm_rows, store.add, warm_starts))
+
+
+def _pool_worker_init() -> None:
+    """Workers leave Ctrl-C to the driver, which stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _pool_context():
@@ -221,7 +256,7 @@ def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, w
     waiting = list(first) + list(later)
     running: dict = {}
     statuses = store.statuses()
-    pool = ProcessPoolExecutor(workers, mp_context=_pool_context())
+    pool = ProcessPoolExecutor(workers, mp_context=_pool_context(), initializer=_pool_worker_init)
     try:
         while waiting or running:
             done = set(statuses)
@@ -243,12 +278,19 @@ def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, w
             if not running and waiting and not any(_ready(p, set(statuses)) for p in waiting):
                 waiting[:] = [Path(p.cases, None) for p in waiting]  # their warm cases failed to store: cold
     except BrokenProcessPool:
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop(pool)
         raise WorkerDied("a worker process died (killed, or out of memory)") from None
     except BaseException:  # interrupted: stop at once; the stored cases stay
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop(pool)
         raise
     pool.shutdown()
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop the workers now (a case being written is rolled back by SQLite)."""
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _prepare(problem: Problem) -> None:
@@ -263,6 +305,7 @@ def _prepare(problem: Problem) -> None:
 def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, scheduler, warm_starts: bool) -> None:
     try:
         from distributed import Client, as_completed
+        from distributed.scheduler import KilledWorker
     except ImportError:
         raise ProblemError("--scheduler needs Dask distributed: pip install 'launchopt[dask]'") from None
     own = not isinstance(scheduler, Client)
@@ -280,7 +323,7 @@ def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, s
                 waiting.remove(path)
                 todo = _remaining(path, store, done)
                 if todo is not None:
-                    new.append(client.submit(solve_path, ref, todo[0], todo[1], None, warm_starts, pure=False))
+                    new.append(client.submit(_dask_task, ref, todo[0], todo[1], warm_starts, pure=False))
             return new
 
         batch = submit_ready()
@@ -289,7 +332,11 @@ def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, s
         while pending:
             future = next(futures)
             pending -= 1
-            for row in future.result():
+            try:
+                rows = future.result()
+            except KilledWorker as err:
+                raise WorkerDied(f"a Dask worker died ({err})") from None
+            for row in rows:
                 store.add(row)
                 progress.update(row)
                 done.add(row["case"])
@@ -301,6 +348,12 @@ def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, s
     finally:
         if own:
             client.close()
+
+
+def _dask_task(ref: ProblemRef, path: Path, warm_rows, warm_starts: bool) -> list[dict]:
+    """A Dask task: one path (one at a time per worker process, whatever its threads)."""
+    with _LOCK:
+        return solve_path(ref, path, warm_rows, None, warm_starts)
 
 
 def default_workers() -> int:

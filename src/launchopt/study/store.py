@@ -44,6 +44,7 @@ class StudyIdentity:
     variables: tuple[str, ...]
     source: str = ""
     objective: str = ""
+    solver: str = ""
 
     def as_meta(self) -> dict[str, str]:
         return {
@@ -57,6 +58,7 @@ class StudyIdentity:
             "variables": json.dumps(list(self.variables)),
             "source": self.source,
             "objective": self.objective,
+            "solver": self.solver,
         }
 
 
@@ -97,7 +99,10 @@ class Store:
         except (sqlite3.Error, OSError) as err:
             raise ProblemError(f"--store {self.path}: cannot open the results store ({err})") from None
         if "meta" in tables:
-            self._check_identity()
+            try:
+                self._check_identity()
+            except sqlite3.Error as err:
+                raise ProblemError(f"--store {self.path}: not a launchopt results store ({err})") from None
         elif tables:
             raise ProblemError(f"--store {self.path}: is an SQLite file but not a launchopt results store")
         else:
@@ -135,11 +140,16 @@ class Store:
                 f"{meta.get('problem_hash', '?')[:12]}; this one is {mine['problem_hash'][:12]}): the file has changed "
                 "since, or it is another file. Results are never mixed: use another --store path or delete this one")
         if meta.get("overrides") != mine["overrides"]:
-            raise ProblemError(f"{where}: was made with --set {meta.get('overrides')}, not {mine['overrides']}; "
-                               "use another --store path")
+            raise ProblemError(f"{where}: was made with the named parameters {meta.get('overrides')} set, not "
+                               f"{mine['overrides']} (--set); use another --store path")
+        if meta.get("solver") != mine["solver"]:
+            raise ProblemError(f"{where}: was made with other solver options ({meta.get('solver')}); use another "
+                               "--store path")
         if meta.get("grid") != mine["grid"]:
-            raise ProblemError(f"{where}: holds a sweep over another grid ({_grid_text(meta.get('grid'))}); "
-                               "use another --store path or the same --grid")
+            what = ("a firing table over other ranges", "--range") if mine["kind"] == "table" else \
+                ("a sweep over another grid", "--grid")
+            raise ProblemError(f"{where}: holds {what[0]} ({_grid_text(meta.get('grid'))}); use another --store "
+                               f"path or the same {what[1]}")
 
     def meta(self) -> dict[str, str]:
         """The store's description (problem, hash, overrides, grid, ...)."""
@@ -165,6 +175,12 @@ class Store:
     def finished(self) -> set[int]:
         """Numbers of the cases already stored."""
         return {r[0] for r in self._db.execute('SELECT "case" FROM cases')}
+
+    def forget_errors(self) -> int:
+        """Delete the rows of cases that raised (an interrupted solver, a crashed worker): a
+        resumed study solves them again. Returns how many there were."""
+        with self._db:
+            return self._db.execute("DELETE FROM cases WHERE status = 'error'").rowcount
 
     def count(self) -> int:
         """How many cases are stored."""
@@ -272,13 +288,13 @@ def open_store(path: str | Path) -> Store:
     if not path.is_file():
         raise ProblemError(f"{path}: no such results store")
     try:
-        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        db = sqlite3.connect(path.resolve().as_uri() + "?mode=ro", uri=True)
         meta = dict(db.execute("SELECT key, value FROM meta"))
         db.close()
         identity = StudyIdentity(meta["kind"], meta["problem"], meta["problem_hash"], json.loads(meta["overrides"]),
                                  json.loads(meta["grid"]), tuple(json.loads(meta["parameters"])),
                                  tuple(json.loads(meta["variables"])), meta.get("source", ""),
-                                 meta.get("objective", ""))
+                                 meta.get("objective", ""), meta.get("solver", ""))
     except (sqlite3.Error, KeyError, ValueError) as err:
         raise ProblemError(f"{path}: not a launchopt results store ({err})") from None
     return Store(path, identity)

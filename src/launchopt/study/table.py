@@ -35,20 +35,20 @@ from .store import Store, read_store
 
 
 def range_parameter(problem: Problem, name: str | None = None) -> str:
-    """The named parameter that sets the target range (``range == NAME`` in the design)."""
+    """The named parameter that sets the target range (``range == NAME``, or ``>=`` / ``<=``,
+    in the design); ``name`` picks one when there are several."""
     where = str(problem.path or problem.name)
     if problem.design is None:
         raise ProblemError(f"{where}: has no design block: no firing table to make")
     found = [c.rhs.text.strip() for c in problem.design.constraints
              if c.lhs.text.strip() == "range" and c.rhs.text.strip() in problem.parameters]
-    if name is not None:
-        if name not in problem.parameters:
-            raise ProblemError(f"--param {name}: {where} has no named parameter {name!r}")
-        return name
     if not found:
         raise ProblemError(f"{where}: no design constraint 'range == NAME' (or >=, <=) with a named parameter "
                            "NAME: a firing table needs the target range as a parameter")
-    return found[0]
+    if name is not None and name not in found:
+        raise ProblemError(f"--param {name}: not the target of a range constraint in {where} "
+                           f"(the range parameters: {', '.join(found)})")
+    return name or found[0]
 
 
 def _limit_problem(problem: Problem, parameter: str, sense: str) -> Problem:
@@ -72,16 +72,22 @@ def range_limits(problem: Problem, parameter: str) -> dict[str, Any]:
     return out
 
 
-def table_key(problem: Problem, overrides: Mapping[str, str], ranges: Sequence[float] | None = None) -> str:
-    """A short hash of the problem file, the overrides (and the ranges)."""
-    text = json.dumps([problem.source, sorted(overrides.items()), list(ranges or [])])
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
+def table_key(problem: Problem) -> str:
+    """A short hash of the problem as it is solved (file, overrides, solver options)."""
+    return problem_ref(problem).key[:12]
 
 
-def default_table_path(problem: Problem, overrides: Mapping[str, str]) -> FilePath:
-    """Where ``launchopt table`` keeps the table of this problem and overrides by default
-    (``aim`` looks there)."""
-    return FilePath("out") / "tables" / f"{problem.name}-{table_key(problem, overrides)}.sqlite"
+def default_table_path(problem: Problem, ranges: Sequence[float]) -> FilePath:
+    """Where ``launchopt table`` keeps a table of this problem over these ranges by default."""
+    ranges_key = hashlib.sha256(json.dumps([float(r) for r in ranges]).encode()).hexdigest()[:6]
+    return FilePath("out") / "tables" / f"{problem.name}-{table_key(problem)}-{ranges_key}.sqlite"
+
+
+def find_table(problem: Problem) -> FilePath | None:
+    """The newest default table of this problem (as it is solved), or None."""
+    found = sorted(FilePath("out", "tables").glob(f"{problem.name}-{table_key(problem)}-*.sqlite"),
+                   key=lambda p: p.stat().st_mtime)
+    return found[-1] if found else None
 
 
 @dataclass(frozen=True)
@@ -122,11 +128,12 @@ class FiringTable:
                    {k: (math.nan if v is None else v) for k, v in limits.items() if k in ("min", "max")}, meta,
                    tuple(rows))
 
-    def matches(self, problem: Problem, overrides: Mapping[str, str]) -> bool:
-        """Whether the table was made from this problem file and these overrides."""
-        ref = problem_ref(problem, overrides)
-        return (self.meta.get("problem_hash") == ref.content_hash
-                and self.meta.get("overrides") == json.dumps({k: str(v) for k, v in overrides.items()}, sort_keys=True))
+    def matches(self, problem: Problem, parameter: str) -> bool:
+        """Whether the table was made from this problem (file, overrides and solver options)
+        over this range parameter."""
+        return (self.meta.get("problem_hash") == problem_ref(problem).content_hash and self.parameter == parameter
+                and self.meta.get("overrides") == json.dumps(dict(problem_ref(problem).overrides), sort_keys=True)
+                and self.meta.get("solver") == repr(problem.solver_options))
 
     def reachable(self, R: float) -> bool:
         """Whether R lies within the launcher's limits (True when they are unknown)."""
@@ -145,6 +152,8 @@ class FiringTable:
         wa, wb = warm_solution(a), warm_solution(b)
         if wa is None or wb is None:
             return None
+        if wa.warm.get("mesh") != wb.warm.get("mesh"):  # different NLPs: the nearer entry as it is
+            return replace(wa if s < 0.5 else wb, message=f"nearest entry of {r[k]:g} and {r[k + 1]:g}")
         warm = {}
         for key, va in wa.warm.items():
             vb = wb.warm.get(key)
@@ -152,8 +161,6 @@ class FiringTable:
                 warm[key] = (1 - s) * va + s * vb
             elif isinstance(va, float) and isinstance(vb, float):
                 warm[key] = (1 - s) * va + s * vb
-            elif key == "mesh" and isinstance(vb, dict):  # the finer of the two
-                warm[key] = max(va, vb, key=lambda m: m.get("steps", 0))
             else:
                 warm[key] = va if s < 0.5 else vb
         mix = lambda x, y: (1 - s) * x + s * y  # noqa: E731
@@ -171,19 +178,18 @@ class FiringTable:
 
 
 def build_table(problem: Problem, ranges: Sequence[float], store_path: str | FilePath | None = None,
-                overrides: Mapping[str, str] | None = None, parameter: str | None = None,
-                workers: int | None = None, scheduler=None, progress=None) -> tuple[SweepResult, FiringTable]:
+                parameter: str | None = None, workers: int | None = None, scheduler=None,
+                progress=None) -> tuple[SweepResult, FiringTable]:
     """Solve the firing table over ``ranges`` (resuming its store) and its range limits."""
-    overrides = dict(overrides or {})
     parameter = range_parameter(problem, parameter)
     grid = Grid([Axis(parameter, tuple(float(r) for r in ranges))])
-    store_path = FilePath(store_path) if store_path else default_table_path(problem, overrides)
-    identity = study_identity("table", problem, overrides, grid)
+    store_path = FilePath(store_path) if store_path else default_table_path(problem, ranges)
+    identity = study_identity("table", problem, grid)
     with Store(store_path, identity) as store:
         if "limits" not in store.meta():
             store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
                                                  for k, v in range_limits(problem, parameter).items()}))
-    result = run_sweep(problem, grid, store_path, overrides, workers=workers, scheduler=scheduler, progress=progress,
+    result = run_sweep(problem, grid, store_path, workers=workers, scheduler=scheduler, progress=progress,
                        kind="table")
     return result, FiringTable.load(store_path)
 
@@ -194,22 +200,21 @@ class Aimer:
     Parameters
     ----------
     problem
-        The loaded problem (with its overrides).
-    overrides
-        The ``--set`` values it was loaded with.
+        The loaded problem (``--set`` applied).
     table
-        A firing table (or its store's path); used only when it was made from this problem
-        file and these overrides.
+        A firing table (or its store's path); used only when it was made from this problem as
+        it is (file, overrides, solver options) over the same range parameter.
+    parameter
+        The range parameter (default: the target of the design's range constraint).
     """
 
-    def __init__(self, problem: Problem, overrides: Mapping[str, str] | None = None,
-                 table: FiringTable | str | FilePath | None = None, parameter: str | None = None):
-        self.overrides = dict(overrides or {})
+    def __init__(self, problem: Problem, table: FiringTable | str | FilePath | None = None,
+                 parameter: str | None = None):
         self.problem = problem
         self.parameter = range_parameter(problem, parameter)
         if table is not None and not isinstance(table, FiringTable):
             table = FiringTable.load(table)
-        self.table = table if table is not None and table.matches(problem, self.overrides) else None
+        self.table = table if table is not None and table.matches(problem, self.parameter) else None
         self.unmatched = table is not None and self.table is None
 
     def aim(self, R: float, trajectory: bool = False) -> Solution:
