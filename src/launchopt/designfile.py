@@ -1,4 +1,5 @@
-"""The optimization blocks of a problem file: ``design``, ``expect`` and the NLP keys of ``solver``.
+"""The optimization blocks of a problem file: ``design``, ``expect``, ``sweep`` and the NLP keys
+of ``solver``.
 
 ::
 
@@ -10,6 +11,8 @@
     expect:                           # regression values: a variable, a quantity or objective
       J1: {value: 707.1, rtol: 1e-6, source: how the value was checked}
       status: optimal                 # optional; out_of_reach for a target beyond reach
+    sweep:                            # the default grid of ``launchopt sweep`` (parse_range)
+      grid: {K: 0:15:20, target: [20, 40, 60]}
 
 ``expect`` may also be a list of cases, each with ``set: {NAME: value}`` overriding named
 parameters (one file pins its optimum at K = 0, 5 and 10, say).
@@ -21,6 +24,7 @@ free for the file's expressions (``model.initial``, ``launch.directions``, ...).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
@@ -266,8 +270,6 @@ def read_sweep(top: Section, named: set[str], has_design: bool) -> SweepSpec | N
             spec = str(raw)
         else:
             raise grid_sec.error(name, f"expected START:STOP:COUNT or a list of numbers, got {describe(raw)}")
-        from .study.grid import parse_range  # the grammar of --grid (imported late: study imports this module)
-
         try:
             parse_range(spec, grid_sec.key_path(name))
         except ProblemError as err:
@@ -280,3 +282,35 @@ def read_sweep(top: Section, named: set[str], has_design: bool) -> SweepSpec | N
     sec.finish()
     return SweepSpec(tuple(axes), store)
 
+
+#: Largest sweep accepted (a typing slip in COUNT should not start a week of work).
+MAX_CASES = 1_000_000
+
+
+def parse_range(text: str, what: str) -> tuple[float, ...]:
+    """``START:STOP:COUNT`` (COUNT evenly spaced values, both ends included), or a comma list."""
+    text = str(text).strip()
+    too_many = 0
+    try:
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1 or not (math.isfinite(start) and math.isfinite(stop)):
+                raise ValueError
+            if count > MAX_CASES:
+                too_many = count
+                raise ValueError
+            if count == 1:
+                return (start,)
+            return tuple(start + (stop - start) * k / (count - 1) for k in range(count))
+        values = tuple(float(v) for v in text.split(","))
+        if not values or not all(math.isfinite(v) for v in values):
+            raise ValueError
+        return values
+    except ValueError:
+        if too_many:
+            raise ProblemError(f"{what}: COUNT {too_many} is more than {MAX_CASES} values") from None
+        raise ProblemError(f"{what}: expected START:STOP:COUNT (e.g. 0:15:20, COUNT >= 1) or a list "
+                           f"of numbers (e.g. 20,40,60), got {text!r}") from None

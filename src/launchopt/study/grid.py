@@ -19,13 +19,12 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
+from ..designfile import MAX_CASES, parse_range
 from ..yamlfile import ProblemError
 
 #: Longest path of a one-axis grid (each path starts cold; shorter paths share better).
 PATH_LENGTH = 25
 
-#: Largest grid accepted (a typing slip in COUNT should not start a week of work).
-MAX_CASES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -51,35 +50,6 @@ class Path:
 
     cases: tuple[Case, ...]
     warm_from: int | None = None
-
-
-def parse_range(text: str, what: str) -> tuple[float, ...]:
-    """``START:STOP:COUNT`` (COUNT evenly spaced values, both ends included), or a comma list."""
-    text = str(text).strip()
-    too_many = 0
-    try:
-        if ":" in text:
-            parts = text.split(":")
-            if len(parts) != 3:
-                raise ValueError
-            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-            if count < 1 or not (math.isfinite(start) and math.isfinite(stop)):
-                raise ValueError
-            if count > MAX_CASES:
-                too_many = count
-                raise ValueError
-            if count == 1:
-                return (start,)
-            return tuple(start + (stop - start) * k / (count - 1) for k in range(count))
-        values = tuple(float(v) for v in text.split(","))
-        if not values or not all(math.isfinite(v) for v in values):
-            raise ValueError
-        return values
-    except ValueError:
-        if too_many:
-            raise ProblemError(f"{what}: COUNT {too_many} is more than {MAX_CASES} values") from None
-        raise ProblemError(f"{what}: expected START:STOP:COUNT (e.g. 0:15:20, COUNT >= 1) or a list "
-                           f"of numbers (e.g. 20,40,60), got {text!r}") from None
 
 
 def parse_axis(text: str, option: str = "--grid") -> Axis:
