@@ -12,12 +12,14 @@ Back ends (the results never depend on which one ran them, see :mod:`.grid`):
 
 A path whose warm start is a case of another path (a row of the grid, see :meth:`Grid.plan`)
 is handed out as soon as that case is stored. Re-running the same sweep on the same store
-skips the stored cases and resumes each path from its last stored optimum.
+skips the stored cases and resumes each path from its last stored optima (the same warm
+start and secant as an uninterrupted run).
 """
 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import signal
 import threading
@@ -27,8 +29,6 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Any
-
-import multiprocessing
 
 from ..problem import Problem
 from ..yamlfile import ProblemError, suggestion
@@ -141,7 +141,7 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, workers:
         progress.start(skipped)
         first, later = grid.plan()
         if workers is None:
-            workers = os.cpu_count() or 1
+            workers = default_workers()
         if scheduler is not None:
             backend = f"dask {scheduler if isinstance(scheduler, str) else 'client'}"
             _run_dask(ref, first, later, store, progress, scheduler, warm_starts)
