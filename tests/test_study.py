@@ -455,3 +455,14 @@ def test_ctrl_c_in_process_stops_between_cases(tmp_path):
     assert "run the same command again to resume" in err
     rows = _stored(store)
     assert 3 <= len(rows) < 40 and all(r[1] == "optimal" for r in rows)  # no case stored as an error
+
+
+def test_a_closed_pipe_loses_no_output_file(tmp_path):
+    """``launchopt solve ... | head -1``: the JSON is written before the summary is printed."""
+    proc = subprocess.Popen([sys.executable, "-m", "launchopt", "solve", str(MIN_PULSE), "--json",
+                             str(tmp_path / "s.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader goes away before anything is printed
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=120)
+    assert "internal error" not in err and "Traceback" not in err
+    assert json.loads((tmp_path / "s.json").read_text())["status"] == "optimal"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import traceback
 from pathlib import Path
@@ -176,12 +177,12 @@ def _simulate(args) -> int:
     plot_path = _output_path("--plot", args.plot, (".png",))
     problem = load(args.file, parse_sets(args.set))
     traj = problem.simulate()
-    print(summary_text(problem, traj))
     written = _write("--json", json_path, lambda p: _save_json(traj, p)) if json_path else []
     if plot_path:
         from .plots import save_throw_plots  # matplotlib only when a picture is asked for
 
         written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p))
+    print(summary_text(problem, traj))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
         print(f"  wrote {path}")
     return EXIT_OK
@@ -233,12 +234,12 @@ def _solve(args) -> int:
         raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
     print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
     sol = problem.solve()
-    print(solution_text(problem, sol))
     written = _write("--json", json_path, lambda p: (sol.save(p), [p])[1]) if json_path else []
     if plot_path and sol.trajectory is not None:
         from .plots import save_throw_plots
 
         written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p))
+    print(solution_text(problem, sol))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
         print(f"  wrote {path}")
     return STATUS_EXIT[sol.status]
@@ -307,6 +308,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("launchopt: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (| head): its files are written, stay quiet
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except Exception as err:  # noqa: BLE001 - the last line of defence: one line, no traceback
         if debug:
             traceback.print_exc()

@@ -119,6 +119,7 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
         print(f"launchopt: interrupted; the finished cases are in {store}: run the same command again to resume",
               file=sys.stderr)
         return 130
+    written = _exports(result.store, csv_path, plot_path)  # before printing: a closed pipe loses nothing
     rate = f" ({result.solved / result.elapsed:.1f} cases/s)" if result.solved and result.elapsed > 0 else ""
     iterations = [r["iterations"] for r in result.rows if r["warm_from"].startswith("case")]
     print(f"{problem.name}: {grid.size} cases over {_axis_text(grid)}")
@@ -128,25 +129,28 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
     if iterations:
         print(f"  warm starts       {len(iterations)} cases, median {statistics.median(iterations):g} IPOPT iterations")
     print(f"  store             {store}")
-    _exports(result.store, csv_path, plot_path)
+    for path in written:
+        print(f"  wrote {path}")
     return 0
 
 
-def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) -> None:
+def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) -> list[Path]:
+    """Write the CSV and the picture of a study; returns what was written."""
     from .study.store import open_store
 
+    written = []
     if csv_path:
         with open_store(store_path) as store:
-            print(f"  wrote {store.export_csv(csv_path)}")
+            written.append(store.export_csv(csv_path))
     if plot_path:
         from .study import plots
 
         try:
             plot_path.parent.mkdir(parents=True, exist_ok=True)
-            written = plots.save_study_plot(store_path, plot_path)
+            written.append(plots.save_study_plot(store_path, plot_path))
         except OSError as err:
             raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
-        print(f"  wrote {written}")
+    return written
 
 
 def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
@@ -173,9 +177,11 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
         print(f"launchopt: interrupted; the finished entries are in {store}: run the same command again to resume",
               file=sys.stderr)
         return 130
+    written = _exports(result.store, csv_path, plot_path)
     print(table_text(problem, table))
     print(f"  store  {store}   ({result.solved} solved in {result.elapsed:.2f} s, {result.skipped} from the store)")
-    _exports(result.store, csv_path, plot_path)
+    for path in written:
+        print(f"  wrote {path}")
     return 0
 
 
@@ -216,10 +222,6 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
               "solving directly", file=sys.stderr)
     sol = aimer.aim(args.range, trajectory=plot_path is not None)
     case = problem.with_parameters({aimer.parameter: repr(args.range)})
-    if sol.constraints or sol.variables:
-        print(solution_text(case, sol))
-    else:
-        print(f"{problem.name}: {aimer.parameter} = {args.range:g}\n  status            {sol.status}: {sol.message}")
     written = []
     if json_path:
         try:
@@ -232,6 +234,10 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
         from .plots import save_throw_plots
 
         written += save_throw_plots(sol.trajectory, plot_path)
+    if sol.constraints or sol.variables:  # after the files: a closed pipe (| head) loses nothing
+        print(solution_text(case, sol))
+    else:
+        print(f"{problem.name}: {aimer.parameter} = {args.range:g}\n  status            {sol.status}: {sol.message}")
     for path in written:
         print(f"  wrote {path}")
     return status_exit[sol.status]
