@@ -239,6 +239,7 @@ def _solve(args) -> int:
         from .plots import save_throw_plots
 
         written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p))
+    args.exit_code = STATUS_EXIT[sol.status]  # kept if the reader of the output goes away
     print(solution_text(problem, sol))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
         print(f"  wrote {path}")
@@ -278,6 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    args = None
     try:
         args = _parser().parse_args(argv)
         if args.command == "models":
@@ -308,9 +310,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("launchopt: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # the reader went away (| head): its files are written, stay quiet
+    except BrokenPipeError:  # the reader went away (| head): the files are written, stay quiet
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_OK
+        return getattr(args, "exit_code", EXIT_OK)
     except Exception as err:  # noqa: BLE001 - the last line of defence: one line, no traceback
         if debug:
             traceback.print_exc()

@@ -234,6 +234,7 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
         from .plots import save_throw_plots
 
         written += save_throw_plots(sol.trajectory, plot_path)
+    args.exit_code = status_exit[sol.status]  # kept if the reader of the output goes away
     if sol.constraints or sol.variables:  # after the files: a closed pipe (| head) loses nothing
         print(solution_text(case, sol))
     else:
