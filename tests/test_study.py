@@ -457,12 +457,53 @@ def test_ctrl_c_in_process_stops_between_cases(tmp_path):
     assert 3 <= len(rows) < 40 and all(r[1] == "optimal" for r in rows)  # no case stored as an error
 
 
-def test_a_closed_pipe_loses_no_output_file(tmp_path):
-    """``launchopt solve ... | head -1``: the JSON is written before the summary is printed."""
-    proc = subprocess.Popen([sys.executable, "-m", "launchopt", "solve", str(MIN_PULSE), "--json",
-                             str(tmp_path / "s.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+@pytest.mark.parametrize("buffered", [True, False])
+@pytest.mark.parametrize("target, code", [("40", 0), ("2000", 3)])
+def test_a_closed_pipe_loses_no_output_file_and_keeps_the_exit_code(tmp_path, buffered, target, code):
+    """``launchopt solve ... | head -1``: the JSON is written before the summary is printed,
+    and the exit code is the solve's, whether Python buffers stdout or not."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED" or not buffered}
+    if not buffered:
+        env["PYTHONUNBUFFERED"] = "1"
+    proc = subprocess.Popen([sys.executable, "-m", "launchopt", "solve", str(MIN_PULSE), "--set", f"target={target}",
+                             "--json", str(tmp_path / "s.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=env)
     proc.stdout.close()  # the reader goes away before anything is printed
     err = proc.stderr.read().decode()
-    proc.wait(timeout=120)
-    assert "internal error" not in err and "Traceback" not in err
-    assert json.loads((tmp_path / "s.json").read_text())["status"] == "optimal"
+    assert proc.wait(timeout=120) == code, err
+    assert "internal error" not in err and "Traceback" not in err and "Exception ignored" not in err
+    assert json.loads((tmp_path / "s.json").read_text())["status"] == ("optimal" if code == 0 else "out_of_reach")
+
+
+def test_tables_are_found_per_range_parameter_and_old_stores_open(problem, tmp_path, monkeypatch):
+    from launchopt.study.table import default_table_path, find_table
+
+    monkeypatch.chdir(tmp_path)
+    assert find_table(problem, "target") is None  # no out/ yet
+    path = default_table_path(problem, [30.0, 40.0], "target")
+    assert "-target-" in path.name
+    copy = tmp_path / "elsewhere" / MIN_PULSE.name  # the same file from another path: the same study
+    copy.parent.mkdir()
+    copy.write_text(MIN_PULSE.read_text())
+    assert default_table_path(load(copy), [30.0, 40.0], "target") == path
+    build_table(problem, [30.0, 40.0], path, workers=1, progress=quiet(2))
+    assert find_table(load(copy), "target") == path
+    db = sqlite3.connect(str(path))  # a store written before solver options were recorded
+    with db:
+        db.execute("DELETE FROM meta WHERE key = 'solver'")
+    db.close()
+    assert FiringTable.load(path).ranges.size == 2
+
+
+def test_ctrl_c_is_left_alone_when_the_parent_ignores_it(tmp_path):
+    """A shell script's background job inherits SIGINT ignored: the sweep must not stop on it."""
+    store = tmp_path / "bg.sqlite"
+    proc = subprocess.Popen([sys.executable, "-c", "import signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                             "from launchopt.cli import main; sys.exit(main(sys.argv[1:]))", "sweep", str(MIN_PULSE),
+                             "--grid", "target=30:40:6", "--store", str(store), "--workers", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_rows(proc, store, 2)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert len(_stored(store)) == 6

@@ -266,13 +266,32 @@ def _check(args) -> int:
         if not result.ok:
             bad = [r.found for r in result.rows if r.name == "status" and not r.ok]
             codes.append(STATUS_EXIT.get(bad[0], EXIT_FAILED) if bad and bad[0] != "optimal" else EXIT_MISSED)
+    args.exit_code = next((c for c in (EXIT_INPUT, EXIT_FAILED, EXIT_OUT_OF_REACH, EXIT_MISSED) if c in codes),
+                          EXIT_OK)  # kept if the reader of the output goes away
     print(table(rows))
     missed = sum(not r.ok for r in rows)
     print(f"{len(files)} problems, {len(rows)} values, {missed} missed")
-    for code in (EXIT_INPUT, EXIT_FAILED, EXIT_OUT_OF_REACH, EXIT_MISSED):
-        if code in codes:
-            return code
-    return EXIT_OK
+    return args.exit_code
+
+
+def _run(args) -> int:
+    """Run the parsed command; returns its exit code."""
+    if args.command == "models":
+        print(_models_text())
+        return EXIT_OK
+    if args.command == "solve":
+        return _solve(args)
+    if args.command == "check":
+        return _check(args)
+    if args.command in ("sweep", "table", "aim"):
+        from . import studycli
+
+        if args.command == "sweep":
+            return studycli.run_sweep_command(args, _output_path, parse_sets)
+        if args.command == "table":
+            return studycli.run_table_command(args, _output_path, parse_sets)
+        return studycli.run_aim_command(args, _output_path, parse_sets, solution_text, STATUS_EXIT)
+    return _simulate(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -282,22 +301,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = None
     try:
         args = _parser().parse_args(argv)
-        if args.command == "models":
-            print(_models_text())
-            return EXIT_OK
-        if args.command == "solve":
-            return _solve(args)
-        if args.command == "check":
-            return _check(args)
-        if args.command in ("sweep", "table", "aim"):
-            from . import studycli
-
-            if args.command == "sweep":
-                return studycli.run_sweep_command(args, _output_path, parse_sets)
-            if args.command == "table":
-                return studycli.run_table_command(args, _output_path, parse_sets)
-            return studycli.run_aim_command(args, _output_path, parse_sets, solution_text, STATUS_EXIT)
-        return _simulate(args)
+        code = _run(args)
+        sys.stdout.flush()  # here, not at exit: a reader that went away is handled below
+        return code
     except _UsageError as err:
         print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)
         return EXIT_INPUT

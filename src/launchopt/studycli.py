@@ -156,7 +156,7 @@ def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) ->
 def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
     """``launchopt table``."""
     from .study.runner import WorkerDied
-    from .study.table import build_table, default_table_path
+    from .study.table import build_table, default_table_path, range_parameter
 
     _check_workers(args)
     csv_path = output_path("--csv", args.csv, (".csv",))
@@ -164,7 +164,8 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
     overrides = parse_sets(args.set)
     problem = load(args.file, overrides)
     ranges = parse_range(args.range, "--range")
-    store = Path(args.store) if args.store else default_table_path(problem, ranges)
+    parameter = range_parameter(problem, args.param)
+    store = Path(args.store) if args.store else default_table_path(problem, ranges, parameter)
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
     print(f"{problem.name}: firing table of {len(ranges)} ranges -> {store}", file=sys.stderr, flush=True)
     try:
@@ -205,7 +206,7 @@ def table_text(problem: Problem, table) -> str:
 def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_text: Callable,
                     status_exit: dict) -> int:
     """``launchopt aim``."""
-    from .study.table import Aimer, find_table
+    from .study.table import Aimer, find_table, range_parameter
 
     json_path = output_path("--json", args.json, (".json",))
     plot_path = output_path("--plot", args.plot, (".png",))
@@ -213,13 +214,13 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
     problem = load(args.file, overrides)
     if not math.isfinite(args.range):
         raise ProblemError(f"--range {args.range}: expected a finite distance")
-    table_path = Path(args.table) if args.table else find_table(problem)
+    table_path = Path(args.table) if args.table else find_table(problem, range_parameter(problem, args.param))
     if args.table and not table_path.is_file():
         raise ProblemError(f"--table {table_path}: no such firing table (make it with 'launchopt table')")
     aimer = Aimer(problem, table_path, args.param)
     if aimer.unmatched:
-        print(f"launchopt: note: {table_path} was made from another version of the file or other --set values; "
-              "solving directly", file=sys.stderr)
+        print(f"launchopt: note: {table_path} was made from another version of the file, other --set values, "
+              "other solver options or another range parameter; solving directly", file=sys.stderr)
     sol = aimer.aim(args.range, trajectory=plot_path is not None)
     case = problem.with_parameters({aimer.parameter: repr(args.range)})
     written = []

@@ -23,6 +23,7 @@ import numpy as np
 from ..optimize.solution import Solution
 from ..optimize.spec import SolverOptions
 from ..problem import Problem, loads
+from ..yamlfile import ProblemError
 from .grid import Path
 
 #: Problems rebuilt in this process, by :attr:`ProblemRef.key`.
@@ -47,14 +48,17 @@ class ProblemRef:
 
     @property
     def key(self) -> str:
-        """Identifies the problem as it is solved: file, overrides and solver options."""
-        text = json.dumps([self.source, self.filename, list(self.overrides), repr(self.solver_options)])
+        """Identifies the problem as it is solved: the file's text, overrides and solver
+        options (not where the file is: the same study from another path is the same)."""
+        text = json.dumps([self.source, list(self.overrides), repr(self.solver_options)])
         return hashlib.sha256(text.encode()).hexdigest()
 
 
 def problem_ref(problem: Problem) -> ProblemRef:
     """The reference of a loaded problem, as it is now (keeps it in this process's cache)."""
     filename = str(problem.path or problem.name)
+    if not problem.source.strip():
+        raise ProblemError(f"{filename}: a study needs a problem read from a file or text (load / loads)")
     file = loads(problem.source, filename=filename, name=problem.name)
     overrides = tuple(sorted((k, e.text) for k, e in problem.parameters.items()
                              if k not in file.parameters or file.parameters[k].text != e.text))

@@ -214,7 +214,8 @@ def _deferred_interrupts():
             raise KeyboardInterrupt
         flag.append(signum)
 
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) in (
+            signal.SIG_IGN, None):  # not ours to handle (e.g. a background job of a shell script)
         yield lambda: False
         return
     previous = signal.signal(signal.SIGINT, handler)

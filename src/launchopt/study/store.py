@@ -84,9 +84,10 @@ class Store:
         The study it must hold; a store of another study is refused (ProblemError).
     """
 
-    def __init__(self, path: str | Path, identity: StudyIdentity):
+    def __init__(self, path: str | Path, identity: StudyIdentity, option: str = "--store"):
         self.path = Path(path)
         self.identity = identity
+        self.option = option
         for name in (*identity.parameters, *identity.variables):
             if name in FIXED_COLUMNS:
                 raise ProblemError(f"{name!r} cannot be stored: the results store has a column of that name")
@@ -97,14 +98,14 @@ class Store:
             self._db.execute("PRAGMA synchronous=NORMAL")
             tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         except (sqlite3.Error, OSError) as err:
-            raise ProblemError(f"--store {self.path}: cannot open the results store ({err})") from None
+            raise ProblemError(f"{self.option} {self.path}: cannot open the results store ({err})") from None
         if "meta" in tables:
             try:
                 self._check_identity()
             except sqlite3.Error as err:
-                raise ProblemError(f"--store {self.path}: not a launchopt results store ({err})") from None
+                raise ProblemError(f"{self.option} {self.path}: not a launchopt results store ({err})") from None
         elif tables:
-            raise ProblemError(f"--store {self.path}: is an SQLite file but not a launchopt results store")
+            raise ProblemError(f"{self.option} {self.path}: is an SQLite file but not a launchopt results store")
         else:
             self._create()
 
@@ -128,7 +129,7 @@ class Store:
     def _check_identity(self) -> None:
         meta = self.meta()
         mine = self.identity.as_meta()
-        where = f"--store {self.path}"
+        where = f"{self.option} {self.path}"
         if meta.get("schema") != SCHEMA_VERSION:
             raise ProblemError(f"{where}: written by another version of launchopt (schema {meta.get('schema')}); "
                                "use a new store")
@@ -142,7 +143,7 @@ class Store:
         if meta.get("overrides") != mine["overrides"]:
             raise ProblemError(f"{where}: was made with the named parameters {meta.get('overrides')} set, not "
                                f"{mine['overrides']} (--set); use another --store path")
-        if meta.get("solver") != mine["solver"]:
+        if meta.get("solver", "") != mine["solver"]:
             raise ProblemError(f"{where}: was made with other solver options ({meta.get('solver')}); use another "
                                "--store path")
         if meta.get("grid") != mine["grid"]:
@@ -174,7 +175,10 @@ class Store:
 
     def finished(self) -> set[int]:
         """Numbers of the cases already stored."""
-        return {r[0] for r in self._db.execute('SELECT "case" FROM cases')}
+        try:
+            return {r[0] for r in self._db.execute('SELECT "case" FROM cases')}
+        except sqlite3.Error as err:
+            raise ProblemError(f"{self.option} {self.path}: a damaged results store ({err})") from None
 
     def forget_errors(self) -> int:
         """Delete the rows of cases that raised (an interrupted solver, a crashed worker): a
@@ -216,8 +220,14 @@ class Store:
         return found[0] if found else None
 
     def _select(self, query: str, args: tuple = ()) -> list[dict[str, Any]]:
+        try:
+            return self._decode(self._db.execute(query, args))
+        except (sqlite3.Error, KeyError, ValueError) as err:
+            raise ProblemError(f"{self.option} {self.path}: a damaged results store ({type(err).__name__}: {err})") \
+                from None
+
+    def _decode(self, cursor) -> list[dict[str, Any]]:
         ident = self.identity
-        cursor = self._db.execute(query, args)
         names = [d[0] for d in cursor.description]
         out = []
         for record in cursor:
@@ -282,11 +292,11 @@ def _grid_text(grid_json: str | None) -> str:
         return "?"
 
 
-def open_store(path: str | Path) -> Store:
+def open_store(path: str | Path, option: str = "--store") -> Store:
     """Open an existing store, whatever study it holds (for plots, tables and exports)."""
     path = Path(path)
     if not path.is_file():
-        raise ProblemError(f"{path}: no such results store")
+        raise ProblemError(f"{option} {path}: no such results store")
     try:
         db = sqlite3.connect(path.resolve().as_uri() + "?mode=ro", uri=True)
         meta = dict(db.execute("SELECT key, value FROM meta"))
@@ -296,11 +306,11 @@ def open_store(path: str | Path) -> Store:
                                  tuple(json.loads(meta["variables"])), meta.get("source", ""),
                                  meta.get("objective", ""), meta.get("solver", ""))
     except (sqlite3.Error, KeyError, ValueError) as err:
-        raise ProblemError(f"{path}: not a launchopt results store ({err})") from None
-    return Store(path, identity)
+        raise ProblemError(f"{option} {path}: not a launchopt results store ({err})") from None
+    return Store(path, identity, option)
 
 
-def read_store(path: str | Path) -> tuple[dict[str, str], list[dict[str, Any]]]:
+def read_store(path: str | Path, option: str = "--store") -> tuple[dict[str, str], list[dict[str, Any]]]:
     """(meta, rows) of an existing store."""
-    with open_store(path) as store:
+    with open_store(path, option) as store:
         return store.meta(), store.rows()

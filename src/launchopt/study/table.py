@@ -77,17 +77,25 @@ def table_key(problem: Problem) -> str:
     return problem_ref(problem).key[:12]
 
 
-def default_table_path(problem: Problem, ranges: Sequence[float]) -> FilePath:
-    """Where ``launchopt table`` keeps a table of this problem over these ranges by default."""
+def default_table_path(problem: Problem, ranges: Sequence[float], parameter: str) -> FilePath:
+    """Where ``launchopt table`` keeps a table of this problem over these ranges of
+    ``parameter`` by default."""
     ranges_key = hashlib.sha256(json.dumps([float(r) for r in ranges]).encode()).hexdigest()[:6]
-    return FilePath("out") / "tables" / f"{problem.name}-{table_key(problem)}-{ranges_key}.sqlite"
+    return FilePath("out") / "tables" / f"{problem.name}-{table_key(problem)}-{parameter}-{ranges_key}.sqlite"
 
 
-def find_table(problem: Problem) -> FilePath | None:
-    """The newest default table of this problem (as it is solved), or None."""
-    found = sorted(FilePath("out", "tables").glob(f"{problem.name}-{table_key(problem)}-*.sqlite"),
-                   key=lambda p: p.stat().st_mtime)
-    return found[-1] if found else None
+def find_table(problem: Problem, parameter: str) -> FilePath | None:
+    """The default table of this problem (as it is solved) over ``parameter``: a complete one
+    before an unfinished one, then the newest; None when there is none."""
+    candidates = []
+    for path in FilePath("out", "tables").glob(f"{problem.name}-{table_key(problem)}-{parameter}-*.sqlite"):
+        try:
+            table = FiringTable.load(path)
+        except ProblemError:
+            continue
+        if table.parameter == parameter:
+            candidates.append((len(table.all_rows) == table.size, path.stat().st_mtime, path))
+    return max(candidates)[2] if candidates else None
 
 
 @dataclass(frozen=True)
@@ -115,12 +123,17 @@ class FiringTable:
     meta: Mapping[str, str]
     all_rows: tuple[dict, ...] = ()
 
+    @property
+    def size(self) -> int:
+        """Entries the table was made for."""
+        return len(next(iter(json.loads(self.meta["grid"]).values())))
+
     @classmethod
     def load(cls, path: str | FilePath) -> "FiringTable":
         """Read a table written by :func:`build_table` (``launchopt table``)."""
-        meta, rows = read_store(path)
+        meta, rows = read_store(path, "--table")
         if meta.get("kind") != "table":
-            raise ProblemError(f"{path}: holds a {meta.get('kind')}, not a firing table")
+            raise ProblemError(f"--table {path}: holds a {meta.get('kind')}, not a firing table")
         parameter = json.loads(meta["parameters"])[0]
         good = sorted((r for r in rows if r["status"] == "optimal"), key=lambda r: r["parameters"][parameter])
         limits = json.loads(meta.get("limits", "{}"))
@@ -183,7 +196,7 @@ def build_table(problem: Problem, ranges: Sequence[float], store_path: str | Fil
     """Solve the firing table over ``ranges`` (resuming its store) and its range limits."""
     parameter = range_parameter(problem, parameter)
     grid = Grid([Axis(parameter, tuple(float(r) for r in ranges))])
-    store_path = FilePath(store_path) if store_path else default_table_path(problem, ranges)
+    store_path = FilePath(store_path) if store_path else default_table_path(problem, ranges, parameter)
     identity = study_identity("table", problem, grid)
     with Store(store_path, identity) as store:
         if "limits" not in store.meta():
