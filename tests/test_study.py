@@ -302,6 +302,13 @@ def test_table_entries_and_limits(problem, table):
     below = problem.with_parameters({"target": repr(hi - 1)}).solve()
     above = problem.with_parameters({"target": repr(hi + 1)}).solve()
     assert below.status == "optimal" and above.status == "out_of_reach"
+    # the shortest: J1 = 0 gives the centre of mass no horizontal speed, range 0 exactly; the
+    # tie-break (the file's objective) picks the smallest J2 that still turns 3 times, which is
+    # the pinned optimum's J2 (its spin constraint alone fixes J2)
+    limits = json.loads(table.meta["limits"])
+    assert table.limits["min"] == pytest.approx(0.0, abs=1e-6)
+    assert limits["min_design"]["J1"] == pytest.approx(0.0, abs=1e-6)
+    assert limits["min_design"]["J2"] == pytest.approx(problem.expect[0].values["J2"].value, rel=1e-5)
 
 
 def test_aim_inside_the_table_matches_a_direct_solve(problem, table):

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..expr import parse
 from ..optimize.solution import Solution
-from ..optimize.spec import Design
+from ..optimize.spec import QUANTITY_NAMES, Design
 from ..problem import Problem
 from ..yamlfile import ProblemError
 from .grid import Axis, Grid
@@ -51,21 +51,42 @@ def range_parameter(problem: Problem, name: str | None = None) -> str:
     return name or found[0]
 
 
-def _limit_problem(problem: Problem, parameter: str, sense: str) -> Problem:
-    """The problem with the range constraint dropped and ``range`` as the objective."""
+#: Weight of the file's objective as a tie-break in the limit problems, per unit of range.
+TIE_BREAK = 1e-6
+
+
+def _limit_problem(problem: Problem, parameter: str, sense: str, range_scale: float = 1.0) -> Problem:
+    """The problem with the range constraint dropped and ``range`` as the objective.
+
+    Many designs may throw the shortest (or longest) range, e.g. the dumbbell's J1 = 0 with
+    any J2: that optimum is not unique and IPOPT does not converge on it. The file's own
+    objective, weighted by TIE_BREAK (relative to its value at the guess and to the ranges'
+    scale), picks one, when it needs no simulated quantity.
+    """
     design = problem.design
     others = tuple(c for c in design.constraints if not (c.lhs.text.strip() == "range"
                                                          and c.rhs.text.strip() == parameter))
-    limit = Design(design.variables, sense, parse("range"), others)
+    objective = "range"
+    if not design.objective.names & set(QUANTITY_NAMES):
+        try:
+            scale = abs(design.objective.evaluate(problem.values()))
+        except (ValueError, ArithmeticError):
+            scale = 0.0
+        if math.isfinite(scale) and scale > 0:
+            weight = TIE_BREAK * max(range_scale, 1.0) / scale
+            same = (design.sense == "minimize") == (sense == "minimize")
+            objective = f"range {'+' if same else '-'} {weight!r} * ({design.objective.text})"
+    limit = Design(design.variables, sense, parse(objective), others)
     return replace(problem, name=f"{problem.name}_{sense[:3]}_range", design=limit, expect=(), _nlps={})
 
 
-def range_limits(problem: Problem, parameter: str) -> dict[str, Any]:
+def range_limits(problem: Problem, parameter: str, range_scale: float = 1.0) -> dict[str, Any]:
     """The shortest and longest ranges the launcher can throw within the bounds (while
-    meeting the other constraints), each with its design and status."""
+    meeting the other constraints), each with its design and status; ``range_scale`` is the
+    size of the ranges of interest (it sizes the tie-break, see :func:`_limit_problem`)."""
     out: dict[str, Any] = {}
     for sense, key in (("minimize", "min"), ("maximize", "max")):
-        sol = _limit_problem(problem, parameter, sense).solve(trajectory=False)
+        sol = _limit_problem(problem, parameter, sense, range_scale).solve(trajectory=False)
         out[key] = sol.quantities.get("range", math.nan) if sol.optimal else math.nan
         out[f"{key}_status"] = sol.status
         out[f"{key}_design"] = dict(sol.variables)
@@ -201,7 +222,8 @@ def build_table(problem: Problem, ranges: Sequence[float], store_path: str | Fil
     with Store(store_path, identity) as store:
         if "limits" not in store.meta():
             store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
-                                                 for k, v in range_limits(problem, parameter).items()}))
+                                                 for k, v in range_limits(problem, parameter,
+                                                                          max(abs(r) for r in ranges)).items()}))
     result = run_sweep(problem, grid, store_path, workers=workers, scheduler=scheduler, progress=progress,
                        kind="table")
     return result, FiringTable.load(store_path)
