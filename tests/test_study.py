@@ -105,7 +105,7 @@ def test_local_pool_gives_the_same_results(problem, serial_rows, tmp_path):
     grid = small_grid()
     result = run_sweep(problem, grid, tmp_path / "p.sqlite", workers=2, progress=quiet(grid.size))
     assert result.backend == "processes 2"
-    assert len({r["worker"] for r in result.rows}) >= 1
+    assert all(not r["worker"].endswith(f":{os.getpid()}") for r in result.rows)  # solved in the workers
     _same_rows(result.rows, serial_rows)
 
 
@@ -389,6 +389,21 @@ def test_secant_predictor_is_exact_on_a_line_and_only_on_one_axis():
     assert p.warm["fscale"] == 1.0 and p.warm["mesh"] == {"steps": 200}
     assert secant(a, b, {"K": 3.0, "t": 1.0}) is None  # a turn of the path: no line through it
     assert secant(a, b, {"K": 0.0, "t": 0.0}) is None  # backwards
+
+
+def test_multipliers_are_blended_unscaled():
+    """IPOPT's multipliers scale with 1 / fscale: the same true multiplier stored under two
+    objective scales must blend to itself, whatever the scales."""
+    from launchopt.optimize.solution import Solution
+    from launchopt.study.paths import along
+
+    def sol(fscale):
+        return Solution("optimal", "", 1.0, {"J": 1.0}, {}, {}, (), 0, "", 0, 0, "",
+                        warm={"lam_g": np.array([6.0 / fscale]), "fscale": fscale})
+
+    for t in (-0.25, 0.5, 1.0):
+        mixed = along(sol(2.0), sol(3.0), t)
+        assert mixed.warm["lam_g"] * mixed.warm["fscale"] == pytest.approx([6.0])
 
 
 def test_a_problem_changed_in_memory_is_its_own_study(problem, tmp_path):

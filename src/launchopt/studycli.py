@@ -84,46 +84,52 @@ def _axis_text(grid: Grid) -> str:
     return " x ".join(f"{a.name} ({len(a.values)} values {a.values[0]:g}..{a.values[-1]:g})" for a in grid.axes)
 
 
-def _status_text(rows) -> str:
-    counts: dict[str, int] = {}
-    for r in rows:
-        counts[r["status"]] = counts.get(r["status"], 0) + 1
-    return ", ".join(f"{n} {s}" for s, n in sorted(counts.items(), key=lambda kv: kv[0] != "optimal"))
+def _study_inputs(args, output_path: Callable, parse_sets: Callable) -> tuple[Path | None, Path | None, Problem]:
+    """The output paths (checked before any work) and the problem of a sweep or a table."""
+    _check_workers(args)
+    csv_path = output_path("--csv", args.csv, (".csv",))
+    plot_path = output_path("--plot", args.plot, (".png",))
+    return csv_path, plot_path, load(args.file, parse_sets(args.set))
+
+
+def _resumable(store: Path, what: str, run: Callable):
+    """``run()``, or the exit code when a worker died (4) or the user interrupted (130): the
+    finished ``what`` are in the store, and re-running resumes."""
+    from .study.runner import WorkerDied
+
+    try:
+        return run(), None
+    except WorkerDied as err:
+        reason, code = str(err), 4
+    except KeyboardInterrupt:
+        reason, code = "interrupted", 130
+    print(f"launchopt: {reason}; the finished {what} are in {store}: run the same command again to resume",
+          file=sys.stderr)
+    return None, code
 
 
 def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
     """``launchopt sweep``."""
-    from .study.runner import WorkerDied, run_sweep
+    from .study.paths import problem_ref
+    from .study.runner import run_sweep
 
-    _check_workers(args)
-    csv_path = output_path("--csv", args.csv, (".csv",))
-    plot_path = output_path("--plot", args.plot, (".png",))
-    overrides = parse_sets(args.set)
-    problem = load(args.file, overrides)
+    csv_path, plot_path, problem = _study_inputs(args, output_path, parse_sets)
     grid = _grid(args, problem)
     store = args.store or (problem.sweep.store if problem.sweep and problem.sweep.store else None)
-    if not store:
-        from .study.paths import problem_ref
-
-        store = Path("out") / "sweeps" / f"{problem.name}-{_key(problem_ref(problem).key, grid.to_dict())}.sqlite"
-    store = Path(store)
+    store = Path(store) if store else \
+        Path("out") / "sweeps" / f"{problem.name}-{_key(problem_ref(problem).key, grid.to_dict())}.sqlite"
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
     print(f"{problem.name}: sweeping {grid.size} cases over {_axis_text(grid)} -> {store}", file=sys.stderr, flush=True)
-    try:
-        result = run_sweep(problem, grid, store, workers=args.workers, scheduler=args.scheduler)
-    except WorkerDied as err:
-        print(f"launchopt: {err}; the finished cases are in {store}: run the same command again to resume",
-              file=sys.stderr)
-        return 4
-    except KeyboardInterrupt:
-        print(f"launchopt: interrupted; the finished cases are in {store}: run the same command again to resume",
-              file=sys.stderr)
-        return 130
+    result, code = _resumable(store, "cases", lambda: run_sweep(problem, grid, store, workers=args.workers,
+                                                                scheduler=args.scheduler))
+    if result is None:
+        return code
     written = _exports(result.store, csv_path, plot_path)  # before printing: a closed pipe loses nothing
     rate = f" ({result.solved / result.elapsed:.1f} cases/s)" if result.solved and result.elapsed > 0 else ""
     iterations = [r["iterations"] for r in result.rows if r["warm_from"].startswith("case")]
+    statuses = sorted(result.statuses.items(), key=lambda kv: kv[0] != "optimal")
     print(f"{problem.name}: {grid.size} cases over {_axis_text(grid)}")
-    print(f"  status            {_status_text(result.rows)}")
+    print(f"  status            {', '.join(f'{n} {s}' for s, n in statuses)}")
     print(f"  this run          solved {result.solved}, found {result.skipped} in the store, "
           f"{result.elapsed:.2f} s{rate}, {result.backend}")
     if iterations:
@@ -155,29 +161,19 @@ def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) ->
 
 def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
     """``launchopt table``."""
-    from .study.runner import WorkerDied
     from .study.table import build_table, default_table_path, range_parameter
 
-    _check_workers(args)
-    csv_path = output_path("--csv", args.csv, (".csv",))
-    plot_path = output_path("--plot", args.plot, (".png",))
-    overrides = parse_sets(args.set)
-    problem = load(args.file, overrides)
+    csv_path, plot_path, problem = _study_inputs(args, output_path, parse_sets)
     ranges = parse_range(args.range, "--range")
     parameter = range_parameter(problem, args.param)
     store = Path(args.store) if args.store else default_table_path(problem, ranges, parameter)
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
     print(f"{problem.name}: firing table of {len(ranges)} ranges -> {store}", file=sys.stderr, flush=True)
-    try:
-        result, table = build_table(problem, ranges, store, args.param, args.workers, args.scheduler)
-    except WorkerDied as err:
-        print(f"launchopt: {err}; the finished entries are in {store}: run the same command again to resume",
-              file=sys.stderr)
-        return 4
-    except KeyboardInterrupt:
-        print(f"launchopt: interrupted; the finished entries are in {store}: run the same command again to resume",
-              file=sys.stderr)
-        return 130
+    done, code = _resumable(store, "entries", lambda: build_table(problem, ranges, store, parameter, args.workers,
+                                                                  args.scheduler))
+    if done is None:
+        return code
+    result, table = done
     written = _exports(result.store, csv_path, plot_path)
     print(table_text(problem, table))
     print(f"  store  {store}   ({result.solved} solved in {result.elapsed:.2f} s, {result.skipped} from the store)")
@@ -210,8 +206,7 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
 
     json_path = output_path("--json", args.json, (".json",))
     plot_path = output_path("--plot", args.plot, (".png",))
-    overrides = parse_sets(args.set)
-    problem = load(args.file, overrides)
+    problem = load(args.file, parse_sets(args.set))
     if not math.isfinite(args.range):
         raise ProblemError(f"--range {args.range}: expected a finite distance")
     table_path = Path(args.table) if args.table else find_table(problem, range_parameter(problem, args.param))

@@ -144,19 +144,36 @@ def secant(a: tuple[Mapping, Solution], b: tuple[Mapping, Solution], values: Map
         return None
     k = moved[0]
     r = (values[k] - vb[k]) / (vb[k] - va[k])
-    if not 0 < r <= MAX_SECANT_RATIO or set(sa.variables) != set(sb.variables):
+    if not 0 < r <= MAX_SECANT_RATIO:
         return None
+    return along(sa, sb, r)
+
+
+#: IPOPT's multipliers in a warm start, scaled by 1 / fscale (see the NLP's objective).
+MULTIPLIERS = ("lam_g", "lam_x")
+
+
+def along(sa: Solution, sb: Solution, t: float) -> Solution | None:
+    """The warm start at ``b + t (b - a)`` on the line through two optima (``t`` in [-1, 0]
+    interpolates, ``t`` > 0 extrapolates): design, objective, quantities, IPOPT's variables and
+    multipliers (unscaled by each one's fscale, rescaled by b's); the rest is b's. None when
+    the two do not have the same variables."""
+    if set(sa.variables) != set(sb.variables):
+        return None
+    line = lambda x, y: y + t * (y - x)  # noqa: E731
+    fa, fb = float(sa.warm.get("fscale", 1.0)), float(sb.warm.get("fscale", 1.0))
     warm = {}
     for key, wb in sb.warm.items():
         wa = sa.warm.get(key)
         if isinstance(wb, np.ndarray) and isinstance(wa, np.ndarray) and wa.shape == wb.shape:
-            warm[key] = wb + r * (wb - wa)
+            warm[key] = line(wa * fa, wb * fb) / fb if key in MULTIPLIERS else line(wa, wb)
         elif isinstance(wb, float) and isinstance(wa, float) and key != "fscale":
-            warm[key] = wb + r * (wb - wa)
+            warm[key] = line(wa, wb)
         else:
             warm[key] = wb
-    variables = {n: sb.variables[n] + r * (sb.variables[n] - sa.variables[n]) for n in sb.variables}
-    return replace(sb, variables=variables, warm=warm, objective=sb.objective + r * (sb.objective - sa.objective))
+    return replace(sb, variables={n: line(sa.variables[n], sb.variables[n]) for n in sb.variables},
+                   objective=line(sa.objective, sb.objective), warm=warm,
+                   quantities={q: line(sa.quantities[q], v) for q, v in sb.quantities.items() if q in sa.quantities})
 
 
 def error_row(case, err: Exception, start: str, elapsed: float) -> dict[str, Any]:

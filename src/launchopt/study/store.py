@@ -4,8 +4,9 @@ A row is written in one transaction as soon as its case is solved (WAL journal),
 killed at any moment, even by SIGKILL, keeps every finished case and no half-written row;
 ``synchronous=NORMAL`` is safe against a killed process (only a power cut can lose the last
 commits). The store remembers what it is a study *of*: the problem file's content hash, the
-``--set`` overrides and the grid. Opening it for anything else is refused, so results of
-different problems are never mixed; re-opening it for the same study resumes it.
+named parameters set differently from the file's, the solver options and the grid. Opening it
+for anything else is refused, so results of different studies are never mixed; re-opening it
+for the same study resumes it.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from ..optimize.spec import QUANTITY_NAMES, Design
 from ..problem import Problem
 from ..yamlfile import ProblemError
 from .grid import Axis, Grid
-from .paths import carried_mesh, problem_ref, warm_solution
+from .paths import along, carried_mesh, problem_ref, warm_solution
 from .runner import SweepResult, run_sweep, study_identity
 from .store import Store, read_store
 
@@ -165,9 +165,10 @@ class FiringTable:
     def matches(self, problem: Problem, parameter: str) -> bool:
         """Whether the table was made from this problem (file, overrides and solver options)
         over this range parameter."""
-        return (self.meta.get("problem_hash") == problem_ref(problem).content_hash and self.parameter == parameter
-                and self.meta.get("overrides") == json.dumps(dict(problem_ref(problem).overrides), sort_keys=True)
-                and self.meta.get("solver") == repr(problem.solver_options))
+        ref = problem_ref(problem)
+        return (self.meta.get("problem_hash") == ref.content_hash and self.parameter == parameter
+                and self.meta.get("overrides") == json.dumps(dict(ref.overrides), sort_keys=True)
+                and self.meta.get("solver", "") == repr(problem.solver_options))
 
     def reachable(self, R: float) -> bool:
         """Whether R lies within the launcher's limits (True when they are unknown)."""
@@ -188,21 +189,8 @@ class FiringTable:
             return None
         if wa.warm.get("mesh") != wb.warm.get("mesh"):  # different NLPs: the nearer entry as it is
             return replace(wa if s < 0.5 else wb, message=f"nearest entry of {r[k]:g} and {r[k + 1]:g}")
-        warm = {}
-        for key, va in wa.warm.items():
-            vb = wb.warm.get(key)
-            if isinstance(va, np.ndarray) and isinstance(vb, np.ndarray) and va.shape == vb.shape:
-                warm[key] = (1 - s) * va + s * vb
-            elif isinstance(va, float) and isinstance(vb, float):
-                warm[key] = (1 - s) * va + s * vb
-            else:
-                warm[key] = va if s < 0.5 else vb
-        mix = lambda x, y: (1 - s) * x + s * y  # noqa: E731
-        return replace(wa, objective=mix(wa.objective, wb.objective),
-                       variables={n: mix(wa.variables[n], wb.variables[n]) for n in wa.variables},
-                       quantities={q: mix(wa.quantities[q], wb.quantities[q]) for q in wa.quantities
-                                   if q in wb.quantities},
-                       warm=warm, message=f"interpolated between {r[k]:g} and {r[k + 1]:g}")
+        mixed = along(wa, wb, s - 1.0)  # b + (s - 1)(b - a) = (1 - s) a + s b
+        return replace(mixed, message=f"interpolated between {r[k]:g} and {r[k + 1]:g}") if mixed else None
 
     def nearest(self, R: float) -> Solution | None:
         """The entry nearest to R, as a warm start."""
