@@ -285,7 +285,7 @@ def test_sweep_bad_input_is_one_line(extra, pattern, capsys):
 @pytest.fixture(scope="module")
 def table(problem, tmp_path_factory):
     path = tmp_path_factory.mktemp("table") / "t.sqlite"
-    result, table = build_table(problem, [20 + 10 * k for k in range(9)], path, workers=1, progress=quiet(9))
+    result, table = build_table(problem, np.linspace(20, 100, 9), path, workers=1, progress=quiet(9))  # numpy too
     assert result.complete
     return table
 

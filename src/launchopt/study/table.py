@@ -73,7 +73,7 @@ def _limit_problem(problem: Problem, parameter: str, sense: str, range_scale: fl
         except (ValueError, ArithmeticError):
             scale = 0.0
         if math.isfinite(scale) and scale > 0:
-            weight = TIE_BREAK * max(range_scale, 1.0) / scale
+            weight = float(TIE_BREAK * max(float(range_scale), 1.0) / scale)
             same = (design.sense == "minimize") == (sense == "minimize")
             objective = f"range {'+' if same else '-'} {weight!r} * ({design.objective.text})"
     limit = Design(design.variables, sense, parse(objective), others)
