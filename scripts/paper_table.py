@@ -17,7 +17,6 @@ import numpy as np
 
 import launchopt
 from launchopt import flight
-from launchopt.simulate import landing_height
 
 PAPER = Path(__file__).resolve().parents[1] / "problems" / "paper"
 rows: list[str] = []
@@ -48,12 +47,12 @@ def table(title: str, intro: str, body: list[tuple[str, str, str, str]]) -> None
 def release_scan(name: str, K: float, t_max: float, step: float = 2e-4):
     """Range against release time on a dense grid: the launch phase once, closed-form flights."""
     problem = fine(load(name, t_release=t_max, K=K), step)
-    launch = problem.simulate_launch()
-    throw = problem.throw()
-    params = throw.model.parameters(throw.parameters)
-    ground = landing_height(throw)
+    (launch,) = problem.simulate_launch()
+    definition, P = problem.definition(), problem.input_values()
+    p = np.asarray(definition.parameters(P)).ravel()
+    params = dict(zip(definition.parameter_names, p))
+    ground = float(definition.ground(P))
     mech = problem.model.mechanism
-    p = mech.parameter_vector(params)
     i = mech.point(problem.model.payload)
     m, g = mech.point_masses(p)[i], params["g"]
     states = np.hstack([launch.q, launch.qdot])
@@ -93,7 +92,7 @@ def best_release(name: str, K: float, t_max: float):
 
 
 def section_41() -> None:
-    launch = fine(load("vehicle_trebuchet", t_release=1.25)).simulate_launch()
+    (launch,) = fine(load("vehicle_trebuchet", t_release=1.25)).simulate_launch()
     w_rate = launch.rate("w")
     k = int(np.argmax(w_rate))
     kabs = int(np.argmax(np.abs(w_rate)))
@@ -112,14 +111,14 @@ def section_41() -> None:
         r62 = load("vehicle_trebuchet", t_release=0.62, K=K).simulate().range
         tr, rb = best_release("vehicle_trebuchet", K, 1.25)
         body.append((f"release at t = 0.62, K = {K:g}: range", "(the recommended moment)", f"{r62:.4g}",
-                     f"Released at 0.62 the container flies backwards (-x) in this frame; the best forward release in 0 < t < 1.25 is t = {tr:.6f} with range {rb:.6g}."))
+                     f"Released at 0.62 the container flies backwards (-x) in this frame; the best forward release in 0 < t < 1.25 is t = {tr:.5f} with range {rb:.6g}."))
     table("Sec. 4.1 - M1 trebuchet with a vehicle as counterweight",
           "Paper case m1 = 4000, m2 = 50, l1 = 0.65, l2 = 4.2, l3 = 2.5, l4 = 1.5, u0 = pi/2 - 2, v0 = 2, w0 = pi/8; ground y = -l2 "
           "(`vehicle_trebuchet.yaml`).", body)
 
 
 def section_42() -> None:
-    launch = fine(load("floating_arm", t_release=2.0)).simulate_launch()
+    (launch,) = fine(load("floating_arm", t_release=2.0)).simulate_launch()
     u_rate, v_rate = launch.rate("u"), launch.rate("v")
     k = int(np.argmax(u_rate))
     kv = int(np.argmax(v_rate))
@@ -221,7 +220,7 @@ def section_52() -> None:
 def section_design() -> None:
     """The shipped design problems (problems/*.yaml) solved by IPOPT, beside the paper's rule."""
     root = PAPER.parent
-    launch = fine(load("vehicle_trebuchet", t_release=1.25)).simulate_launch()
+    (launch,) = fine(load("vehicle_trebuchet", t_release=1.25)).simulate_launch()
     t_rule = float(launch.t[int(np.argmax(launch.rate("w")))])
     m1 = launchopt.load(root / "vehicle_trebuchet_release.yaml")
     body = []

@@ -96,7 +96,6 @@ def error_of(text: str) -> str:
     (DESIGN.replace("range == target", "rnge == target"), r"design.subject_to: unknown name 'rnge'.*did you mean 'range'"),
     (DESIGN.replace("range == target", "range = target"), r"design.subject_to: .*'='"),
     (DESIGN.replace("minimize: J1**2 + J2**2", "minimize: J1\n  maximize: range"), r"exactly one of 'minimize"),
-    (DESIGN.replace("upper: 5000}}", "upper: 5000}, K: {lower: 0}}"), r"design.variables.K: 'K' is a named parameter"),
     (DESIGN.replace("upper: 5000}}", "upper: 5000}, range: {lower: 0}}"), r"'range' is a quantity"),
     (DESIGN.replace("upper: 5000}, J2", "upper: -1}, J2"), r"lower bound 0 is above the upper bound -1"),
     (DESIGN.replace("{lower: 0, upper: 5000}, J2", "{lowr: 0}, J2"), r"design.variables.J1.lowr: unknown key"),

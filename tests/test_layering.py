@@ -1,4 +1,6 @@
-"""The numeric core imports neither yaml, matplotlib nor the CLI (DESIGN.md sec. 3)."""
+"""Data flows one way: every module imports only from its own layer or the layers below it,
+matched by module path; yaml is read only by the file reader and matplotlib used only by
+the plots package."""
 
 from __future__ import annotations
 
@@ -6,39 +8,102 @@ import ast
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "launchopt"
-CORE = ["mechanics.py", "flight.py", "integrators.py", "simulate.py", "trajectory.py", *sorted(
-    str(p.relative_to(SRC)) for p in (SRC / "models").glob("*.py")), *sorted(
-    str(p.relative_to(SRC)) for p in (SRC / "optimize").glob("*.py"))]
-FORBIDDEN = {"yaml", "matplotlib", "launchopt.cli", "launchopt.problem", "launchopt.plots", "launchopt.yamlfile",
-             "launchopt.designfile", "launchopt.checking", "launchopt.testing"}
+
+#: Layers from the bottom up: (module-path prefixes). A module belongs to the first layer
+#: with a prefix of its dotted path (``launchopt.`` left out).
+LAYERS = [
+    ("errors", "correlations", "codegen", "flight"),
+    ("expr",),
+    ("mechanics",),
+    ("throw",),
+    ("models",),
+    ("simulate",),
+    ("optimize",),
+    ("yamlfile", "custom", "designfile", "problem", "checking", "testing"),
+    ("study",),
+    ("plots",),
+    ("studycli", "cli", "__main__", "__init__"),
+]
 
 
-def imported_modules(path: Path) -> set[str]:
-    package = "launchopt" + ("".join("." + part for part in path.relative_to(SRC).parent.parts))
+def module_of(path: Path) -> str:
+    rel = path.relative_to(SRC).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__" and len(parts) > 1:
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def layer_of(module: str) -> int:
+    for i, prefixes in enumerate(LAYERS):
+        for prefix in prefixes:
+            if module == prefix or module.startswith(prefix + "."):
+                return i
+    raise AssertionError(f"module {module!r} is in no layer: add it to LAYERS")
+
+
+def imports(path: Path) -> set[str]:
+    """The launchopt modules (dotted, without ``launchopt.``) and the other top-level packages
+    a file imports."""
+    package = ["launchopt", *path.relative_to(SRC).parent.parts]
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
-            base = package.split(".")
             if node.level:
-                base = base[: len(base) - node.level + 1]
+                base = package[: len(package) - node.level + 1]
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module
-            names.add(module)
-            names.update(f"{module}.{alias.name}" for alias in node.names)
+            if node.module is None and node.level:  # from . import models
+                names.update(f"{module}.{alias.name}" for alias in node.names)
+            else:
+                names.add(module)
     return names
 
 
-def test_core_does_not_import_io_or_plotting():
-    assert len(CORE) >= 10
-    for rel in CORE:
-        found = {m for m in imported_modules(SRC / rel) if any(m == f or m.startswith(f + ".") for f in FORBIDDEN)}
-        assert not found, f"{rel} imports {found}"
+def launchopt_module(name: str) -> str | None:
+    if name == "launchopt":
+        return "__init__"
+    if name.startswith("launchopt."):
+        module = name[len("launchopt."):]
+        # `from .x import name` may name a module or an object: keep the module part
+        while module and not ((SRC / module.replace(".", "/")).with_suffix(".py").exists()
+                              or (SRC / module.replace(".", "/") / "__init__.py").exists()):
+            module = module.rpartition(".")[0]
+        return module or "__init__"
+    return None
 
 
-def test_only_plots_imports_matplotlib():
-    for path in SRC.rglob("*.py"):
-        if path.name != "plots.py":
-            assert not any(m.startswith("matplotlib") for m in imported_modules(path)), path
+SOURCES = sorted(SRC.rglob("*.py"))
+
+
+def test_every_module_imports_only_its_layer_or_below():
+    assert len(SOURCES) > 30
+    for path in SOURCES:
+        here = module_of(path)
+        level = layer_of(here)
+        for name in imports(path):
+            module = launchopt_module(name)
+            if module is None or module == here or (here.startswith(module) and path.name == "__init__.py"):
+                continue
+            assert layer_of(module) <= level, f"{here} (layer {level}) imports {module} (layer {layer_of(module)})"
+
+
+def test_yaml_only_in_the_file_reader_and_matplotlib_only_in_plots():
+    for path in SOURCES:
+        here = module_of(path)
+        found = {n.split(".")[0] for n in imports(path)}
+        if "yaml" in found:
+            assert here == "yamlfile", here
+        if "matplotlib" in found:
+            assert here == "plots" or here.startswith("plots."), here
+
+
+def test_the_layering_check_catches_an_upward_import(tmp_path):
+    """The checker itself: a core module importing the CLI is reported."""
+    assert layer_of("simulate.run") < layer_of("cli")
+    assert layer_of("plots.study") > layer_of("study.store")  # study pictures sit above the studies
+    assert launchopt_module("launchopt.simulate.run") == "simulate.run"
+    assert launchopt_module("launchopt.throw.Drag") == "throw"

@@ -15,14 +15,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from conftest import TIGHT, pulse_rates
 from launchopt import models
-from launchopt.simulate import Pulses, Throw, pulse_rates, simulate
-from launchopt.flight import Drag
-from launchopt.integrators import IntegratorOptions
+from launchopt.simulate import Drag, Pulses, Throw, simulate
 
 ALL_MODELS = models.names()
 FREE_BODIES = ("dumbbell", "pendulum_dumbbell")
-TIGHT = IntegratorOptions(rtol=1e-12, atol=1e-12)
 
 
 # ---------------------------------------------------------------- helpers
@@ -368,13 +366,12 @@ def test_pulse_rates_in_both_conventions(name):
     rng = np.random.default_rng(29)
     for _ in range(10):
         P = dict(h=rng.uniform(0.5, 10), m1=rng.uniform(1, 100), m2=rng.uniform(1, 100), g=9.81)
-        p = mech.parameter_vector(P)
         q0 = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), math.pi / 2])
         Px, Py = rng.uniform(0.1, 30, 2)
-        paper = pulse_rates(model, q0, p, Pulses("paper", dict(Px=Px, Py=Py)))
+        paper = pulse_rates(model, P, q0, Pulses("paper", dict(Px=Px, Py=Py)))
         np.testing.assert_allclose(paper, [Px, 0.0, Py], rtol=0, atol=0)
         J1, J2 = rng.uniform(1, 3000, 2)
-        rates = pulse_rates(model, q0, p, Pulses("impulse", dict(J1=J1, J2=J2)))
+        rates = pulse_rates(model, P, q0, Pulses("impulse", dict(J1=J1, J2=J2)))
         expected = [J1 / (P["m1"] + P["m2"]), 0.0, J2 / (P["m2"] * P["h"])]
         np.testing.assert_allclose(rates, expected, rtol=1e-12, atol=1e-12 * max(expected))
 
@@ -397,12 +394,11 @@ def test_impulse_directions_follow_the_launcher_geometry():
     """Both impulses along +x with the rod horizontal: they push along the rod, so the body
     translates without turning, xdot = (J1 + J2)/M; J2 turned to -y spins it the other way."""
     model = models.get("dumbbell")
-    mech = model.mechanism
-    p = mech.parameter_vector(model.parameters(dict(m1=25.0, m2=50.0, h=5.0)))
+    P = dict(m1=25.0, m2=50.0, h=5.0)
     q0 = np.array([0.0, 0.0, math.pi / 2])
-    along = pulse_rates(model, q0, p, Pulses("impulse", {"J1": 300.0, "J2": 450.0}, {"J2": 0.0}))
+    along = pulse_rates(model, P, q0, Pulses("impulse", {"J1": 300.0, "J2": 450.0}, {"J2": 0.0}))
     np.testing.assert_allclose(along, [750.0 / 75.0, 0.0, 0.0], atol=1e-12)
-    down = pulse_rates(model, q0, p, Pulses("impulse", {"J1": 300.0, "J2": 450.0}, {"J2": -math.pi / 2}))
-    up = pulse_rates(model, q0, p, Pulses("impulse", {"J1": 300.0, "J2": 450.0}))
+    down = pulse_rates(model, P, q0, Pulses("impulse", {"J1": 300.0, "J2": 450.0}, {"J2": -math.pi / 2}))
+    up = pulse_rates(model, P, q0, Pulses("impulse", {"J1": 300.0, "J2": 450.0}))
     np.testing.assert_allclose(down, [up[0], -up[1], -up[2]], atol=1e-12)
     np.testing.assert_allclose(up, [300.0 / 75.0, 0.0, 450.0 / (50.0 * 5.0)], atol=1e-12)

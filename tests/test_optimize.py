@@ -7,6 +7,7 @@ scans through the simulator, a different transcription), never from the optimize
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,13 +15,9 @@ import numpy as np
 import pytest
 
 import launchopt
+from conftest import G, PROBLEMS
 from launchopt import flight
-from launchopt.optimize import Solution
-from launchopt.simulate import simulate
-
-ROOT = Path(__file__).resolve().parents[1]
-PROBLEMS = ROOT / "problems"
-G = 9.81
+from launchopt.optimize import Solution, design_nlp
 
 
 def load(name: str, **overrides) -> launchopt.Problem:
@@ -154,7 +151,7 @@ def test_reported_quantities_are_an_independent_resimulation(name):
     """The solution's quantities are those of a fresh simulation of the optimal design."""
     problem = load(name)
     sol = problem.solve()
-    traj = simulate(problem.throw(sol.variables), launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12))
+    traj = problem.simulate(sol.variables, launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12))
     assert rel(sol.quantities["range"], traj.range) < 1e-9
     assert rel(sol.quantities["flight_time"], traj.flight_time) < 1e-9
     assert sol.max_deviation / max(1.0, abs(traj.range)) < 1e-6
@@ -172,7 +169,7 @@ def test_release_optimum_beats_its_neighbours_and_a_brute_force_scan(name, K):
 
     def range_at(tr: float) -> float:
         try:
-            return simulate(problem.throw({"t_release": tr})).range
+            return problem.simulate({"t_release": tr}).range
         except launchopt.SimulationError:
             return -math.inf
 
@@ -190,7 +187,7 @@ def test_min_pulse_feasible_perturbations_do_not_improve():
     J1, J2 = sol.variables["J1"], sol.variables["J2"]
 
     def throw(j1, j2):
-        return simulate(problem.throw({"J1": j1, "J2": j2}))
+        return problem.simulate({"J1": j1, "J2": j2})
 
     for eps in (-2e-3, -5e-4, 5e-4, 2e-3):
         j1 = J1 * (1 + eps)
@@ -213,7 +210,7 @@ def test_paper_and_impulse_conventions_describe_the_same_throws():
     paper = load("dumbbell_min_pulse_paper").solve()
     impulse = load("dumbbell_min_pulse")
     J1, J2 = 50 * paper.variables["Px"], 25 * 5 * paper.variables["Py"]
-    traj = simulate(impulse.throw({"J1": J1, "J2": J2}))
+    traj = impulse.simulate({"J1": J1, "J2": J2})
     assert rel(traj.range, paper.quantities["range"]) < 1e-9
     assert rel(traj.revolutions, paper.quantities["revolutions"]) < 1e-9
     assert J1 ** 2 + J2 ** 2 >= impulse.solve().objective  # the impulse optimum is no worse
@@ -227,7 +224,7 @@ def test_unreachable_range_is_out_of_reach_with_the_best_achievable_value():
     assert sol.status == "out_of_reach"
     assert "best achievable" in sol.message
     (rng,) = [c for c in sol.constraints if c.text == "range == target"]
-    at_bounds = simulate(problem.throw({"J1": 5000, "J2": 5000})).range
+    at_bounds = problem.simulate({"J1": 5000, "J2": 5000}).range
     assert rng.lhs < 2000
     assert rel(rng.lhs, at_bounds) < 1e-4  # the largest range in the box is at the strongest pulses
 
@@ -245,15 +242,27 @@ def test_unreachable_spin_is_out_of_reach():
 def test_warm_start_reuses_the_nlp_and_reaches_the_same_optimum():
     problem = load("dumbbell_min_pulse")
     cold = problem.solve()
-    cache = dict(problem.nlp_cache())
     other = problem.with_parameters({"K": 6})
+    nlp = design_nlp(problem.design_problem())
     warm = other.solve(warm=cold)
-    assert problem.nlp_cache() == cache and other.nlp_cache() is problem.nlp_cache()  # nothing rebuilt
+    assert design_nlp(other.design_problem()) is nlp  # one NLP serves every parameter value: nothing rebuilt
     again = other.solve()
     assert warm.status == again.status == "optimal"
     assert rel(warm.variables["J1"], again.variables["J1"]) < 1e-8
     assert warm.variables != cold.variables  # K changed the optimum
     assert problem.solve(warm=cold).iterations <= cold.iterations
+
+
+def test_an_nlp_is_kept_by_everything_it_depends_on():
+    """A copy of a problem with another design, other solver options or another structure of
+    the throw gets its own NLP; one with other parameter values shares it."""
+    problem = load("dumbbell_min_pulse")
+    nlp = design_nlp(problem.design_problem())
+    assert design_nlp(problem.with_parameters({"target": 30}).design_problem()) is nlp
+    changed = dataclasses.replace(problem, design=dataclasses.replace(problem.design, constraints=problem.design.constraints[:1]))
+    assert design_nlp(changed.design_problem()) is not nlp
+    assert design_nlp(problem.design_problem(dataclasses.replace(problem.solver_options, steps=150))) is not nlp
+    assert design_nlp(changed.design_problem()).n_user == 1 and nlp.n_user == 2
 
 
 def test_solution_saves_and_reloads(tmp_path):
@@ -266,16 +275,19 @@ def test_solution_saves_and_reloads(tmp_path):
 
 
 def test_compiled_nlp_is_cached_on_disk(tmp_path, monkeypatch):
-    from launchopt.optimize import compiled
+    from launchopt import codegen
+    from launchopt.optimize import designer
 
-    if compiled.compiler() is None:
+    if codegen.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("LAUNCHOPT_CACHE", str(tmp_path))
+    monkeypatch.setattr(designer, "_NLPS", {})  # NLPs built earlier in this process are not this test's
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text()
     first = launchopt.loads(text, name="cache_probe").solve()
     libraries = list(tmp_path.glob("*.so"))
     assert len(libraries) >= 1
     mtimes = {p: p.stat().st_mtime_ns for p in libraries}
+    monkeypatch.setattr(designer, "_NLPS", {})  # as in a new process: built again, its library loaded
     second = launchopt.loads(text, name="cache_probe").solve()
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.so")} == mtimes  # loaded, not rebuilt
     assert second.setup_time < first.setup_time
@@ -313,7 +325,7 @@ def test_trebuchet_design_is_a_local_optimum_in_fact(design_optimum):
         if not feasible(values):
             continue
         tried += 1
-        assert simulate(problem.throw(values)).range < sol.quantities["range"], move
+        assert problem.simulate(values).range < sol.quantities["range"], move
     assert tried >= 6
 
 

@@ -15,15 +15,14 @@ from collections.abc import Mapping
 import numpy as np
 import pytest
 
+from conftest import G, TIGHT
 from launchopt import flight, models
-from launchopt.flight import Drag
-from launchopt.integrators import IntegratorOptions, Propagator
-from launchopt.simulate import Pulses, Release, SimulationError, Throw, simulate
-from launchopt.trajectory import Trajectory
+from launchopt.errors import InvalidThrow, SimulationError
+from launchopt.simulate import Drag, IntegratorOptions, Propagator, Pulses, Release, Throw, Trajectory, simulate
+from launchopt.simulate.run import compile_throw
 
 ALL_MODELS = models.names()
 TREBUCHETS = [n for n in ALL_MODELS if models.get(n).kind == "trebuchet"]
-G = 9.81
 
 
 def options(**kw) -> IntegratorOptions:
@@ -31,7 +30,6 @@ def options(**kw) -> IntegratorOptions:
     return IntegratorOptions(**kw)
 
 
-TIGHT = options(rtol=1e-12, atol=1e-12)
 COARSE = options(rtol=1e-12, atol=1e-12, step=0.05, output_step=0.05)
 
 # The seed's example 1 (unequal loads), with a drag of K = 7.
@@ -203,7 +201,8 @@ def test_trebuchet_payload_lands_exactly_on_ground(name, method):
     tr = simulate(generic_throw(name, Drag("linear", 3.0)), opts)
     P = models.get(name).parameters()
     # DESIGN.md: M1 lands at y = -l2; M2 at the payload's start height -l2 cos(u0) - l3 sin(v0), u0 = pi/4, v0 = 0
-    expected = {"vehicle_trebuchet": -P["l2"], "floating_arm": -P["l2"] * math.cos(math.pi / 4)}[name]
+    expected = {"vehicle_trebuchet": -P["l2"], "floating_arm": -P["l2"] * math.cos(math.pi / 4),
+                "hinged_counterweight": 0.0}[name]
     assert tr.ground == pytest.approx(expected, abs=1e-12)
     assert tr.landing.y == pytest.approx(tr.ground, abs=1e-9)
     assert tr.flight.q[-1, 1] == pytest.approx(tr.ground, abs=1e-9)
@@ -273,19 +272,18 @@ def test_cvodes_and_rk_agree(make, rtol):
 )
 def test_rk4_converges_at_order_four(name, law, K, duration, steps):
     model = models.get(name)
-    mech = model.mechanism
-    params = model.parameters(DB if name == "dumbbell" else None)
-    p = mech.parameter_vector(params)
-    values = {**model.initial, **({"Dx": PX, "Dw": PY} if name == "dumbbell" else {})}
-    x0 = np.array([values.get(c, 0.0) for c in mech.coordinates] + [values.get("D" + c, 0.0) for c in mech.coordinates])
-    masses = [params["m1"], params["m2"]]
-    c = Drag(law if K else "none", K).coefficients(masses)
-    ode_law = law if K else "none"
-    ref = Propagator(mech, ode_law, TIGHT).grid(x0, p, c, duration, 1)[-1]
+    if name == "dumbbell":
+        throw = Throw(model, DB, launch=Pulses("paper", dict(Px=PX, Py=PY)), drag=Drag(law, K))
+    else:
+        throw = Throw(model, launch=Release(1.0))
+    definition, P = compile_throw(throw)
+    phase = definition.phases[0]  # the dumbbell's flight, the trebuchet's launch
+    x0 = np.asarray(phase.start(P)).ravel()
+    ref = Propagator(phase.ode, TIGHT).grid(x0, P, duration, 1)[-1]
     errors = []
     for h in steps:
-        prop = Propagator(mech, ode_law, options(method="rk", step=h))
-        X = prop.grid(x0, p, c, duration)
+        prop = Propagator(phase.ode, options(method="rk", step=h))
+        X = prop.grid(x0, P, duration)
         assert X.shape[0] == round(duration / h) + 1  # really fixed steps of h
         errors.append(np.linalg.norm(X[-1] - ref))
     ratios = [errors[i] / errors[i + 1] for i in range(len(errors) - 1)]
@@ -403,11 +401,11 @@ def test_trebuchet_short_max_flight_time_raises_instead_of_hanging(t_release, li
 
 def test_trebuchet_without_release_time_raises():
     model = models.get("vehicle_trebuchet")
-    with pytest.raises(SimulationError, match="release"):
+    with pytest.raises(InvalidThrow, match="release"):
         simulate(Throw(model))
-    with pytest.raises(SimulationError, match="release"):
+    with pytest.raises(InvalidThrow, match="release"):
         simulate(Throw(model, launch=Pulses("paper", dict(Px=1.0, Py=1.0))))
-    with pytest.raises(SimulationError, match="positive"):
+    with pytest.raises(InvalidThrow, match="release time must come after 0"):
         simulate(Throw(model, launch=Release(0.0)))
 
 
@@ -421,12 +419,12 @@ def test_trebuchet_without_release_time_raises():
     ],
 )
 def test_wrong_pulse_names_raise(pulses, expected):
-    with pytest.raises(SimulationError, match=expected):
+    with pytest.raises(InvalidThrow, match=expected):
         simulate(Throw(models.get("dumbbell"), launch=pulses))
 
 
 def test_pulses_on_a_body_without_pulse_scheme_raise():
-    with pytest.raises(SimulationError, match="pulses"):
+    with pytest.raises(InvalidThrow, match="pulses"):
         simulate(Throw(models.get("point_mass"), launch=Pulses("paper", dict(Px=1.0, Py=1.0))))
 
 

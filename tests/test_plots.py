@@ -11,10 +11,10 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from launchopt import models
-from launchopt.flight import Drag
+from launchopt.simulate import Drag
 from launchopt.plots import plot_energy, plot_phase_portraits, plot_trajectory, save_throw_plots
 from launchopt.simulate import Pulses, Release, Throw, simulate
-from launchopt.trajectory import Trajectory
+from launchopt.simulate import Trajectory
 
 THROWS = {
     "dumbbell": Throw(models.get("dumbbell"), launch=Pulses("paper", {"Px": 8.23, "Py": 8.23}), drag=Drag(K=5)),

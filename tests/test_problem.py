@@ -57,7 +57,9 @@ def test_set_overrides_named_parameter_and_dependents():
     changed = base.with_parameters({"Px": "2*4"})
     values = changed.values()
     assert values["Px"] == 8 and values["Py"] == 8  # Py = Px follows the override
-    assert changed.throw().launch.values == {"Px": 8.0, "Py": 8.0}
+    direct = simulate(Throw(models.get("dumbbell"), launch=Pulses("paper", {"Px": 8.0, "Py": 8.0}),
+                            drag=launchopt.Drag(K=5)))
+    assert changed.simulate().range == pytest.approx(direct.range, rel=1e-12)
     assert base.values()["Px"] == 8.23  # the original is untouched (frozen)
 
 
@@ -179,8 +181,10 @@ def test_paper_potential_reproduces_the_papers_times(case, paper_T):
 
 def test_set_may_only_use_earlier_parameters():
     text = DUMBBELL.replace("Px: 8.23, Py: 8.23", "Px: 8.23, Py: Px")
-    with pytest.raises(ProblemError, match=r"--set Px: unknown name 'Py'"):
+    with pytest.raises(ProblemError, match=r"^override Px: unknown name 'Py'"):
         launchopt.loads(text).with_parameters({"Px": "Py"})
+    with pytest.raises(ProblemError, match=r"^--set Px: unknown name 'Py'"):  # as the command line names it
+        launchopt.loads(text).with_parameters({"Px": "Py"}, "--set")
 
 
 def test_file_parameters_override_preset_launch_values():

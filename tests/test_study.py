@@ -295,10 +295,10 @@ def test_table_entries_and_limits(problem, table):
     assert list(table.ranges) == [20 + 10 * k for k in range(9)]
     hi = table.limits["max"]
     # the longest throw within the bounds: both impulses at their bound, re-simulated independently
-    sim = problem.with_parameters({"target": "100"}).throw({"J1": 5000, "J2": 5000})
+    sim = problem.with_parameters({"target": "100"}).simulate({"J1": 5000, "J2": 5000})
     from launchopt.simulate import simulate
 
-    assert hi == pytest.approx(simulate(sim).range, rel=1e-7)
+    assert hi == pytest.approx(sim.range, rel=1e-7)
     below = problem.with_parameters({"target": repr(hi - 1)}).solve()
     above = problem.with_parameters({"target": repr(hi + 1)}).solve()
     assert below.status == "optimal" and above.status == "out_of_reach"

@@ -1,7 +1,8 @@
 """launchopt: symbolic-numeric optimal launch design.
 
 Mechanisms are declared by geometry and masses, their Lagrangians built and differentiated
-in CasADi SX, their throws integrated with CVODES or RK4. Typical use::
+in CasADi SX, their throws — a sequence of phases ended by times or events — integrated with
+CVODES or RK4, their designs optimized by IPOPT. Typical use::
 
     import launchopt
     problem = launchopt.load("problems/paper/dumbbell.yaml")
@@ -12,19 +13,20 @@ in CasADi SX, their throws integrated with CVODES or RK4. Typical use::
 """
 
 from . import models, optimize
-from .flight import Drag
-from .integrators import IntegratorOptions
+from .errors import EventNotReached, InputError, InvalidThrow, LaunchoptError, ProblemError, SimulationError
 from .optimize import Solution
 from .problem import Problem, load, loads
-from .errors import InvalidThrow, SimulationError
-from .simulate import Pulses, Release, Throw, simulate
-from .trajectory import Phase, State, Trajectory
-from .yamlfile import ProblemError
+from .simulate import IntegratorOptions, Phase, State, Trajectory, simulate
+from .throw import CdTable, Drag, Pulses, Release, Throw
 
 __all__ = [
+    "CdTable",
     "Drag",
+    "EventNotReached",
+    "InputError",
     "IntegratorOptions",
     "InvalidThrow",
+    "LaunchoptError",
     "Phase",
     "Problem",
     "ProblemError",
@@ -41,4 +43,4 @@ __all__ = [
     "optimize",
     "simulate",
 ]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -18,10 +18,9 @@ from pathlib import Path
 from typing import Sequence
 
 from . import models
+from .errors import InputError, ProblemError, SimulationError
 from .problem import Problem, load
-from .errors import InvalidThrow, SimulationError
-from .trajectory import Trajectory
-from .yamlfile import ProblemError
+from .simulate.trajectory import Trajectory
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_OUT_OF_REACH, EXIT_FAILED, EXIT_MISSED = 0, 1, 2, 3, 4, 5
 
@@ -85,7 +84,11 @@ def _models_text() -> str:
         mech = model.mechanism
         lines.append(f"    coordinates: {', '.join(mech.coordinates)}")
         lines.append("    parameters:  " + ", ".join(f"{k} = {v:g}" for k, v in model.defaults.items()))
-        lines.append("    initial:     " + ", ".join(f"{k} = {v:.6g}" for k, v in model.initial.items()))
+        lines.append("    initial:     " + ", ".join(f"{k} = {v:.6g}" if isinstance(v, (int, float)) else f"{k} = {v.text}"
+                                                   for k, v in model.initial.items()))
+        if model.kind == "trebuchet":
+            lines.append(f"    phases:      {', '.join(model.phase_names())}; released by "
+                         f"{'its velocity angle (release_angle)' if model.release == 'angle' else 'time (t_release)'}")
         if model.pulses:
             lines.append(f"    pulses:      paper {', '.join(model.pulses.paper)}; impulse {', '.join(model.pulses.impulse)}")
         for preset_name, preset in model.presets.items():
@@ -101,16 +104,32 @@ def _energy_note(traj: Trajectory) -> tuple[str, float]:
     """Energy summary of each phase, and the worst drift of the drag-free ones, relative to the
     largest kinetic energy (so that it does not depend on where the potential's zero is)."""
     notes, worst = [], 0.0
+    drag = traj.drag.get("law") != "none" and bool(traj.drag.get("K", 0) or "Cd" in traj.drag)
     for phase in traj.phases:
         e0 = phase.energy[0]
         scale = max(float(phase.kinetic.max()), 1e-300)
-        if traj.drag.get("K", 0) and phase.name == "flight":
+        if drag and phase.name == "flight":
             notes.append(f"{phase.name} {100 * (phase.energy[-1] - e0) / scale:+.3g} % of its kinetic energy (drag)")
         else:
             drift = float(abs(phase.energy - e0).max() / scale)
             worst = max(worst, drift)
             notes.append(f"{phase.name} drift {drift:.2g}")
     return "; ".join(notes), worst
+
+
+def drag_text(drag: dict, split: bool = False) -> str:
+    """A trajectory's drag in one phrase."""
+    if drag.get("law") == "none":
+        return "none"
+    if "Cd" in drag:
+        values = ", ".join(f"{k} {drag[k]:g}" if isinstance(drag[k], float) else f"{k} {drag[k]}"
+                           for k in ("Cd", "density", "diameter", "area", "viscosity") if k in drag)
+        text = f"quadratic from {values}"
+    else:
+        text = f"{drag['law']} K = {drag['K']:g}"
+    if drag.get("wind"):
+        text += f", wind {drag['wind']:g}"
+    return text + (f" (split by {drag['split']})" if split else "")
 
 
 def summary_text(problem: Problem, traj: Trajectory) -> str:
@@ -121,15 +140,20 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
     lines = [f"{problem.name}: {model.title} [{model.section}]"]
     if problem.description:
         lines.append(f"  {problem.description}")
-    drag = traj.drag
     lines += [
         f"  integrator        {method}",
-        "  drag              " + ("none" if drag["law"] == "none" else f"{drag['law']} K = {drag['K']:g}"
-                                    + (f" (split by {drag['split']})" if model.kind == "body" else "")),
+        f"  drag              {drag_text(traj.drag, model.kind == 'body')}",
     ]
+    if len(traj.events) > 1:
+        lines.append("  events            " + ", ".join(f"{k} t = {v:.10g}" for k, v in traj.events.items()))
     if traj.release:
         r = traj.release
         lines.append(f"  release           t = {r.t:.6g} at ({r.x:.6g}, {r.y:.6g}), velocity ({r.vx:.6g}, {r.vy:.6g})")
+    for phase in traj.phases:
+        for name, values in phase.forces.items():
+            if values.size:
+                lines.append(f"  {name:<17} {phase.name}: from {values[0]:.6g} to {values[-1]:.6g}, "
+                             f"least {values.min():.6g}, most {values.max():.6g}")
     lines += [
         f"  departure         speed {traj.departure_speed:.8g}, angle {math.degrees(traj.departure_angle):.6g} deg",
         f"  range             {traj.range:.10g}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
@@ -144,6 +168,8 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
     if drift > DRIFT_WARNING:
         lines.append(f"  warning: the energy drifts by {drift:.2g} without drag: the integration is inaccurate "
                      "(tighten solver.rtol / atol or reduce solver.step)")
+    for warning in traj.warnings:
+        lines.append(f"  warning: {warning}")
     return "\n".join(lines)
 
 
@@ -175,7 +201,7 @@ def _save_json(traj: Trajectory, path: Path) -> list[Path]:
 def _simulate(args) -> int:
     json_path = _output_path("--json", args.json, (".json",))
     plot_path = _output_path("--plot", args.plot, (".png",))
-    problem = load(args.file, parse_sets(args.set))
+    problem = load(args.file, parse_sets(args.set), "--set")
     traj = problem.simulate()
     written = _write("--json", json_path, lambda p: _save_json(traj, p)) if json_path else []
     if plot_path:
@@ -202,7 +228,7 @@ def solution_text(problem: Problem, sol) -> str:
     ]
     if sol.status == "optimal":
         lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = {sol.objective:.10g}")
-    lb, ub, _ = problem.variable_bounds(sol.parameters or None)
+    lb, ub, _ = problem.variable_bounds({**problem.named_values(), **(sol.parameters or {})})
     for i, (name, value) in enumerate(sol.variables.items()):
         label = "variables" if i == 0 else ""
         at = " (at lower bound)" if abs(value - lb[i]) <= 1e-7 * max(1, abs(lb[i])) else \
@@ -214,10 +240,12 @@ def solution_text(problem: Problem, sol) -> str:
         lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}   {state}")
     q = sol.quantities
     if q:
-        shown = ["range", "flight_time", "revolutions", "release_time", "release_speed", "impact_speed", "max_height"]
+        shown = ["range", "flight_time", "revolutions", "lift_off_time", "release_time", "release_speed",
+                 "release_angle", "impact_speed", "max_height", "min_sling_tension"]
         text = ", ".join(f"{k} {q[k]:.8g}" for k in shown if k in q and (k != "revolutions" or model.spin)
-                         and (k != "release_time" or model.kind == "trebuchet"))
-        lines.append(f"  quantities        {text}   (CVODES re-simulation)")
+                         and (k not in ("release_time", "release_angle") or model.kind == "trebuchet"))
+        source = "CVODES re-simulation" if sol.resimulated else "the NLP's values, not re-simulated"
+        lines.append(f"  quantities        {text}   ({source})")
     if sol.verification:
         worst = ", ".join(f"{k} {v:.2g}" for k, v in sol.verification.items())
         lines.append(f"  verification      |NLP - CVODES rtol 1e-12|: {worst}")
@@ -229,7 +257,7 @@ def solution_text(problem: Problem, sol) -> str:
 def _solve(args) -> int:
     json_path = _output_path("--json", args.json, (".json",))
     plot_path = _output_path("--plot", args.plot, (".png",))
-    problem = load(args.file, parse_sets(args.set))
+    problem = load(args.file, parse_sets(args.set), "--set")
     if problem.design is None:
         raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
     print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
@@ -257,7 +285,7 @@ def _check(args) -> int:
         print(f"[{i}/{len(files)}] {path} ...", file=sys.stderr, flush=True)
         try:
             result = check_file(path)
-        except (ProblemError, InvalidThrow) as err:
+        except InputError as err:
             print(f"launchopt: error: {err}", file=sys.stderr)
             rows.append(CheckRow(Path(path).stem, "input", "valid", "error", "-", False))
             codes.append(EXIT_INPUT)
@@ -307,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _UsageError as err:
         print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)
         return EXIT_INPUT
-    except (ProblemError, InvalidThrow) as err:
+    except InputError as err:
         print(f"launchopt: error: {err}", file=sys.stderr)
         return EXIT_INPUT
     except SimulationError as err:

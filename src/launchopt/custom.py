@@ -21,7 +21,20 @@ coordinates, their rates (``Du``) and the parameters. It runs through the same
       links: [[load1, load2]]
 
 A trebuchet names the released point (``payload: container``) and may give a ground height
-expression (``ground: -l2``); without one it lands at its payload's start height.
+expression (``ground: -l2``); without one it lands at its payload's start height. Its launch
+may be a sequence of phases, each with contacts (holonomic constraints by Lagrange
+multipliers), force histories and an end (a time or an event); the last one ends at the
+release (the launch block's rule, or its own ``end``)::
+
+      phases:
+        - name: ground
+          contacts: {normal_force: {point: projectile, curve: y}}     # the point on y = 0
+          forces: {sling_tension: {tension: {point: projectile, anchor: arm_tip}}}
+          end: {event: normal_force, direction: falling, name: lift_off}
+          when: l3 > h - l2                   # the phase takes place only where this holds
+        - name: sling
+          forces: {sling_tension: {tension: {point: projectile, anchor: arm_tip}}}
+      release: angle                          # or time: the launch block's default rule
 """
 
 from __future__ import annotations
@@ -30,10 +43,9 @@ import casadi as ca
 
 from dataclasses import dataclass
 
-from .errors import InvalidThrow
-from .expr import RESERVED_NAMES, Expression, ExpressionError
+from .expr import RESERVED_NAMES, Expression, ExpressionError, parse_comparison
 from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
-from .models import Model, PulseScheme
+from .throw.spec import DIRECTIONS, AtTime, Condition, Contact, LaunchPhase, Model, OnEvent, PulseScheme, Tension
 from .yamlfile import Section, describe, suggestion
 
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
@@ -47,7 +59,6 @@ class Custom:
     model: Model
     initial: dict[str, Expression]
     directions: dict[str, Expression]
-    ground: Expression | None
 
 
 def _check_names(sec: Section, key: str, names: list[str]) -> None:
@@ -74,8 +85,10 @@ def _numbers(sec: Section, key: str) -> dict[str, float]:
     return {name: sub.constant(name, {}) for name in sub.keys()}
 
 
-def build_custom(sec: Section) -> Custom:
-    """Build a :class:`Model` from a ``custom:`` section of a problem file."""
+def build_custom(sec: Section, outside: set[str] = frozenset()) -> Custom:
+    """Build a :class:`Model` from a ``custom:`` section of a problem file; ``outside`` are
+    the problem's named parameters and design variables (its phases' expressions may use
+    them)."""
     name = sec.text("name", default="custom")
     coordinates = _names(sec, "coordinates")
     defaults = {"g": 9.81, **_numbers(sec, "parameters")}
@@ -145,10 +158,13 @@ def build_custom(sec: Section) -> Custom:
     for key in ("spin", "pulses"):
         if payload and key in sec:
             raise sec.error(key, "only a free body (no payload) spins or is launched by pulses")
-    ground_expr = sec.expression("ground", set(defaults))
-    if ground_expr is not None:
+    ground = sec.expression("ground", set(defaults))
+    if ground is not None:
         sec.constant("ground", defaults)  # evaluable with the defaults, or an error here
-    ground = _ground_rule(ground_expr) if ground_expr is not None else None
+    if payload is None and "phases" in sec:
+        raise sec.error("phases", "only a trebuchet (a payload) has launch phases")
+    phases = _phases(sec, mechanism, set(defaults) | set(outside), drawable) if payload else ()
+    release = sec.text("release", default="time", choices=("time", "angle")) if payload else "time"
     pulses, directions = _pulses(sec, coordinates, point_names, defaults)
     range_from = sec.text("range_from", default="origin" if payload else "launch", choices=("origin", "launch"))
     model = Model(
@@ -158,26 +174,126 @@ def build_custom(sec: Section) -> Custom:
         mechanism=mechanism,
         kind="trebuchet" if payload else "body",
         defaults=defaults,
-        initial=initial,
+        initial=initial_exprs,
         payload=payload,
         spin=spin,
         pulses=pulses,
         ground=ground,
         range_from=range_from,
         links=_links(sec, drawable),
+        phases=phases,
+        release=release,
+        key="custom:" + repr(sorted(_plain(sec.data).items())),
     )
     sec.finish()
-    return Custom(model, initial_exprs, directions, ground_expr)
+    return Custom(model, initial_exprs, directions)
 
 
-def _ground_rule(expr: Expression):
-    def ground(params) -> float:
+def _plain(value):
+    """A YAML value as plain data (its identity for caches)."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def state_names(mechanism: Mechanism) -> set[str]:
+    """The names of the state an expression along a phase may use (see throw.spec)."""
+    names = set(mechanism.coordinates) | {RATE_PREFIX + c for c in mechanism.coordinates}
+    for pt in mechanism.points:
+        names |= {f"x_{pt.name}", f"y_{pt.name}", f"vx_{pt.name}", f"vy_{pt.name}"}
+    for name, _ in mechanism.markers:
+        names |= {f"x_{name}", f"y_{name}"}
+    return names
+
+
+def conditions(sec: Section, key: str, allowed: set[str], single: bool = False):
+    """Comparisons (``<``, ``<=``, ``>``, ``>=``) at ``key``: a list of them (or one with
+    ``single``), each using only the names in ``allowed``."""
+    raw = sec.raw(key)
+    if raw is None:
+        return None if single else ()
+    items = [raw] if single or isinstance(raw, str) else raw
+    if not isinstance(items, list) or not all(isinstance(i, str) for i in items) or (single and len(items) != 1):
+        what = "a comparison" if single else "a comparison or a list of them"
+        raise sec.error(key, f"expected {what}, e.g. 'l3 > h - l2', got {describe(raw)}")
+    out = []
+    for text in items:
         try:
-            return expr.evaluate(params)
+            lhs, op, rhs = parse_comparison(text, ("<", "<=", ">", ">="))
         except ExpressionError as err:
-            raise InvalidThrow(f"ground: {err}") from None
+            raise sec.error(key, str(err)) from None
+        for bad in sorted((lhs.names | rhs.names) - allowed):
+            raise sec.error(key, f"unknown name {bad!r} in {text!r}{suggestion(bad, allowed)}")
+        out.append(Condition(lhs, op, rhs))
+    return out[0] if single else tuple(out)
 
-    return ground
+
+def _phases(sec: Section, mechanism: Mechanism, parameters: set[str], drawable: list[str]) -> tuple:
+    """The ``phases`` list of a custom trebuchet (default: one phase ``launch``)."""
+    raw = sec.raw("phases")
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise sec.error("phases", f"expected a list of phases, got {describe(raw)}")
+    points = [pt.name for pt in mechanism.points]
+    state = state_names(mechanism)
+    out, seen = [], set()
+    for k, item in enumerate(raw):
+        ph = Section(item, sec.filename, f"{sec.key_path('phases')}[{k}]", sec.line_of("phases"), sec.locations)
+        name = ph.text("name", required=True)
+        _check_names(ph, "name", [name])
+        if name in seen or name == "flight":
+            raise ph.error("name", f"phase name {name!r} is used twice (or is the flight's)")
+        seen.add(name)
+        contacts = []
+        c_sec = ph.section("contacts")
+        for cname in c_sec.keys() if c_sec else []:
+            _check_names(c_sec, cname, [cname])
+            one = c_sec.section(cname)
+            point = one.text("point", required=True, choices=points)
+            contacts.append(Contact(cname, point, one.expression("curve", parameters | {"x", "y"})))
+            if "curve" not in one:
+                raise one.error(None, "missing key 'curve' (the curve the point is held on, e.g. y)")
+            one.finish()
+        multipliers = {c.name for c in contacts}
+        allowed = parameters | state | multipliers
+        forces = {}
+        f_sec = ph.section("forces")
+        for fname in f_sec.keys() if f_sec else []:
+            _check_names(f_sec, fname, [fname])
+            if isinstance(f_sec.data[fname], dict):
+                one = f_sec.section(fname)
+                t_sec = one.section("tension", required=True)
+                forces[fname] = Tension(t_sec.text("point", required=True, choices=points),
+                                        t_sec.text("anchor", required=True, choices=drawable))
+                t_sec.finish()
+                one.finish()
+            else:
+                forces[fname] = f_sec.expression(fname, allowed)
+        end = None
+        e_sec = ph.section("end")
+        last = k == len(raw) - 1
+        if e_sec is not None:
+            ename = e_sec.text("name", default="release" if last else f"{name}_end")
+            _check_names(e_sec, "name", [ename])
+            if "time" in e_sec:
+                end = AtTime(e_sec.expression("time", parameters), ename)
+            else:
+                direction = e_sec.text("direction", default="falling", choices=tuple(DIRECTIONS))
+                expr = e_sec.expression("event", allowed)
+                if expr is None:
+                    raise e_sec.error(None, "expected 'time: <expression>' or 'event: <expression>'")
+                end = OnEvent(expr, DIRECTIONS[direction], ename, conditions(e_sec, "guard", allowed))
+            e_sec.finish()
+        elif not last:
+            raise ph.error(None, f"phase {name!r} needs an 'end' (only the last one ends at the release)")
+        when = conditions(ph, "when", parameters, single=True)
+        stabilization = ph.number("stabilization", 10.0, positive=True)
+        ph.finish()
+        out.append(LaunchPhase(name, end, tuple(contacts), forces, when, stabilization))
+    return tuple(out)
 
 
 def _pulses(sec: Section, coordinates, point_names, defaults) -> tuple[PulseScheme | None, dict[str, Expression]]:

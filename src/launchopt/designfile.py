@@ -25,11 +25,13 @@ free for the file's expressions (``model.initial``, ``launch.directions``, ...).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
+from .errors import ProblemError
 from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
-from .optimize.spec import QUANTITY_NAMES, Constraint, Design, SolverOptions, Variable
-from .yamlfile import ProblemError, Section, describe, suggestion
+from .optimize.spec import QUANTITY_NAMES, Constraint, Design, PathConstraint, SolverOptions, Variable
+from .yamlfile import Section, describe, suggestion
 
 #: Keys of ``solver`` that configure the NLP (the others configure simulation).
 NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "starts", "scan", "tol", "max_iter",
@@ -75,22 +77,58 @@ def variable_names(top: Section) -> list[str]:
     return [str(k) for k in design["variables"]]
 
 
+_EXTREME = re.compile(r"\b(min|max)\(\s*([A-Za-z_][A-Za-z0-9_]*)\s*\)")
+
+
+def _path_constraint(sec: Section, text: str, lhs, op: str, rhs, histories: dict, quantities: set[str],
+                     over: tuple[str, ...] | None = None) -> PathConstraint | None:
+    """A comparison that bounds an extreme of a history (``min_H >= E``, ``max_H <= E``,
+    ``max_height <= E``) as a path constraint, or None when it bounds none."""
+    extremes = {f"{p}_{h}": h for h in histories for p in ("min", "max")} | {"max_height": "height"}
+    named = (lhs.names | rhs.names) & set(extremes)
+    if not named:
+        return None
+    side, other, flipped = (lhs, rhs, False) if lhs.text.strip() in extremes else (rhs, lhs, True)
+    name = side.text.strip()
+    if flipped:
+        op = {">=": "<=", "<=": ">="}.get(op, op)
+    wanted = ">=" if name.startswith("min_") else "<="
+    if name not in extremes or op != wanted or other.names & quantities:
+        which = sorted(named)[0]
+        side = "from below, as 'min_H >= <expression>'" if which.startswith("min_") else \
+            "from above, as 'max_H <= <expression>'"
+        raise sec.error("subject_to", f"{text!r}: {which} can only be bounded {side} (the expression without "
+                                      "quantities)")
+    history = extremes[name]
+    phases = histories[history] if over is None else over
+    for phase in phases:
+        if phase not in histories[history]:
+            raise sec.error("subject_to", f"{text!r}: {history} is not defined in phase {phase!r} "
+                                          f"(it is in {', '.join(histories[history])})")
+    return PathConstraint(text, history, op, other, tuple(phases))
+
+
 def read_design(top: Section, named: set[str], model_params: set[str], explicit_params: set[str],
-                coordinates: set[str]) -> Design | None:
-    """The ``design`` block, validated (None when the file has none)."""
+                coordinates: set[str], quantities: tuple[str, ...] = QUANTITY_NAMES,
+                histories: dict | None = None, release_input: str | None = None) -> Design | None:
+    """The ``design`` block, validated (None when the file has none).
+
+    ``quantities`` are the throw's quantities; ``histories`` maps each history (force,
+    height) to the phases that define it, for path constraints; ``release_input`` is the
+    input of an angle release (``release_angle``): a design variable of that name is the
+    angle the release happens at, which is also the quantity of that name.
+    """
     sec = top.section("design")
     if sec is None:
         return None
+    histories = histories or {"height": ("flight",)}
     v_sec = sec.section("variables", required=True)
     variables = []
     for name in v_sec.keys():
         if not name.isidentifier() or name in RESERVED_NAMES or name.startswith("__"):
             raise v_sec.error(name, f"{name!r} cannot name a variable (a constant, a function or not a name)")
-        if name in QUANTITY_NAMES:
+        if name in quantities and name != release_input:
             raise v_sec.error(name, f"{name!r} is a quantity of the throw, not something to choose")
-        if name in named:
-            raise v_sec.error(name, f"{name!r} is a named parameter: a design variable is chosen by the optimizer; "
-                                    "remove it from 'parameters'")
         if name in explicit_params:
             raise v_sec.error(name, f"model parameter {name!r} is also set in model.params: set it in one place")
         spec = v_sec.section(name) if isinstance(v_sec.data[name], dict) else None
@@ -104,36 +142,69 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
     if not variables:
         raise v_sec.error(None, "no design variables")
     names = {v.name for v in variables}
-    allowed = named | model_params | names | set(QUANTITY_NAMES)
+    point = [q for q in quantities if q != "max_height" and not q.startswith(("min_", "max_"))]
+    allowed = named | model_params | names | set(quantities)
     senses = [k for k in ("minimize", "maximize") if k in sec]
     if len(senses) != 1:
         raise sec.error(None, "give exactly one of 'minimize: <expression>' or 'maximize: <expression>'")
-    objective = sec.expression(senses[0], allowed)
-    constraints = []
+    objective = sec.expression(senses[0], named | model_params | names | set(point))
+    constraints, paths = [], []
     raw = sec.raw("subject_to", default=[])
     if isinstance(raw, str):
         raw = [raw]
     if not isinstance(raw, list):
         raise sec.error("subject_to", "expected a list of comparisons, e.g. [range == target, revolutions >= 3]")
     for item in raw:
+        over = None
+        if isinstance(item, dict):
+            item, over = _path_item(sec, item, histories)
         if not isinstance(item, str):
-            raise sec.error("subject_to", f"expected a comparison string, got {item!r}")
+            raise sec.error("subject_to", f"expected a comparison string, got {_short(item)}")
+        text = _EXTREME.sub(lambda m: f"{m.group(1)}_{m.group(2)}" if m.group(2) in histories else m.group(0), item)
         try:
-            lhs, op, rhs = parse_comparison(item)
+            lhs, op, rhs = parse_comparison(text)
         except ExpressionError as err:
             raise sec.error("subject_to", str(err)) from None
         for name in sorted((lhs.names | rhs.names) - allowed):
             raise sec.error("subject_to", f"unknown name {name!r} in {item!r}{suggestion(name, allowed)}")
-        if "max_height" in lhs.names | rhs.names:
-            upper_bound = (lhs.text == "max_height" and op == "<=") or (rhs.text == "max_height" and op == ">=")
-            other = rhs if lhs.text == "max_height" else lhs
-            if not upper_bound or set(QUANTITY_NAMES) & other.names:
-                raise sec.error("subject_to", f"{item!r}: max_height can only be bounded from above, "
-                                              "as 'max_height <= <expression without quantities>'")
-        constraints.append(Constraint(item, lhs, op, rhs))
+        path = _path_constraint(sec, item, lhs, op, rhs, histories, set(quantities), over)
+        if path is not None:
+            paths.append(path)
+        elif over is not None:
+            raise sec.error("subject_to", f"{item!r}: 'over' belongs to a path constraint (a history >= or <= a bound)")
+        else:
+            constraints.append(Constraint(item, lhs, op, rhs))
     sec.locations["design.objective"] = sec.locations.get(f"design.{senses[0]}", "design")
     sec.finish()
-    return Design(tuple(variables), senses[0], objective, tuple(constraints))
+    return Design(tuple(variables), senses[0], objective, tuple(constraints), tuple(paths))
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _path_item(sec: Section, item: dict, histories: dict) -> tuple[str, tuple[str, ...]]:
+    """``{path: "H >= E", over: PHASE or [PHASES]}`` -> ("min_H >= E", phases)."""
+    unknown = sorted(set(item) - {"path", "over"})
+    if unknown or not isinstance(item.get("path"), str):
+        raise sec.error("subject_to", "a path constraint is {path: '<history> >= <bound>', over: <phase or "
+                                      f"list of phases>}}, got {_short(dict(item))}")
+    try:
+        lhs, op, rhs = parse_comparison(item["path"])
+    except ExpressionError as err:
+        raise sec.error("subject_to", str(err)) from None
+    history = lhs.text.strip()
+    if history not in histories or op not in (">=", "<="):
+        raise sec.error("subject_to", f"{item['path']!r}: a path constraint bounds a history "
+                                      f"({', '.join(histories)}) with >= or <={suggestion(history, histories)}")
+    over = item.get("over", list(histories[history]))
+    over = [over] if isinstance(over, str) else over
+    if not isinstance(over, list) or not all(isinstance(p, str) for p in over) or not over:
+        raise sec.error("subject_to", f"{item['path']!r}: 'over' is a phase or a list of phases")
+    prefix = "min" if op == ">=" else "max"
+    name = f"{prefix}_{history}" if history != "height" else "max_height"
+    return f"{name} {op} {rhs.text}", tuple(over)
 
 
 #: Defaults by kind of model: RK4 steps per phase (a trebuchet's launch needs finer steps than a

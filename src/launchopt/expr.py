@@ -12,6 +12,12 @@ Grammar (precedence as in Python, ``^`` is an alias of ``**``)::
     unary   := ('+' | '-') unary | power
     power   := atom (('**' | '^') unary)?
     atom    := number | name | function '(' args ')' | '(' sum ')'
+             | 'if' '(' sum compare sum ',' sum ',' sum ')'
+    compare := '<' | '<=' | '>' | '>=' | '==' | '!='
+
+``if(a < b, x, y)`` is ``x`` where the comparison holds and ``y`` elsewhere; as a float only
+the chosen branch is evaluated (``if(l2 > h, asin(h/l2), 1)`` is defined for every ``l2``),
+and in CasADi it is ``if_else`` (a value of the untaken branch never leaks into the result).
 
 The constant ``pi`` is always ``math.pi``: a ``'pi'`` key in an environment is
 ignored, and ``pi`` never appears in :attr:`Expression.names`.
@@ -29,6 +35,8 @@ from dataclasses import dataclass, field
 from typing import Callable, Mapping, NamedTuple, NoReturn
 
 import casadi as ca
+
+from .correlations import clift_grace_weber, clift_grace_weber_sx
 
 __all__ = ["ExpressionError", "Expression", "RESERVED_NAMES", "parse", "parse_comparison"]
 
@@ -62,17 +70,27 @@ _FUNCTIONS: dict[str, tuple[int, Callable, Callable]] = {
     "exp": (1, math.exp, ca.exp), "log": (1, math.log, ca.log),
     "sqrt": (1, math.sqrt, ca.sqrt), "abs": (1, abs, ca.fabs),
     "atan2": (2, math.atan2, ca.atan2), "min": (2, min, ca.fmin), "max": (2, max, ca.fmax),
+    "log10": (1, math.log10, ca.log10),
+    "step": (1, lambda x: 1.0 if x >= 0 else 0.0, lambda x: ca.if_else(x >= 0, 1, 0)),
+    "clift_grace_weber": (1, clift_grace_weber, clift_grace_weber_sx),
+}
+# comparison inside if(): (float implementation, casadi implementation)
+_CONDITIONS: dict[str, tuple[Callable, Callable]] = {
+    "<": (operator.lt, operator.lt), "<=": (operator.le, operator.le), ">": (operator.gt, operator.gt),
+    ">=": (operator.ge, operator.ge), "==": (operator.eq, operator.eq), "!=": (operator.ne, operator.ne),
 }
 _ARITHMETIC = {"+": operator.add, "-": operator.sub, "*": operator.mul,
                "/": operator.truediv, "neg": operator.neg}
 _FLOAT_OPS = {**_ARITHMETIC, "num": float, "**": math.pow,
-              **{name: f for name, (_, f, _) in _FUNCTIONS.items()}}
+              **{name: f for name, (_, f, _) in _FUNCTIONS.items()},
+              **{name: f for name, (f, _) in _CONDITIONS.items()}, "if": None}
 _CASADI_OPS = {**_ARITHMETIC, "num": ca.DM, "**": operator.pow,
-               **{name: f for name, (_, _, f) in _FUNCTIONS.items()}}
+               **{name: f for name, (_, _, f) in _FUNCTIONS.items()},
+               **{name: f for name, (_, f) in _CONDITIONS.items()}, "if": ca.if_else}
 _COMPARISONS = ("==", "<=", ">=")
 
 #: Names that cannot name a variable: the constant and the functions.
-RESERVED_NAMES = frozenset({"pi", *_FUNCTIONS})
+RESERVED_NAMES = frozenset({"pi", "if", *_FUNCTIONS})
 
 
 # ---------------------------------------------------------------- private tree
@@ -122,7 +140,7 @@ def _tokenize(text: str) -> list[_Token]:
             name = m.group()
             if name.startswith("__"):
                 raise _syntax_error(text, i, "names starting with '__' are not allowed")
-            if keyword.iskeyword(name):
+            if keyword.iskeyword(name) and not (name == "if" and text[m.end():].lstrip().startswith("(")):
                 raise _syntax_error(text, i, f"Python keyword {name!r} is not allowed")
             tokens.append(_Token("name", name, i))
             i = m.end()
@@ -219,6 +237,9 @@ class _Parser:
             self.expect(")")
             return node
         if tok.kind == "name":
+            if tok.value == "if":
+                self.expect("(")
+                return self.conditional(tok)
             if self.accept("("):
                 return self.call(tok)
             if tok.value == "pi":
@@ -228,6 +249,21 @@ class _Parser:
             self.names.add(tok.value)
             return _Node("name", value=tok.value, pos=tok.pos)
         self.fail(tok)
+
+    def conditional(self, name: _Token) -> _Node:
+        left = self.sum()
+        tok = self.peek()
+        if tok.kind != "cmp" or tok.value not in _CONDITIONS:
+            self.fail(tok, "if() needs a comparison first, e.g. if(a > b, x, y)")
+        self.take()
+        condition = _Node(tok.value, (left, self.sum()), pos=tok.pos)
+        branches = []
+        for _ in range(2):
+            if not self.accept(","):
+                self.fail(self.peek(), "if() takes a comparison and two values, e.g. if(a > b, x, y)")
+            branches.append(self.sum())
+        self.expect(")")
+        return _Node("if", (condition, *branches), pos=name.pos)
 
     def call(self, name: _Token) -> _Node:
         if name.value not in _FUNCTIONS:
@@ -258,6 +294,9 @@ def _walk(node: _Node, ops: Mapping[str, Callable], lookup: Callable[[_Node], ob
         return ops["num"](node.value)
     if node.op == "name":
         return lookup(node)
+    if node.op == "if" and ops["if"] is None:  # floats: only the branch taken is evaluated
+        chosen = node.args[1] if _walk(node.args[0], ops, lookup, text) else node.args[2]
+        return _walk(chosen, ops, lookup, text)
     args = [_walk(arg, ops, lookup, text) for arg in node.args]
     try:
         return ops[node.op](*args)
@@ -327,6 +366,24 @@ class Expression:
         result = self._guarded(_CASADI_OPS, lookup)
         return result if isinstance(result, (ca.SX, ca.MX)) else ca.SX(result)
 
+    def condition_margins(self, env: Mapping[str, object]) -> list:
+        """The margin of the comparison of every ``if`` in the expression, built like
+        :meth:`to_sx`: ``lhs - rhs`` for ``>`` and ``>=``, ``rhs - lhs`` for ``<`` and ``<=``
+        (positive where the comparison holds); ``==`` and ``!=`` have none."""
+        margins: list = []
+
+        def visit(node: _Node) -> None:
+            if node.op == "if":
+                cond = node.args[0]
+                if cond.op in (">", ">=", "<", "<="):
+                    lhs, rhs = (Expression("", frozenset(), arg).to_sx(env) for arg in cond.args)
+                    margins.append(lhs - rhs if cond.op in (">", ">=") else rhs - lhs)
+            for arg in node.args:
+                visit(arg)
+
+        visit(self._tree)
+        return margins
+
     def _guarded(self, ops: Mapping[str, Callable], lookup: Callable[[_Node], object]):
         try:
             return _walk(self._tree, ops, lookup, self.text)
@@ -388,8 +445,9 @@ def parse(text: str | int | float) -> Expression:
         raise ExpressionError(f"expression {text[:40]!r}... is nested too deeply", text) from None
 
 
-def parse_comparison(text: str) -> tuple[Expression, str, Expression]:
-    """Parse ``"lhs OP rhs"`` with exactly one top-level OP among ``==``, ``<=``, ``>=``.
+def parse_comparison(text: str, operators: tuple[str, ...] = _COMPARISONS) -> tuple[Expression, str, Expression]:
+    """Parse ``"lhs OP rhs"`` with exactly one top-level OP among ``operators`` (by default
+    ``==``, ``<=``, ``>=``; a condition allows ``<``, ``<=``, ``>``, ``>=``).
 
     Returns
     -------
@@ -400,17 +458,17 @@ def parse_comparison(text: str) -> tuple[Expression, str, Expression]:
         raise ExpressionError(f"expected a comparison string, got {type(text).__name__}")
     tokens = _tokenize(text)
     found, depth = [], 0
+    allowed = ", ".join(repr(o) for o in operators)
     for i, tok in enumerate(tokens):
         depth += (tok.value == "(") - (tok.value == ")") if tok.kind == "op" else 0
         if tok.kind == "cmp" and depth == 0:
-            if tok.value not in _COMPARISONS:
-                raise _syntax_error(text, tok.pos, f"operator {tok.value!r} is not allowed; "
-                                                   "use one of '==', '<=', '>='")
+            if tok.value not in operators:
+                raise _syntax_error(text, tok.pos, f"operator {tok.value!r} is not allowed; use one of {allowed}")
             found.append(i)
     if len(found) != 1:
         where = tokens[found[1]].pos if found else None
         raise ExpressionError(f"malformed comparison {text!r}: expected exactly one of "
-                              f"'==', '<=', '>=' at top level, found {len(found)}", text, where)
+                              f"{allowed} at top level, found {len(found)}", text, where)
     i = found[0]
     op = tokens[i]
     if i == 0 or tokens[i + 1].kind == "end":

@@ -10,6 +10,11 @@ and a set of named points whose positions and masses are SX expressions of ``q``
 * the equations of motion ``M q'' = dL/dq - (d2L/dq' dq) q' + Q`` with generalized forces
   ``Q = sum (dr_i/dq)^T F_i`` from point forces (drag), solved numerically with ``ca.solve``;
 * the explicit first-order ODE ``x' = f(x, p, c)`` with ``x = [q; q']``;
+* holonomic constraints ``c(q) = 0`` by Lagrange multipliers: the augmented system
+  ``M q'' - J^T lambda = F``, ``J q'' = -J' q'`` (with Baumgarte stabilization against drift)
+  solved symbolically; ``lambda`` is the constraint force (for a point held on a curve, the
+  force along the curve's normal ``dc/dr``);
+* point accelerations and the tension of a massless link that ends at a point mass;
 * the total energy and the impulse map ``M(q0) dq = sum_k (dr_k/dq)^T J_k``.
 
 Nothing is typed in by hand per model.
@@ -39,6 +44,48 @@ class Point:
     name: str
     position: ca.SX  # 2x1, function of q and p
     mass: ca.SX  # scalar, function of p
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A holonomic constraint ``residual(q, p) = 0`` of a phase.
+
+    Attributes
+    ----------
+    name
+        Name of its multiplier (e.g. ``normal_force``).
+    residual
+        SX expression of the coordinates and parameters.
+    point, normal
+        When the constraint holds one point on a curve ``c(x, y) = 0`` (the ground, a rail):
+        that point's name and ``dc/dr`` at it (a 2-vector), so that the multiplier times the
+        normal is the force on that point. None for a constraint between coordinates.
+    """
+
+    name: str
+    residual: ca.SX
+    point: str | None = None
+    normal: ca.SX | None = None
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """The equations of motion of a mechanism under point forces and constraints.
+
+    Attributes
+    ----------
+    qdd
+        Generalized accelerations (SX of q, q', p and of whatever the forces use).
+    multipliers
+        One constraint force per constraint, in order (SX column, possibly empty).
+    residuals, rates
+        The constraints' values ``c(q)`` and rates ``J q'`` (to measure drift).
+    """
+
+    qdd: ca.SX
+    multipliers: ca.SX
+    residuals: ca.SX
+    rates: ca.SX
 
 
 class Symbols:
@@ -159,8 +206,36 @@ class Mechanism:
 
     def accelerations(self, law: str = "none") -> ca.SX:
         """Generalized accelerations ``q'' = M^-1 (dL/dq - (d2L/dq'dq) q' + Q)``."""
-        rhs = self.forcing + self.generalized_force(self.drag_forces(law))
-        return ca.solve(self.mass_matrix, rhs)
+        return self.dynamics(self.drag_forces(law)).qdd
+
+    def dynamics(self, forces: Sequence[ca.SX] | None = None, constraints: Sequence[Constraint] = (),
+                 stabilization: float = 0.0) -> Dynamics:
+        """Accelerations and constraint forces under point ``forces`` (one 2-vector per point,
+        None: no forces) and holonomic ``constraints``.
+
+        The augmented system ``[M -J^T; J 0] [q''; lambda] = [F; -J' q' - 2 a c' - a^2 c]``
+        is solved symbolically (``ca.solve``); ``a = stabilization`` (1 / time, Baumgarte)
+        damps the drift of ``c`` critically without changing the exact solution, on which
+        ``c = c' = 0``.
+        """
+        rhs = self.forcing + (self.generalized_force(forces) if forces is not None else 0)
+        if not constraints:
+            return Dynamics(ca.solve(self.mass_matrix, rhs), ca.SX(0, 1), ca.SX(0, 1), ca.SX(0, 1))
+        c = ca.vertcat(*[con.residual for con in constraints])
+        J = ca.jacobian(c, self.q)
+        rates = J @ self.qdot
+        drift = ca.jacobian(rates, self.q) @ self.qdot  # J' q'
+        a = float(stabilization)
+        m = c.numel()
+        A = ca.blockcat([[self.mass_matrix, -J.T], [J, ca.SX.zeros(m, m)]])
+        b = ca.vertcat(rhs, -drift - 2 * a * rates - a * a * c)
+        solution = ca.solve(A, b)
+        return Dynamics(solution[: self.nq], solution[self.nq:], c, rates)
+
+    def acceleration_of(self, i: int, qdd: ca.SX) -> ca.SX:
+        """Acceleration of point ``i`` for the generalized accelerations ``qdd``:
+        ``J_i q'' + (d J_i / dt) q'``."""
+        return self.jacobians[i] @ qdd + ca.jacobian(self.velocities[i], self.q) @ self.qdot
 
     # -- casadi Functions -----------------------------------------------------------------
 

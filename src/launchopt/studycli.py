@@ -89,7 +89,7 @@ def _study_inputs(args, output_path: Callable, parse_sets: Callable) -> tuple[Pa
     _check_workers(args)
     csv_path = output_path("--csv", args.csv, (".csv",))
     plot_path = output_path("--plot", args.plot, (".png",))
-    return csv_path, plot_path, load(args.file, parse_sets(args.set))
+    return csv_path, plot_path, load(args.file, parse_sets(args.set), "--set")
 
 
 def _resumable(store: Path, what: str, run: Callable):
@@ -149,11 +149,11 @@ def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) ->
         with open_store(store_path) as store:
             written.append(store.export_csv(csv_path))
     if plot_path:
-        from .study import plots
+        from .plots.study import save_study_plot
 
         try:
             plot_path.parent.mkdir(parents=True, exist_ok=True)
-            written.append(plots.save_study_plot(store_path, plot_path))
+            written.append(save_study_plot(store_path, plot_path))
         except OSError as err:
             raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
     return written
@@ -206,7 +206,7 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
 
     json_path = output_path("--json", args.json, (".json",))
     plot_path = output_path("--plot", args.plot, (".png",))
-    problem = load(args.file, parse_sets(args.set))
+    problem = load(args.file, parse_sets(args.set), "--set")
     if not math.isfinite(args.range):
         raise ProblemError(f"--range {args.range}: expected a finite distance")
     table_path = Path(args.table) if args.table else find_table(problem, range_parameter(problem, args.param))

@@ -14,11 +14,10 @@ from typing import Any, Iterable
 
 import yaml
 
+from .errors import ProblemError
 from .expr import Expression, ExpressionError, parse
 
-
-class ProblemError(ValueError):
-    """Bad input in a problem file or on the command line (one-line message)."""
+__all__ = ["ProblemError", "Section", "describe", "load_yaml", "suggestion"]
 
 
 class _Map(dict):

@@ -1,79 +1,21 @@
-"""The seed paper's mechanisms, each with the paper's letters and test cases as presets.
+"""The built-in mechanisms: the seed paper's, with its letters and test cases as presets,
+and the standard hinged-counterweight trebuchet of the peer tools.
 
-A :class:`Model` wraps a :class:`~launchopt.mechanics.Mechanism` with what a throw needs
-to know about it: which point is released (trebuchets) or how pulses start it (free
-bodies), where the ground is, where range is measured from, which angle counts
-revolutions. Built-in models are registered by name; aliases ``M1``..``M4`` follow the
-paper's section order.
+A :class:`~launchopt.throw.spec.Model` wraps a :class:`~launchopt.mechanics.Mechanism`
+with what a throw needs to know about it: its launch phases and which point is released
+(trebuchets) or how pulses start it (free bodies), where the ground is, where range is
+measured from, which angle counts revolutions. Built-in models are registered by name;
+aliases ``M1``..``M4`` follow the paper's section order, ``HCW`` is the hinged
+counterweight trebuchet.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Literal, Mapping
+from typing import Callable
 
-from ..mechanics import Mechanism
+from ..throw.spec import Model, Preset, PulseScheme
 
-#: ``ground(parameters)`` gives the landing height; ``None`` means the launch height of the
-#: payload (trebuchet) or of the centre of mass (free body).
-GroundRule = Callable[[Mapping[str, float]], float]
-
-
-@dataclass(frozen=True)
-class PulseScheme:
-    """How two pyro pulses start a free body, in both conventions of DESIGN.md.
-
-    Attributes
-    ----------
-    paper
-        Pulse name -> coordinate whose initial rate it sets (seed 5.2: Px -> x, Py -> w);
-        every other rate starts at zero.
-    impulse
-        Impulse name -> (point it acts on, default direction angle from +x, radians).
-    """
-
-    paper: Mapping[str, str]
-    impulse: Mapping[str, tuple[str, float]]
-
-
-@dataclass(frozen=True)
-class Preset:
-    """A named test case of the paper: parameters, initial state and launch values."""
-
-    description: str
-    parameters: Mapping[str, float] = field(default_factory=dict)
-    initial: Mapping[str, float] = field(default_factory=dict)
-    launch: Mapping[str, float] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Model:
-    """A mechanism plus the facts a throw needs about it."""
-
-    name: str
-    title: str
-    mechanism: Mechanism
-    kind: Literal["trebuchet", "body"]
-    defaults: Mapping[str, float]
-    initial: Mapping[str, float]
-    presets: Mapping[str, Preset] = field(default_factory=dict)
-    payload: str | None = None
-    spin: str | None = None
-    pulses: PulseScheme | None = None
-    ground: GroundRule | None = None
-    range_from: Literal["origin", "launch"] = "origin"
-    links: tuple[tuple[str, str], ...] = ()
-    section: str = ""
-
-    def parameters(self, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-        """Default parameter values updated with ``overrides`` (unknown names rejected)."""
-        values = dict(self.defaults)
-        for name, value in (overrides or {}).items():
-            if name not in values:
-                raise KeyError(f"model {self.name!r} has no parameter {name!r}")
-            values[name] = float(value)
-        return values
-
+__all__ = ["Model", "Preset", "PulseScheme", "aliases", "get", "names", "register"]
 
 _FACTORIES: dict[str, Callable[[], Model]] = {}
 _ALIASES: dict[str, str] = {}
@@ -107,10 +49,11 @@ def get(name: str) -> Model:
     return _BUILT[key]
 
 
-from . import dumbbell, floating_arm, pendulum_dumbbell, point_mass, vehicle_trebuchet  # noqa: E402
+from . import dumbbell, floating_arm, hinged_counterweight, pendulum_dumbbell, point_mass, vehicle_trebuchet  # noqa: E402
 
 register("vehicle_trebuchet", vehicle_trebuchet.build, ("M1",))
 register("floating_arm", floating_arm.build, ("M2",))
 register("pendulum_dumbbell", pendulum_dumbbell.build, ("M3",))
 register("dumbbell", dumbbell.build, ("M4",))
 register("point_mass", point_mass.build)
+register("hinged_counterweight", hinged_counterweight.build, ("HCW",))

@@ -13,7 +13,7 @@ from math import pi
 import casadi as ca
 
 from ..mechanics import Mechanism, Point, Symbols
-from . import Model, PulseScheme, Preset
+from ..throw.spec import Model, Preset, PulseScheme
 
 START = dict(x=0.0, y=0.0, w=pi / 2)
 

@@ -14,7 +14,7 @@ from math import pi
 import casadi as ca
 
 from ..mechanics import Mechanism, Point, Symbols
-from . import Model, Preset
+from ..throw.spec import Model, Preset
 
 
 def build() -> Model:

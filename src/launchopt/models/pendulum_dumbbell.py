@@ -14,7 +14,7 @@ from math import pi
 import casadi as ca
 
 from ..mechanics import Mechanism, Point, Symbols
-from . import Model, Preset, PulseScheme
+from ..throw.spec import Model, Preset, PulseScheme
 
 START = dict(u=0.0, v=0.0, w=pi / 2)
 

@@ -11,7 +11,7 @@ from math import cos, sin
 import casadi as ca
 
 from ..mechanics import Mechanism, Point, Symbols
-from . import Model, Preset
+from ..throw.spec import Model, Preset
 
 
 def build() -> Model:

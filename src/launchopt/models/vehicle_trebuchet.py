@@ -12,19 +12,31 @@ from math import pi
 
 import casadi as ca
 
+from ..expr import parse
 from ..mechanics import Mechanism, Point, Symbols
-from . import Model, Preset
+from ..throw.spec import Model, Preset
+
+
+def lever(s: Symbols, pivot: ca.SX) -> dict[str, ca.SX]:
+    """The lever geometry shared by the hinged trebuchets (the paper's letters): the lever at
+    ``u`` from the vertical (long arm down at u = 0) about ``pivot``, the hanger at ``v`` and
+    the sling at ``w`` relative to the lever. Returns the arm ends, the counterweight ``r1``
+    (hanger l4 from the short end l1) and the payload ``r2`` (sling l3 from the long end l2)."""
+    u, v, w = (s.q[n] for n in ("u", "v", "w"))
+    l1, l2, l3, l4 = (s.p[n] for n in ("l1", "l2", "l3", "l4"))
+    short_end = pivot + ca.vertcat(-l1 * ca.sin(u), l1 * ca.cos(u))
+    long_end = pivot + ca.vertcat(l2 * ca.sin(u), -l2 * ca.cos(u))
+    return {"short_end": short_end, "long_end": long_end,
+            "r1": short_end + ca.vertcat(l4 * ca.sin(u + v), -l4 * ca.cos(u + v)),
+            "r2": long_end + ca.vertcat(-l3 * ca.sin(u - w), l3 * ca.cos(u - w))}
 
 
 def build() -> Model:
     """Derive M1 from its geometry."""
     s = Symbols(["u", "v", "w"], ["m1", "m2", "l1", "l2", "l3", "l4"])
-    u, v, w = s.q.values()
-    m1, m2, l1, l2, l3, l4 = (s.p[n] for n in ("m1", "m2", "l1", "l2", "l3", "l4"))
-    short_end = ca.vertcat(-l1 * ca.sin(u), l1 * ca.cos(u))
-    long_end = ca.vertcat(l2 * ca.sin(u), -l2 * ca.cos(u))
-    r1 = short_end + ca.vertcat(l4 * ca.sin(u + v), -l4 * ca.cos(u + v))
-    r2 = long_end + ca.vertcat(-l3 * ca.sin(u - w), l3 * ca.cos(u - w))
+    m1, m2 = s.p["m1"], s.p["m2"]
+    geo = lever(s, ca.vertcat(0, 0))
+    short_end, long_end, r1, r2 = geo["short_end"], geo["long_end"], geo["r1"], geo["r2"]
     mechanism = Mechanism(
         "vehicle_trebuchet",
         s,
@@ -49,7 +61,7 @@ def build() -> Model:
             )
         },
         payload="container",
-        ground=lambda p: -p["l2"],
+        ground=parse("-l2"),
         range_from="origin",
         links=(("short_end", "long_end"), ("short_end", "counterweight"), ("long_end", "container")),
     )

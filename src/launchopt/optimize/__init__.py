@@ -5,19 +5,21 @@ See :mod:`launchopt.optimize.designer` for the strategy and
 """
 
 from .designer import design_nlp, solve_design
-from .nlp import DesignNLP, SymbolicThrow
+from .nlp import Branch, DesignNLP
 from .solution import ConstraintReport, Solution
-from .spec import QUANTITY_NAMES, Constraint, Design, SolverOptions, Variable
+from .spec import QUANTITY_NAMES, Constraint, Design, DesignProblem, PathConstraint, SolverOptions, Variable
 
 __all__ = [
     "QUANTITY_NAMES",
+    "Branch",
     "Constraint",
     "ConstraintReport",
     "Design",
     "DesignNLP",
+    "DesignProblem",
+    "PathConstraint",
     "SolverOptions",
     "Solution",
-    "SymbolicThrow",
     "Variable",
     "design_nlp",
     "solve_design",

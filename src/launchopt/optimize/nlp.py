@@ -1,14 +1,20 @@
-"""The design NLP: a throw as phases joined at a free release time, landing as a boundary
-condition on a free flight time, objective and constraints over the throw's quantities.
+"""The design NLP: a throw's phases transcribed one after the other, each ended by its time or
+by its event as a boundary condition on a free duration, objective and constraints over the
+throw's quantities.
 
-Variables ``w = [z / scale; D; transcription variables]``: the design variables (scaled),
-the flight duration ``D`` and whatever the transcription adds (shooting nodes, collocation
-states). Parameters: the named parameters of the problem and the objective's scale, so
-one NLP (built and compiled once) serves every parameter value of a study.
+The throw is its definition (:mod:`launchopt.throw`): the same Functions of the state and
+of the input vector ``P = [named parameters; design variables]`` that the simulator
+integrates. Variables ``w = [z / scale; D; transcription variables]``: the design variables
+(scaled), the durations of the phases that end at an event (lift-off, release by a
+condition, landing), and whatever the transcription adds (shooting nodes, collocation
+states). Parameters: the named parameters' values, the variables' scales and the
+objective's scale, so one NLP (built and compiled once) serves every parameter value of a
+study.
 
-Constraints, in order: the transcription's defects (== 0), the landing (height of the
-payload / centre of mass minus the ground == 0, its vertical velocity <= 0), then the
-user's constraints, then the path constraints of ``max_height <= ...``.
+Constraints, in order: the transcription's defects (== 0); each event at the end of its
+phase (== 0) and its direction (>= 0); the durations left to the phases that end at a time
+(>= 0); the start rules' branches (the side of each comparison the start point is on);
+the user's constraints; the path constraints at every mesh point of their phases.
 """
 
 from __future__ import annotations
@@ -16,200 +22,97 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
 
 import casadi as ca
 import numpy as np
 
-from .. import models
-from ..flight import linear_drag_landing_time
-from ..mechanics import RATE_PREFIX
-from ..models import Model
-from .compiled import compiled_function, nlp_solver
-from .spec import QUANTITY_NAMES, Design, SolverOptions
-from .transcription import RKShooting, Transcription, graded, transcription
+from ..throw import ThrowDefinition
+from ..codegen import compiled_function, nlp_solver
+from .spec import Design, DesignProblem, SolverOptions
+from .transcription import Transcription, graded, transcription
 
-#: Bounds of the free flight time.
-MIN_FLIGHT_TIME, MAX_FLIGHT_TIME = 1e-6, 1e4
+#: Bounds of a free phase duration.
+MIN_DURATION, MAX_DURATION = 1e-6, 1e4
 
-#: RK4 steps per phase of the forward run that makes guesses for the transcription's variables.
-GUESS_STEPS = 400
-
-#: Grading of a trebuchet's launch mesh towards release (1 - (1 - k/n)**1.5): the sling whips
-#: just before release; on M1 and M2 this cuts RK4's error 50-fold at the same step count.
+#: Grading of the mesh of the phase that ends at the release, towards its end
+#: (1 - (1 - k/n)**1.5): the sling whips just before release; on M1 and M2 this cuts RK4's
+#: error 50-fold at the same step count.
 LAUNCH_GRADING = 1.5
 
 
 @dataclass(frozen=True)
-class SymbolicThrow:
-    """A throw whose values are CasADi expressions of the design variables and parameters.
+class Branch:
+    """Where a design sits among the throw's start rules: which phases take place, and on
+    which side of each comparison of the start rules (``if`` in an initial state) it is. An
+    NLP is built per branch and kept in it: the throw jumps where the branch changes."""
 
-    Attributes
-    ----------
-    model
-        The mechanism.
-    parameters
-        Every model parameter (name -> expression or number).
-    initial
-        Overrides of the initial coordinates and rates (``u``, ``Du``, ...).
-    t_release
-        Release time (trebuchets).
-    convention, pulses, directions
-        Pulse launch of a free body (``convention`` None: the initial rates start it).
-    drag_law, drag_split, K
-        Drag in flight.
-    ground
-        Landing height, or None for the model's rule.
-    """
+    active: tuple[bool, ...]
+    signs: tuple[int, ...] = ()
 
-    model: Model
-    parameters: Mapping[str, Any]
-    initial: Mapping[str, Any] = field(default_factory=dict)
-    t_release: Any = None
-    convention: str | None = None
-    pulses: Mapping[str, Any] = field(default_factory=dict)
-    directions: Mapping[str, Any] = field(default_factory=dict)
-    drag_law: str = "linear"
-    drag_split: str = "mass"
-    K: Any = 0.0
-    ground: Any = None
+
+def branch_at(definition: ThrowDefinition, P) -> Branch:
+    """The branch of the throw at the inputs ``P`` (numbers)."""
+    margins = np.asarray(definition.conditions(P)).ravel()
+    return Branch(tuple(ph.takes_place(P) for ph in definition.phases), tuple(1 if m > 0 else -1 for m in margins))
 
 
 @dataclass
 class ThrowGraph:
-    """A transcribed throw: quantities, landing residuals, path heights, defects, variables."""
+    """A transcribed throw."""
 
-    quantities: dict[str, ca.MX]
-    landing: ca.MX  # [height - ground, vertical velocity] at the end of the flight
-    heights: ca.MX  # heights of the flying body along the flight (row)
+    quantities: dict[str, ca.MX]          # point quantities (the definition's names)
+    events: ca.MX                         # each free phase's event at its end (== 0)
+    directions: ca.MX                     # each event's direction and guard at the phase's end (>= 0)
+    durations: ca.MX                      # durations left to time-ended phases (>= 0)
     defects: ca.MX
     variables: list[ca.MX]
-    taus: list[tuple[str, np.ndarray]]  # phase name and normalized times of each variable block
-    paths: dict[str, ca.MX]  # phase name -> states along it
-    departure: ca.MX  # [height above ground, vertical speed, mass, K, g] when flight starts
-    parameters: dict[str, Any]
+    taus: list[tuple[int, np.ndarray]]   # phase index and normalized times of each variable block
+    paths: dict[int, ca.MX]               # phase index -> states along it
+    free: list[int]                       # indices of the phases with a free duration
 
 
-def _mx(value) -> ca.MX:
-    """An expression as MX (a constant expression comes back from ``to_sx`` as SX)."""
-    return value if isinstance(value, ca.MX) else ca.MX(ca.DM(ca.evalf(value)))
-
-
-def _initial_state(st: SymbolicThrow) -> ca.MX:
-    mech = st.model.mechanism
-    values = {**st.model.initial, **st.initial}
-    q = [values.get(c, 0.0) for c in mech.coordinates]
-    rates = [values.get(RATE_PREFIX + c, 0.0) for c in mech.coordinates]
-    return ca.vertcat(*[ca.MX(v) if not isinstance(v, ca.MX) else v for v in q + rates])
-
-
-def _pulse_rates(st: SymbolicThrow, q0: ca.MX, p: ca.MX) -> ca.MX:
-    mech, scheme = st.model.mechanism, st.model.pulses
-    if st.convention == "paper":
-        rates = [ca.MX(0)] * mech.nq
-        for name, coordinate in scheme.paper.items():
-            rates[mech.coordinates.index(coordinate)] = st.pulses[name]
-        return ca.vertcat(*rates)
-    columns = [ca.MX.zeros(2) for _ in mech.points]
-    for name, (point, angle) in scheme.impulse.items():
-        angle = st.directions.get(name, angle)
-        i = mech.point(point)
-        columns[i] = columns[i] + st.pulses[name] * ca.vertcat(ca.cos(angle), ca.sin(angle))
-    return mech.impulse_map(q0, p, ca.horzcat(*columns))
-
-
-def _coefficients(st: SymbolicThrow, masses: list) -> ca.MX:
-    if st.drag_law == "none":
-        return ca.MX.zeros(len(masses))
-    if st.drag_split == "equal":
-        return ca.vertcat(*[st.K / len(masses)] * len(masses))
-    total = sum(masses)
-    return ca.vertcat(*[st.K * m / total for m in masses])
-
-
-def throw_graph(st: SymbolicThrow, tr: Transcription, D: ca.MX) -> ThrowGraph:
-    """Transcribe the throw with flight duration ``D``."""
-    model, mech = st.model, st.model.mechanism
-    p = ca.vertcat(*[st.parameters[n] for n in mech.parameters])
-    x0 = _initial_state(st)
-    law = "none" if st.drag_law == "none" else st.drag_law
-    q = dict.fromkeys(QUANTITY_NAMES, ca.MX(0))
-    paths, defects, variables, taus = {}, [], [], []
-
-    def add(name, res):
-        paths[name] = res.path
+def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch) -> ThrowGraph:
+    """The throw's phases transcribed with the free durations ``D`` (one per active phase
+    that ends at an event, in order)."""
+    phases = definition.phases
+    free = [k for k, ph in enumerate(phases) if branch.active[k] and ph.end == "event"]
+    starts, ends, times = [], [], []
+    events, directions, durations, defects, variables, taus, paths = [], [], [], [], [], [], {}
+    t = ca.MX(0)
+    last_launch = len(phases) - 2
+    for k, ph in enumerate(phases):
+        x0 = ph.start(P) if k == 0 else ph.start(ends[-1], P)
+        starts.append(x0)
+        if not branch.active[k]:
+            ends.append(x0)
+            times.append(t)
+            paths[k] = x0
+            continue
+        if ph.end == "time":
+            duration = ph.end_time(P) - t
+            durations.append(duration)
+        else:
+            duration = D[free.index(k)]
+        grading = LAUNCH_GRADING if k == last_launch else 1.0
+        res = tr.phase(f"{ph.name}", ph.ode, P, x0, duration, grading)
+        if ph.end == "event":
+            events.append(ph.event(res.end, P))
+            if ph.direction:
+                directions.append(ph.direction * ph.event_rate(res.end, P))
+            if ph.guard is not None:  # the guard holds where the phase ends
+                directions.append(ph.guard(res.end, P))
         defects.append(res.defects)
         variables.extend(res.variables)
-        taus.extend((name, t) for t in res.taus)
-
-    mass_fn = ca.Function("masses", [mech.p], [ca.vertcat(*[pt.mass for pt in mech.points])])
-    masses = mass_fn(p)
-    masses = [masses[i] for i in range(len(mech.points))]
-    if model.kind == "trebuchet":
-        zeros = ca.MX.zeros(len(mech.points))
-        launch = tr.phase("launch", mech.ode("none"), p, zeros, x0, st.t_release, grading=LAUNCH_GRADING)
-        add("launch", launch)
-        i = mech.point(model.payload)
-        r, v = mech.kinematics(launch.end, p)
-        start = ca.vertcat(r[:, i], v[:, i])
-        payload = models.get("point_mass").mechanism
-        pm = ca.vertcat(*[masses[i] if n == "m" else st.parameters["g"] for n in payload.parameters])
-        c = _coefficients(st, [masses[i]])
-        flight = tr.phase("flight", payload.ode(law), pm, c, start, D)
-        add("flight", flight)
-        if st.ground is not None:
-            ground = st.ground
-        elif model.ground is not None:
-            ground = model.ground(st.parameters)
-        else:
-            ground = mech.kinematics(x0, p)[0][1, i]
-        origin = 0.0 if model.range_from == "origin" else mech.kinematics(x0, p)[0][0, i]
-        end = flight.end
-        heights = flight.path[1, :]
-        q.update(release_time=st.t_release, release_speed=ca.norm_2(start[2:4]),
-                 release_angle=ca.atan2(start[3], start[2]))
-        land_xy, land_v = end[0:2], end[2:4]
-        departure = ca.vertcat(start[1] - ground, start[3], masses[i], st.K if st.drag_law != "none" else 0,
-                               st.parameters["g"])
-    else:
-        nq = mech.nq
-        if st.convention is not None:
-            x0 = ca.vertcat(x0[:nq], _pulse_rates(st, x0[:nq], p))
-        c = _coefficients(st, masses)
-        flight = tr.phase("flight", mech.ode(law), p, c, x0, D)
-        add("flight", flight)
-        rc0, vc0 = mech.centre_of_mass(x0, p)
-        if st.ground is not None:
-            ground = st.ground
-        elif model.ground is not None:
-            ground = model.ground(st.parameters)
-        else:
-            ground = rc0[1]
-        origin = rc0[0] if model.range_from == "launch" else 0.0
-        rc, vc = mech.centre_of_mass(flight.end, p)
-        n_path = flight.path.size2()
-        com_path = mech.centre_of_mass.map(n_path)(flight.path, ca.repmat(p, 1, n_path))[0]
-        heights = com_path[1, :]
-        land_xy, land_v = rc, vc
-        q.update(release_speed=ca.norm_2(vc0), release_angle=ca.atan2(vc0[1], vc0[0]))
-        if model.spin:
-            k = mech.coordinates.index(model.spin)
-            q.update(revolutions=ca.fabs(flight.end[k] - x0[k]) / (2 * math.pi), spin_rate=flight.end[nq + k])
-        departure = ca.vertcat(rc0[1] - ground, vc0[1], sum(masses), st.K if st.drag_law != "none" else 0,
-                               st.parameters["g"])
-    q.update(range=land_xy[0] - origin, flight_time=D, impact_speed=ca.norm_2(land_v), max_height=ca.mmax(heights),
-             landing_x=land_xy[0], landing_y=land_xy[1])
-    return ThrowGraph(
-        quantities=q,
-        landing=ca.vertcat(land_xy[1] - ground, land_v[1]),
-        heights=heights,
-        defects=ca.vertcat(*defects),
-        variables=variables,
-        taus=taus,
-        paths=paths,
-        departure=departure,
-        parameters=dict(st.parameters),
-    )
+        taus.extend((k, tau) for tau in res.taus)
+        paths[k] = res.path
+        ends.append(res.end)
+        t = t + duration
+        times.append(t)
+    q = definition.quantities(*starts, *ends, *times, P)
+    quantities = {name: q[i] for i, name in enumerate(definition.point_quantity_names)}
+    col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
+    return ThrowGraph(quantities, col(events), col(directions), col(durations), col(defects), variables, taus,
+                      paths, free)
 
 
 @dataclass
@@ -221,7 +124,7 @@ class RawResult:
     iterations: int
     w: np.ndarray
     z: np.ndarray
-    flight_time: float
+    durations: np.ndarray
     objective: float
     quantities: dict[str, float]
     lhs: np.ndarray  # user constraints' left minus right sides
@@ -232,96 +135,131 @@ class RawResult:
     lam_g: np.ndarray | None = None  # multipliers of every constraint and bound, and the
     lam_x: np.ndarray | None = None  # objective scale they belong to: a warm start's
     fscale: float = 1.0
+    branch: Branch | None = None
+
+    @property
+    def flight_time(self) -> float:
+        """The flight's duration."""
+        return float(self.durations[-1]) if len(self.durations) else math.nan
+
+
+@dataclass(frozen=True)
+class Setting:
+    """The numbers an NLP is solved at: the named parameters' values and the design
+    variables' scales (typical magnitudes)."""
+
+    theta: np.ndarray
+    scales: np.ndarray
+
+
+@dataclass
+class _Rows:
+    """Where each kind of constraint sits in g."""
+
+    defects: slice = field(default_factory=lambda: slice(0, 0))
+    user: slice = field(default_factory=lambda: slice(0, 0))
 
 
 class DesignNLP:
-    """The NLP of one design problem for one set of solver options; built once, solved often.
+    """The NLP of one design problem for one set of solver options and one branch; built
+    once, solved often.
 
     Parameters
     ----------
-    design
-        Variables, objective, constraints.
-    named
-        Names of the named parameters (the NLP's parameters), in order.
-    build_throw
-        ``env -> SymbolicThrow`` for an environment of MX symbols (named parameters and
-        design variables).
-    scales
-        Typical magnitude of each design variable.
+    problem
+        The design problem (its definition, design block and named parameters).
     options
         Transcription and IPOPT options.
+    branch
+        The start rules' branch the NLP stays in.
     name
         Name of the solver (and of its compiled library).
     """
 
-    def __init__(self, design: Design, named: list[str], build_throw: Callable[[dict], SymbolicThrow],
-                 scales: np.ndarray, options: SolverOptions, name: str = "design"):
+    def __init__(self, problem: DesignProblem, options: SolverOptions, branch: Branch, name: str = "design"):
         t0 = time.perf_counter()
-        self.design, self.named, self.options = design, list(named), options
-        self.scales = np.asarray(scales, dtype=float)
+        definition, design = problem.definition, problem.design
+        self.definition, self.design, self.options, self.branch = definition, design, options, branch
+        self.named = list(problem.named)
         nz = len(design.variables)
+        self.nz = nz
         zhat = ca.MX.sym("z", nz)
         theta = ca.MX.sym("theta", len(self.named))
+        scales = ca.MX.sym("scales", nz)
         fscale = ca.MX.sym("fscale")
-        z = zhat * self.scales
-        D = ca.MX.sym("D")
-        env = {n: theta[i] for i, n in enumerate(self.named)}
-        env.update({v.name: z[i] for i, v in enumerate(design.variables)})
-        st = build_throw(env)
+        z = zhat * scales
+        P = ca.vertcat(theta, z)
+        free = [k for k, ph in enumerate(definition.phases) if branch.active[k] and ph.end == "event"]
+        self.free = free
+        D = ca.MX.sym("D", len(free))
         tr = transcription(options)
-        graph = throw_graph(st, tr, D)
+        graph = transcribe(definition, tr, P, D, branch)
         self.graph = graph
-        qvec = ca.vertcat(*[graph.quantities[n] for n in QUANTITY_NAMES])
+        self.quantity_names = definition.point_quantity_names
+        qvec = ca.vertcat(*[graph.quantities[n] for n in self.quantity_names])
 
         # objective and constraints as a function of the quantities (shared with the scans)
-        qsym = ca.MX.sym("q", len(QUANTITY_NAMES))
+        qsym = ca.MX.sym("q", len(self.quantity_names))
         zsym, tsym = ca.MX.sym("zc", nz), ca.MX.sym("tc", len(self.named))
-        cenv = self._criteria_env(build_throw, qsym, zsym, tsym)
+        cenv = self._criteria_env(qsym, zsym, tsym)
         sign = 1.0 if design.sense == "minimize" else -1.0
         objective = _mx(design.objective.to_sx(cenv))
-        lhs, self.lbg_user, self.ubg_user, self.path_rows = [], [], [], []
+        lhs, self.lbg_user, self.ubg_user = [], [], []
         left, right = [], []
-        for i, con in enumerate(design.constraints):
+        for con in design.constraints:
             left.append(_mx(con.lhs.to_sx(cenv)))
             right.append(_mx(con.rhs.to_sx(cenv)))
             lhs.append(left[-1] - right[-1])
             self.lbg_user.append(-np.inf if con.op == "<=" else 0.0)
             self.ubg_user.append(np.inf if con.op == ">=" else 0.0)
-            if "max_height" in con.lhs.names | con.rhs.names:
-                bound = right[-1] if "max_height" in con.lhs.names else left[-1]
-                self.path_rows.append((i, bound))
-        self.criteria = ca.Function("criteria", [qsym, zsym, tsym], [objective, ca.vertcat(*lhs) if lhs else ca.MX(0, 1)])
-        self.sides = ca.Function("sides", [qsym, zsym, tsym], [ca.vertcat(*left) if left else ca.MX(0, 1),
-                                                              ca.vertcat(*right) if right else ca.MX(0, 1)])
+        col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
+        self.criteria = ca.Function("criteria", [qsym, zsym, tsym], [objective, col(lhs)])
+        self.sides = ca.Function("sides", [qsym, zsym, tsym], [col(left), col(right)])
+        bounds = [_mx(c.bound.to_sx(cenv)) for c in design.path_constraints]
+        self.path_bounds = ca.Function("path_bounds", [qsym, zsym, tsym], [col(bounds)])
         # the NLP's own objective and constraints, written on the transcribed quantities directly
         # so that their derivatives touch only what they use (J1**2 + J2**2 needs no trajectory)
-        direct = {**graph.parameters, **env, **graph.quantities}
+        direct = {**graph.quantities, **self._parameter_env(P, theta, z)}
         f_raw = _mx(design.objective.to_sx(direct))
-        g_user = ca.vertcat(*[_mx(c.lhs.to_sx(direct)) - _mx(c.rhs.to_sx(direct)) for c in design.constraints]) \
-            if design.constraints else ca.MX(0, 1)
-        path = []
-        for _, rhs in self.path_rows:  # every known height of the flight below the bound
-            bound = ca.Function("bound", [qsym, zsym, tsym], [rhs])(qvec, z, theta)
-            path.append((graph.heights - bound).T)
-        path = ca.vertcat(*path) if path else ca.MX(0, 1)
+        g_user = col([_mx(c.lhs.to_sx(direct)) - _mx(c.rhs.to_sx(direct)) for c in design.constraints])
+        path, owners = [], []
+        for j, con in enumerate(design.path_constraints):  # every known state of the phases within the bound
+            bound = _mx(con.bound.to_sx(direct))
+            for k in definition.history_phases(con.history):
+                if definition.phases[k].name not in con.phases or not branch.active[k]:
+                    continue
+                states = graph.paths[k]
+                values = definition.phases[k].histories[con.history].map(states.size2())(states, P)
+                path.append((values - bound).T if con.op == ">=" else (bound - values).T)
+                owners.extend([j] * states.size2())
+        path = col(path)
+        self.path_owners = np.array(owners, dtype=int)
+        margins = definition.conditions(P)
+        region = col([margins[i] * s for i, s in enumerate(branch.signs)]) if branch.signs else ca.MX(0, 1)
 
-        internal = ca.vertcat(*[ca.vec(v) for v in graph.variables]) if graph.variables else ca.MX(0, 1)
+        internal = col([ca.vec(v) for v in graph.variables])
         w = ca.vertcat(zhat, D, internal)
-        self.n_defects = graph.defects.numel()
+        parts = [graph.defects, graph.events, graph.directions, graph.durations, region, g_user, path]
+        lower = [np.zeros(graph.defects.numel()), np.zeros(graph.events.numel()),
+                 np.zeros(graph.directions.numel()), np.zeros(graph.durations.numel()),
+                 np.zeros(region.numel()), np.array(self.lbg_user), np.zeros(path.numel())]
+        upper = [np.zeros(graph.defects.numel()), np.zeros(graph.events.numel()),
+                 np.full(graph.directions.numel(), np.inf), np.full(graph.durations.numel(), np.inf),
+                 np.full(region.numel(), np.inf), np.array(self.ubg_user), np.full(path.numel(), np.inf)]
+        offsets = np.cumsum([0] + [g.numel() for g in parts])
+        self.rows = _Rows(slice(0, int(offsets[1])), slice(int(offsets[5]), int(offsets[6])))
         self.n_user = len(design.constraints)
         self.n_path = path.numel()
-        g = ca.vertcat(graph.defects, graph.landing, g_user, path)
-        self.lbg = np.concatenate([np.zeros(self.n_defects), [0.0, -np.inf], self.lbg_user, -np.inf * np.ones(self.n_path)])
-        self.ubg = np.concatenate([np.zeros(self.n_defects), [0.0, 0.0], self.ubg_user, np.zeros(self.n_path)])
+        g = ca.vertcat(*parts)
+        self.lbg, self.ubg = np.concatenate(lower), np.concatenate(upper)
         self.nw = w.numel()
-        self.nz = nz
+        self.nD = len(free)
         self.internal_sizes = [v.numel() for v in graph.variables]
-        pvec = ca.vertcat(theta, fscale)
+        pvec = ca.vertcat(theta, scales, fscale)
         nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
-        hessian = options.hessian
         ipopt = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
-            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian,
+            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": options.hessian,
             "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
             # a polish, not a search: every start comes from a scan or a previous optimum, so
             # IPOPT starts near the central path and is not pushed off active bounds, which
@@ -337,88 +275,77 @@ class DesignNLP:
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
         self.solver, self._library = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
         self.compiled = self._library is not None
-        self.quantity_fn = ca.Function("quantities", [w, theta], [qvec, f_raw, g_user])
-        self.objective_fn = ca.Function("objective", [w, theta], [f_raw])
+        args = [w, theta, scales]
+        self.quantity_fn = ca.Function(f"{name}_quantities", args, [qvec, f_raw, g_user])
         if self.compiled:  # evaluated around every solve: compiled too
-            self.quantity_fn = compiled_function(ca.Function(f"{name}_quantities", [w, theta], [qvec, f_raw, g_user]))
-        self._forward = None
-        self._departure = ca.Function("departure", [zhat, theta], [graph.departure]) if not graph.variables else None
-        self._build_throw = build_throw
-        self._elastic = None
-        self._nlp_parts = (w, pvec, g_user, graph, sign)
+            self.quantity_fn = compiled_function(self.quantity_fn)
+        self.objective_fn = ca.Function("objective", args, [f_raw])
+        self._nlp_parts = (w, pvec, g_user, parts, sign)
         self._nlp, self._ipopt_options, self._warm = nlp, ipopt, None
         self._name, self._jit = name, options.jit and shooting_rk
+        self._elastic = None
         self.setup_time = time.perf_counter() - t0
 
-    def _criteria_env(self, build_throw, qsym, zsym, tsym) -> dict:
-        env = {n: tsym[i] for i, n in enumerate(self.named)}
-        env.update({v.name: zsym[i] for i, v in enumerate(self.design.variables)})
-        params = build_throw(dict(env)).parameters
-        out = {k: v for k, v in params.items()}
-        out.update(env)
-        out.update({n: qsym[i] for i, n in enumerate(QUANTITY_NAMES)})
-        return out
+    def _parameter_env(self, P, theta, z) -> dict:
+        """Named parameters, design variables and model parameters as expressions of them."""
+        definition = self.definition
+        env = {n: theta[i] for i, n in enumerate(self.named)}
+        env.update({v.name: z[i] for i, v in enumerate(self.design.variables)})
+        values = definition.parameters(P)
+        env.update({n: values[i] for i, n in enumerate(definition.parameter_names) if n not in env})
+        return env
+
+    def _criteria_env(self, qsym, zsym, tsym) -> dict:
+        env = self._parameter_env(ca.vertcat(tsym, zsym), tsym, zsym)
+        variables = set(self.design.names)  # a release angle variable is also that quantity
+        env.update({n: qsym[i] for i, n in enumerate(self.quantity_names) if n not in variables})
+        return env
 
     # -- guesses -------------------------------------------------------------------------
 
-    def flight_time_guess(self, z: np.ndarray, theta: np.ndarray) -> float:
-        """Landing time of the departing payload / centre of mass as a point mass with linear drag."""
-        if self._departure is None:  # the departure depends on transcription variables: run forward
-            self._forward_fn()
-        dh, vy, mass, K, g = (float(v) for v in np.asarray(self._departure(z / self.scales, theta)).ravel())
-        try:
-            t = linear_drag_landing_time(vy, mass, max(K, 0.0), drop=dh, g=g)
-        except (ValueError, OverflowError, ZeroDivisionError):
-            return 1.0
-        return t if math.isfinite(t) and t > MIN_FLIGHT_TIME else 1.0
-
-    def _forward_fn(self) -> ca.Function:
-        """(zhat, theta, D) -> states of each phase on a fine uniform grid (single shooting)."""
-        if self._forward is None:
-            nz = self.nz
-            zhat, theta, D = ca.MX.sym("z", nz), ca.MX.sym("theta", len(self.named)), ca.MX.sym("D")
-            env = {n: theta[i] for i, n in enumerate(self.named)}
-            env.update({v.name: zhat[i] * self.scales[i] for i, v in enumerate(self.design.variables)})
-            opts = SolverOptions(steps=GUESS_STEPS, intervals=1)
-            graph = throw_graph(self._build_throw(env), RKShooting(opts), D)
-            names = list(graph.paths)
-            self._forward = (names, ca.Function("forward", [zhat, theta, D], [graph.paths[n] for n in names]))
-            if self._departure is None:
-                self._departure = ca.Function("departure", [zhat, theta], [graph.departure])
-        return self._forward
-
-    def initial_w(self, z: np.ndarray, theta: np.ndarray, D: float) -> np.ndarray:
-        """A full variable vector: design, flight time, and transcription variables read off a
-        forward simulation of the same throw."""
-        zhat = np.asarray(z, float) / self.scales
-        parts = [zhat, [D]]
-        if self.graph.variables:
-            names, fwd = self._forward_fn()
-            paths = {n: np.asarray(a) for n, a in zip(names, fwd.call([zhat, theta, D]))}
-            for var, (phase, taus) in zip(self.graph.variables, self.graph.taus):
-                grid = graded(paths[phase].shape[1] - 1, LAUNCH_GRADING if phase == "launch" else 1.0)
-                block = np.array([np.interp(taus, grid, row) for row in paths[phase]])
-                parts.append(block.ravel(order="F"))
+    def initial_w(self, setting: Setting, z: np.ndarray, durations: np.ndarray, runs=None) -> np.ndarray:
+        """A full variable vector: design, free durations, and transcription variables read
+        off a simulation of the same throw (``runs``: each phase's time grid and states; None:
+        every node at zero)."""
+        zhat = np.asarray(z, float) / setting.scales
+        parts = [zhat, np.asarray(durations, float)]
+        for var, (k, taus) in zip(self.graph.variables, self.graph.taus):
+            nx = self.definition.phases[k].nx
+            if runs is not None and len(runs[k][0]) > 1:
+                t, X = runs[k]
+                s = (t - t[0]) / (t[-1] - t[0])
+                block = np.array([np.interp(taus, s, X[:, i]) for i in range(nx)])
+            elif runs is not None:
+                block = np.repeat(runs[k][1][:1].T, len(taus), axis=1)
+            else:
+                block = np.zeros((nx, len(taus)))
+            parts.append(block.ravel(order="F"))
         return np.concatenate([np.asarray(p, float).ravel() for p in parts])
 
     # -- solving -------------------------------------------------------------------------
 
-    def evaluate(self, w: np.ndarray, theta: np.ndarray) -> tuple[dict[str, float], float, np.ndarray]:
+    def evaluate(self, setting: Setting, w: np.ndarray) -> tuple[dict[str, float], float, np.ndarray]:
         """Quantities, objective and constraint sides at ``w``."""
-        qv, f, g = self.quantity_fn(w, theta)
-        q = dict(zip(QUANTITY_NAMES, (float(v) for v in np.asarray(qv).ravel())))
+        qv, f, g = self.quantity_fn(w, setting.theta, setting.scales)
+        q = dict(zip(self.quantity_names, (float(v) for v in np.asarray(qv).ravel())))
         return q, float(f), np.asarray(g).ravel()
 
-    def solve(self, theta: np.ndarray, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
+    def _bounds(self, setting: Setting, lbz, ubz) -> tuple[np.ndarray, np.ndarray]:
+        n_internal = self.nw - self.nz - self.nD
+        lbx = np.concatenate([lbz / setting.scales, np.full(self.nD, MIN_DURATION), np.full(n_internal, -np.inf)])
+        ubx = np.concatenate([ubz / setting.scales, np.full(self.nD, MAX_DURATION), np.full(n_internal, np.inf)])
+        return lbx, ubx
+
+    def solve(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
               warm: RawResult | None = None, start: str = "") -> RawResult:
         """One IPOPT run from ``w0``; with ``warm`` (a previous run of this NLP) IPOPT also
         starts from its multipliers."""
-        f0 = float(self.objective_fn(w0, theta))
+        f0 = float(self.objective_fn(w0, setting.theta, setting.scales))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
-        lbx = np.concatenate([lbz / self.scales, [MIN_FLIGHT_TIME], -np.inf * np.ones(self.nw - self.nz - 1)])
-        ubx = np.concatenate([ubz / self.scales, [MAX_FLIGHT_TIME], np.inf * np.ones(self.nw - self.nz - 1)])
+        lbx, ubx = self._bounds(setting, lbz, ubz)
         w0 = np.clip(w0, lbx, ubx)
-        args = dict(x0=w0, p=np.append(theta, fscale), lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
+        args = dict(x0=w0, p=np.concatenate([setting.theta, setting.scales, [fscale]]), lbx=lbx, ubx=ubx,
+                    lbg=self.lbg, ubg=self.ubg)
         solver = self.solver
         if warm is not None and warm.lam_g is not None and warm.lam_g.size == self.lbg.size:
             ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
@@ -430,28 +357,28 @@ class DesignNLP:
         stats = solver.stats()
         w = np.asarray(res["x"]).ravel()
         w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
-        q, f, lhs = self.evaluate(w, theta)
+        q, f, lhs = self.evaluate(setting, w)
         g = np.asarray(res["g"]).ravel()
         viol = float(np.max(np.concatenate([[0.0], self.lbg - g, g - self.ubg])))
         lam = np.asarray(res["lam_g"]).ravel()
-        user = slice(self.n_defects + 2, self.n_defects + 2 + self.n_user)
         return RawResult(
             success=bool(stats.get("success")),
             status=str(stats.get("return_status")),
             iterations=int(stats.get("iter_count", 0)),
             w=w,
-            z=w[: self.nz] * self.scales,
-            flight_time=float(w[self.nz]),
+            z=w[: self.nz] * setting.scales,
+            durations=w[self.nz:self.nz + self.nD].copy(),
             objective=f,
             quantities=q,
             lhs=lhs,
-            multipliers=lam[user] * fscale,
+            multipliers=lam[self.rows.user] * fscale,
             max_violation=viol,
             solve_time=elapsed,
             start=start,
             lam_g=lam,
             lam_x=np.asarray(res["lam_x"]).ravel(),
             fscale=fscale,
+            branch=self.branch,
         )
 
     def _warm_solver(self) -> ca.Function:
@@ -466,36 +393,65 @@ class DesignNLP:
             self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
         return self._warm
 
+    @property
+    def n_elastic(self) -> int:
+        """Slacks of the elastic NLP: two per user constraint, one per path constraint."""
+        return 2 * self.n_user + len(self.design.path_constraints)
+
     def elastic_solver(self) -> ca.Function:
-        """An NLP that keeps the dynamics and the landing and minimizes the total violation of
-        the user's constraints (``out of reach``: how close can the design come?)."""
+        """An NLP that keeps the dynamics, the events and the branch and minimizes the total
+        violation of the user's constraints and path constraints (``out of reach``: how close
+        can the design come?)."""
         if self._elastic is None:
-            w, pvec, g_user, graph, _ = self._nlp_parts
-            n = self.n_user
-            s = ca.MX.sym("s", 2 * n)
-            g = ca.vertcat(graph.defects, graph.landing, g_user - s[:n] + s[n:])
-            nlp = {"x": ca.vertcat(w, s), "p": pvec, "f": ca.sum1(s), "g": g}
+            w, pvec, g_user, parts, _ = self._nlp_parts
+            n, npath = self.n_user, len(self.design.path_constraints)
+            s = ca.MX.sym("s", self.n_elastic)
+            path = parts[6]
+            if path.numel():  # one slack per path constraint, over all its mesh points
+                path = path + ca.vec(s[2 * n:][self.path_owners.tolist()])
+            g = ca.vertcat(*parts[:5], g_user - s[:n] + s[n:2 * n], path)
+            weights = ca.vertcat(ca.DM.ones(2 * n), ca.DM.ones(npath))
+            nlp = {"x": ca.vertcat(w, s), "p": pvec, "f": ca.dot(weights, s), "g": g}
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                     "ipopt.max_iter": self.options.max_iter, "ipopt.hessian_approximation": "limited-memory",
                     "error_on_fail": False, "show_eval_warnings": False}
             self._elastic, _ = nlp_solver("elastic", nlp, opts, jit=False)
         return self._elastic
 
-    def solve_elastic(self, theta: np.ndarray, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray) -> RawResult:
+    def solve_elastic(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray) -> RawResult:
         """Minimize the total violation of the user's constraints (see :meth:`elastic_solver`)."""
         solver = self.elastic_solver()
-        n = self.n_user
-        _, _, lhs0 = self.evaluate(w0, theta)
-        s0 = np.concatenate([np.maximum(lhs0 - np.asarray(self.ubg_user), 0), np.maximum(np.asarray(self.lbg_user) - lhs0, 0)])
-        lbx = np.concatenate([lbz / self.scales, [MIN_FLIGHT_TIME], -np.inf * np.ones(self.nw - self.nz - 1), np.zeros(2 * n)])
-        ubx = np.concatenate([ubz / self.scales, [MAX_FLIGHT_TIME], np.inf * np.ones(self.nw - self.nz - 1 + 2 * n)])
-        lbg = np.concatenate([np.zeros(self.n_defects), [0.0, -np.inf], self.lbg_user])
-        ubg = np.concatenate([np.zeros(self.n_defects), [0.0, 0.0], self.ubg_user])
+        n, m = self.n_user, self.n_elastic
+        _, _, lhs0 = self.evaluate(setting, w0)
+        s0 = np.concatenate([np.maximum(lhs0 - np.asarray(self.ubg_user), 0), np.maximum(np.asarray(self.lbg_user) - lhs0, 0),
+                             np.zeros(m - 2 * n)])
+        lbx, ubx = self._bounds(setting, lbz, ubz)
+        lbx, ubx = np.concatenate([lbx, np.zeros(m)]), np.concatenate([ubx, np.full(m, np.inf)])
+        end = self.rows.user.start
+        lbg = np.concatenate([self.lbg[:end], self.lbg_user, np.zeros(self.n_path)])
+        ubg = np.concatenate([self.ubg[:end], self.ubg_user, np.full(self.n_path, np.inf)])
         t0 = time.perf_counter()
-        res = solver(x0=np.clip(np.append(w0, s0), lbx, ubx), p=np.append(theta, 1.0), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        res = solver(x0=np.clip(np.append(w0, s0), lbx, ubx), p=np.concatenate([setting.theta, setting.scales, [1.0]]),
+                     lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         w = np.asarray(res["x"]).ravel()[: self.nw]
-        q, f, lhs = self.evaluate(w, theta)
+        q, f, lhs = self.evaluate(setting, w)
         return RawResult(bool(stats.get("success")), str(stats.get("return_status")), int(stats.get("iter_count", 0)),
-                         w, w[: self.nz] * self.scales, float(w[self.nz]), f, q, lhs, np.zeros(n),
-                         float(res["f"]), time.perf_counter() - t0, "elastic")
+                         w, w[: self.nz] * setting.scales, w[self.nz:self.nz + self.nD].copy(), f, q, lhs, np.zeros(n),
+                         float(res["f"]), time.perf_counter() - t0, "elastic", branch=self.branch)
+
+
+def _mx(value) -> ca.MX:
+    """An expression as MX (a constant expression comes back from ``to_sx`` as SX)."""
+    return value if isinstance(value, ca.MX) else ca.MX(ca.DM(ca.evalf(value)))
+
+
+def nlp_key(problem: DesignProblem, options: SolverOptions, branch: Branch) -> str:
+    """Everything an NLP depends on: the throw's structure, the design block, the named
+    parameters' names, the solver options and the branch."""
+    return repr((problem.definition.spec.key(), problem.design.key(), problem.named, options, branch))
+
+
+def design_key(design: Design) -> str:
+    """The design block's part of an NLP's key."""
+    return design.key()

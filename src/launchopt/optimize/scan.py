@@ -1,12 +1,12 @@
-"""Cheap global exploration before IPOPT polishes.
+"""Cheap global exploration before IPOPT polishes: the release scan, Halton starts.
 
-A trebuchet's launch does not depend on its release time: one dense CVODES run of the launch
-gives the payload's state at every candidate release time, and each release is then flown
-as a point mass - in closed form for linear drag (seed eq 14; landing by Newton from the
-drag-free time, which bounds it from above) or by a vectorized RK4 for quadratic drag.
-This evaluates a thousand release times in milliseconds and finds every local optimum
-(forward and backward throws, early and late whips), so the optimum IPOPT returns is the
-best in the bounds, not the nearest one.
+When a design variable is the release — its time, or the level of its event (the velocity
+angle the payload falls through) — and nothing before the release depends on it, one dense
+CVODES run of the launch gives the machine's state at every candidate release, and every
+candidate's flight is then integrated at once by the batched RK4 of
+:mod:`launchopt.simulate.batch` (the throw's own flight phase). A thousand releases cost
+milliseconds, and every local optimum (forward and backward throws, early and late whips) is
+seen, so the optimum IPOPT returns is the best in the bounds, not the nearest one.
 
 For the other variables the starts are the guess and points of a Halton sequence in the
 bounds.
@@ -15,140 +15,265 @@ bounds.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
-from ..errors import SimulationError
-from ..integrators import IntegratorOptions, propagator
-from ..simulate import Release, Throw, _setup, landing_height
-from .spec import QUANTITY_NAMES
+from ..codegen import mapped
+from ..errors import InvalidThrow, SimulationError
+from ..simulate import IntegratorOptions, propagator
+from ..simulate.batch import to_event
+from ..simulate.run import run_phases, validate
+from .spec import DesignProblem
 
-#: Time step of the vectorized RK4 flights under quadratic drag.
-QUADRATIC_STEP = 2e-3
+#: RK4 step of the scanned flights (time units): the scan ranks candidates, IPOPT polishes.
+FLIGHT_STEP = 0.01
 
-
-def _drift(k: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(1 - exp(-k t)) / k, and t where k = 0."""
-    safe = np.where(k > 0, k, 1.0)
-    return np.where(k > 0, -np.expm1(-safe * t) / safe, t)
-
-
-def _fall(k: np.ndarray, t: np.ndarray, g: float) -> np.ndarray:
-    """(g / k) ((1 - exp(-k t)) / k - t): the fall under gravity with linear drag, without
-    cancellation for small k t (series)."""
-    kt = k * t
-    safe = np.where(k > 0, k, 1.0)
-    exact = g / safe * (-np.expm1(-safe * t) / safe - t)
-    series = -g * t * t * (0.5 - kt / 6 + kt * kt / 24)
-    return np.where(kt > 1e-3, exact, series)
+#: Integration of the launch for the scan.
+SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-10, atol=1e-10)
 
 
-def linear_flights(y0, vx0, vy0, mass, K, ground, g):
-    """Closed-form point-mass flights under linear drag F = -K v (vectorized).
+@dataclass
+class Scan:
+    """The throw at each candidate release.
 
-    Returns landing time, landing x offset, landing speed, apex height (NaN where the
-    payload never comes down to ``ground``).
+    Attributes
+    ----------
+    values
+        The release variable's value of each candidate (a time, or the event's level).
+    quantities
+        Every quantity of the throw per candidate (NaN where it does not land).
+    durations
+        Duration of each phase per candidate (phases x candidates).
     """
-    k = np.full_like(vy0, K / mass)
-    d = y0 - ground
-    disc = vy0 * vy0 + 2 * g * d
-    ok = disc >= 0
-    t = np.where(ok, (vy0 + np.sqrt(np.where(ok, disc, 0.0))) / g, np.nan)  # drag-free: an upper bound
-    for _ in range(60):
-        y = d + vy0 * _drift(k, t) + _fall(k, t, g)
-        vy = vy0 * np.exp(-k * t) - g * _drift(k, t)
-        step = np.where(vy < 0, y / vy, 0.0)
-        t = t - step
-        if np.all(~np.isfinite(step) | (np.abs(step) <= 1e-14 * np.maximum(1.0, np.abs(t)))):
-            break
-    decay = np.exp(-k * t)
-    dx = vx0 * _drift(k, t)
-    speed = np.hypot(vx0 * decay, vy0 * decay - g * _drift(k, t))
-    rising = vy0 > 0
-    safe = np.where(k > 0, k, 1.0)
-    t_apex = np.where(rising, np.where(k > 0, np.log1p(safe * np.maximum(vy0, 0) / g) / safe, np.maximum(vy0, 0) / g), 0.0)
-    apex = y0 + vy0 * _drift(k, t_apex) + _fall(k, t_apex, g)
-    valid = ok & np.isfinite(t) & (t > 0)
-    return [np.where(valid, a, np.nan) for a in (t, dx, speed, apex)]
+
+    values: np.ndarray
+    quantities: dict[str, np.ndarray]
+    durations: np.ndarray
 
 
-def quadratic_flights(y0, vx0, vy0, mass, K, ground, g, max_time: float):
-    """Point-mass flights under quadratic drag F = -K |v| v by a vectorized RK4 (crossing
-    interpolated linearly: precise enough to rank candidates, which IPOPT then polishes)."""
-    k = K / mass
-    state = np.array([np.zeros_like(y0), y0, vx0, vy0])
-    n = len(y0)
-    t_land, x_land, speed, apex = (np.full(n, np.nan) for _ in range(4))
-    apex = y0.copy()
-    done = np.zeros(n, bool)
-    risen = y0 > ground
-
-    def rate(s):
-        v = np.hypot(s[2], s[3])
-        return np.array([s[2], s[3], -k * v * s[2], -g - k * v * s[3]])
-
-    h, t = QUADRATIC_STEP, 0.0
-    while t < max_time and not done.all():
-        k1 = rate(state)
-        k2 = rate(state + h / 2 * k1)
-        k3 = rate(state + h / 2 * k2)
-        k4 = rate(state + h * k3)
-        new = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        apex = np.maximum(apex, new[1])
-        risen |= new[1] > ground
-        cross = ~done & risen & (state[1] > ground) & (new[1] <= ground) | ~done & (t == 0) & (y0 == ground) & (new[1] <= ground)
-        if cross.any():
-            a = (state[1] - ground) / np.where(state[1] != new[1], state[1] - new[1], 1.0)
-            mid = state + a * (new - state)
-            t_land[cross] = t + a[cross] * h
-            x_land[cross] = mid[0, cross]
-            speed[cross] = np.hypot(mid[2, cross], mid[3, cross])
-            done |= cross
-        state, t = new, t + h
-    apex[~done] = np.nan
-    return t_land, x_land, speed, apex
+def scannable(problem: DesignProblem) -> bool:
+    """Whether the release variable can be scanned: a trebuchet whose phases up to the
+    release do not depend on it, but through the release itself."""
+    name = problem.release_variable
+    definition = problem.definition
+    if name is None or definition.model.kind != "trebuchet":
+        return False
+    P = definition.P
+    v = P[len(problem.named) + problem.design.names.index(name)]
+    release = len(definition.phases) - 2
+    for k, ph in enumerate(definition.phases[: release + 1]):
+        x = ph.mechanism.state
+        fns = [ph.ode(x, P), ph.drift(x, P)] + [f(x, P) for f in ph.forces.values()]
+        fns.append(ph.start(P) if k == 0 else ph.start(x, P))
+        if ph.active is not None:
+            fns.append(ph.active(P))
+        if k < release:
+            fns.append(ph.end_time(P) if ph.end == "time" else ph.event(x, P))
+        if any(ca.depends_on(f, v) for f in fns):
+            return False
+    return True
 
 
-def release_scan(throw: Throw, t_low: float, t_high: float, samples: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Quantities of a trebuchet's throw for ``samples`` release times in ``[t_low, t_high]``.
-
-    Returns
-    -------
-    times, quantities
-        Release times, and every quantity of :data:`QUANTITY_NAMES` per time (NaN where the
-        payload would not land).
-    """
-    model, mech = throw.model, throw.model.mechanism
-    params, p, x0 = _setup(throw, check=True)
-    prop = propagator(mech, "none", IntegratorOptions())
-    # one launch run up to t_high, sampled so that [t_low, t_high] holds `samples` points
-    n = max(samples, int(math.ceil(samples * t_high / max(t_high - t_low, 1e-12))))
-    X = prop.grid(x0, p, [0.0] * len(mech.points), t_high, n)
-    times = np.linspace(0.0, t_high, n + 1)
-    keep = times >= t_low - 1e-12
-    times, X = times[keep], X[keep]
-    i = mech.point(model.payload)
-    r, v = mech.kinematics.map(X.shape[0])(X.T, p)
-    r, v = np.asarray(r), np.asarray(v)
-    npts = len(mech.points)
-    x, y = r[0, i::npts], r[1, i::npts]
-    vx, vy = v[0, i::npts], v[1, i::npts]
-    ground = landing_height(Throw(model, throw.parameters, throw.initial, Release(t_high), throw.drag, throw.ground))
-    mass = mech.point_masses(p)[i]
-    K = throw.drag.K if throw.drag.law != "none" else 0.0
-    g = params["g"]
-    if throw.drag.law == "quadratic" and K > 0:
-        T, dx, speed, apex = quadratic_flights(y, vx, vy, mass, K, ground, g, max_time=120.0)
+def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, samples: int) -> Scan:
+    """Quantities of the throw for ``samples`` releases with the release variable in
+    ``[lo, hi]`` and the other design variables at ``z``."""
+    definition = problem.definition
+    names = problem.design.names
+    r = names.index(problem.release_variable)
+    z = np.asarray(z, float).copy()
+    z[r] = hi
+    P = problem.inputs(z)
+    index = len(problem.named) + r
+    try:
+        validate(definition, P)
+    except InvalidThrow as err:
+        raise SimulationError(str(err)) from None
+    release = len(definition.phases) - 2
+    ph = definition.phases[release]
+    pre = run_phases(definition, P, SCAN_INTEGRATOR, upto=release)
+    t0 = float(pre[-1][0][-1]) if pre else 0.0
+    x0 = np.asarray(ph.start(P) if release == 0 else ph.start(pre[-1][1][-1], P)).ravel()
+    if not ph.takes_place(P):
+        raise SimulationError(f"the release phase {ph.name!r} does not take place")
+    prop = propagator(ph.ode, SCAN_INTEGRATOR)
+    if ph.end == "time":
+        times, X, values, dense = _time_candidates(prop, P, x0, t0, lo, hi, samples)
     else:
-        T, dx, speed, apex = linear_flights(y, vx, vy, mass, K, ground, g)
-    origin = 0.0 if model.range_from == "origin" else float(np.asarray(mech.kinematics(x0, p)[0])[0, i])
-    if not np.all(np.isfinite(X)):
-        raise SimulationError("the launch blew up during the release-time scan")
-    q = {name: np.zeros_like(times) for name in QUANTITY_NAMES}
-    q.update(range=x + dx - origin, flight_time=T, release_time=times, release_speed=np.hypot(vx, vy),
-             release_angle=np.arctan2(vy, vx), impact_speed=speed, max_height=apex, landing_x=x + dx,
-             landing_y=np.full_like(times, ground))
-    return times, q
+        times, X, values, dense = _event_candidates(prop, ph, P, index, x0, t0, lo, hi, samples)
+    n = len(values)
+    if n == 0:
+        raise SimulationError("no candidate release in the bounds")
+    flight = definition.phases[-1]
+    if _flight_depends(definition, index):  # each candidate its own inputs
+        Pc = np.repeat(P[:, None], n, axis=1)
+        Pc[index] = values
+    else:  # the same inputs for every candidate: passed once (Functions broadcast them)
+        Pc = P[:, None]
+    F0 = np.asarray(mapped(flight.start, n)(X, Pc))
+    fly = to_event(flight, F0, Pc, FLIGHT_STEP, SCAN_INTEGRATOR.max_flight_time, history="height")
+    starts = [np.repeat(np.asarray(X_k[0])[:, None], n, axis=1) for _, X_k in pre] + \
+        [np.repeat(x0[:, None], n, axis=1), F0]
+    ends = [np.repeat(np.asarray(X_k[-1])[:, None], n, axis=1) for _, X_k in pre] + [X, fly["end"]]
+    pre_times = [np.full(n, float(t_k[-1])) for t_k, _ in pre]
+    all_times = pre_times + [times, times + fly["time"]]
+    Q = np.asarray(mapped(definition.quantities, n)(*starts, *ends, *[t[None, :] for t in all_times], Pc))
+    quantities = {name: Q[i] for i, name in enumerate(definition.point_quantity_names)}
+    landed = np.isfinite(fly["time"])
+    for name in quantities:
+        quantities[name] = np.where(landed, quantities[name], np.nan)
+    quantities["max_height"] = np.where(landed, fly["max"], np.nan)
+    quantities.update(_launch_extremes(definition, P, pre, ph, release, times, dense))
+    durations = np.vstack([np.full(n, float(t_k[-1] - t_k[0])) for t_k, _ in pre] + [times - t0, fly["time"]])
+    return Scan(values, quantities, durations)
+
+
+_DEPENDS: dict[tuple[int, int], bool] = {}
+
+
+def _flight_depends(definition, index: int) -> bool:
+    """Whether the flight or the quantities depend on the input ``index`` (the release
+    variable) other than through the release state and time."""
+    key = (id(definition), index)
+    if key not in _DEPENDS:
+        v = definition.P[index]
+        flight = definition.phases[-1]
+        x = flight.mechanism.state
+        fns = [flight.ode(x, definition.P), flight.event(x, definition.P), flight.heights["height"](x, definition.P)]
+        xs = [ca.SX.sym("x", ph.nx) for ph in definition.phases]
+        ts = [ca.SX.sym("t") for _ in definition.phases]
+        fns.append(definition.quantities(*xs, *xs, *ts, definition.P))
+        fns.append(flight.start(definition.phases[-2].mechanism.state, definition.P) if len(definition.phases) > 1
+                   else flight.start(definition.P))
+        _DEPENDS[key] = any(ca.depends_on(f, v) for f in fns)
+    return _DEPENDS[key]
+
+
+def _time_candidates(prop, P, x0, t0: float, lo: float, hi: float, samples: int):
+    """Release times on a grid over [lo, hi] (after the phase's start), and the states there."""
+    first = max(lo, t0)
+    if not hi > first:
+        return np.zeros(0), np.zeros((len(x0), 0)), np.zeros(0), (np.array([t0]), x0[None, :])
+    # one launch run up to hi, sampled so that [first, hi] holds `samples` points
+    n = max(samples, int(math.ceil(samples * (hi - t0) / max(hi - first, 1e-12))))
+    X = prop.grid(x0, P, hi - t0, n)
+    times = t0 + np.linspace(0.0, hi - t0, n + 1)
+    keep = (times >= first - 1e-12) & (times > t0)
+    return times[keep], X[keep].T, times[keep], (times, X)
+
+
+def _event_candidates(prop, ph, P, index: int, x0, t0: float, lo: float, hi: float, samples: int):
+    """Levels of the release event on a grid over [lo, hi], the first crossing of each along
+    one dense run of the phase, and the states there (cubic Hermite between the samples)."""
+    levels = np.linspace(lo, hi, samples)
+    step = min(SCAN_INTEGRATOR.launch_step, 1e-3)
+    window, limit = 1.0, SCAN_INTEGRATOR.max_phase_time
+    Pl = np.repeat(P[:, None], samples, axis=1)
+    Pl[index] = levels
+    found_t = np.full(samples, np.nan)
+    found_x = np.full((len(x0), samples), np.nan)
+    x, t = x0, t0
+    g_prev = None
+    d = ph.direction
+    slope, guard_fixed = _level_structure(ph, index)
+    dense_t, dense_x = [np.array([t0])], [x0[None, :]]
+    while np.isnan(found_t).any() and t - t0 < limit:
+        n = max(2, int(round(window / step)))
+        X = prop.grid(x, P, window, n)
+        if not np.all(np.isfinite(X)):
+            break
+        T = t + np.linspace(0.0, window, n + 1)
+        # the event of every level at every sample: (samples x levels)
+        if slope is not None:  # g(x, level) = g(x, 0) + slope * level: one evaluation per sample
+            P0 = P.copy()
+            P0[index] = 0.0
+            G = np.asarray(mapped(ph.event, X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
+        else:
+            Xr = np.repeat(X.T, samples, axis=1)
+            Pr = np.tile(Pl, (1, X.shape[0]))
+            G = np.asarray(mapped(ph.event, Xr.shape[1])(Xr, Pr)).reshape(X.shape[0], samples)
+        if g_prev is not None:
+            G = np.vstack([g_prev, G[1:]])
+        elif d:
+            G[0] = np.where(G[0] * d < 0, G[0], -d * np.inf)  # an event that holds at once: past
+        a, b = G[:-1], G[1:]
+        hit = ((a > 0) & (b <= 0)) if d < 0 else ((a < 0) & (b >= 0)) if d > 0 else (np.sign(a) != np.sign(b))
+        if ph.guard is not None:  # crossings where the guard fails do not count
+            if guard_fixed:
+                guard = np.asarray(mapped(ph.guard, X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
+            else:
+                Xr = np.repeat(X.T, samples, axis=1)
+                Pr = np.tile(Pl, (1, X.shape[0]))
+                guard = np.asarray(mapped(ph.guard, Xr.shape[1])(Xr, Pr)).reshape(-1, X.shape[0], samples)
+            hit &= np.all(guard >= 0, axis=0)[1:]
+        hit &= np.isnan(found_t)[None, :]
+        rows = np.where(hit.any(axis=0), hit.argmax(axis=0), -1)
+        for j in np.nonzero(rows >= 0)[0]:
+            k = rows[j]
+            ga, gb = G[k, j], G[k + 1, j]
+            s = ga / (ga - gb) if np.isfinite(ga) and ga != gb else 1.0
+            found_t[j] = T[k] + s * (T[k + 1] - T[k])
+            found_x[:, j] = _hermite(prop, P, X[k], X[k + 1], T[k + 1] - T[k], s)
+        g_prev = G[-1]
+        x, t = X[-1], T[-1]
+        dense_t.append(T[1:])
+        dense_x.append(X[1:])
+    keep = np.isfinite(found_t)
+    return found_t[keep], found_x[:, keep], levels[keep], (np.concatenate(dense_t), np.vstack(dense_x))
+
+
+_LEVELS: dict[tuple[int, int], tuple] = {}
+
+
+def _level_structure(ph, index: int) -> tuple[float | None, bool]:
+    """(slope, guard_fixed): the event's constant slope in the level input ``index`` when it
+    is affine in it (None otherwise), and whether its guard does not depend on the level."""
+    key = (id(ph.event), index)
+    if key not in _LEVELS:
+        x, P = ca.SX.sym("x", ph.nx), ca.SX.sym("P", ph.event.size1_in(1))
+        g = ph.event(x, P)
+        slope = ca.jacobian(g, P[index])
+        affine = not ca.depends_on(slope, ca.vertcat(x, P))
+        fixed = ph.guard is None or not ca.depends_on(ph.guard(x, P), P[index])
+        _LEVELS[key] = (ph.event, float(ca.evalf(slope)) if affine else None, fixed)
+    return _LEVELS[key][1:]
+
+
+def _hermite(prop, P, xa, xb, dt: float, s: float) -> np.ndarray:
+    """Cubic Hermite interpolation of the state at the fraction s of a step."""
+    fa, fb = prop.rate(xa, P), prop.rate(xb, P)
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    return h00 * xa + h10 * dt * fa + h01 * xb + h11 * dt * fb
+
+
+def _launch_extremes(definition, P, pre, ph, release: int, times, dense) -> dict[str, np.ndarray]:
+    """The extremes of the launch phases' histories up to each candidate's release (on the
+    release phase's dense run ``dense``)."""
+    out: dict[str, np.ndarray] = {}
+    n = len(times)
+    if n == 0:
+        return out
+    T, X = dense
+    upto = np.searchsorted(T, times, side="right")  # samples at or before each release
+    for name in definition.path_quantity_names:
+        prefix, history = name.split("_", 1)
+        if history == "height":
+            continue
+        sign = 1.0 if prefix == "max" else -1.0
+        fixed = []
+        for k in definition.history_phases(history):
+            if k < release and definition.phases[k].takes_place(P):
+                Xk = pre[k][1]
+                values = mapped(definition.phases[k].histories[history], Xk.shape[0])(Xk.T, P)
+                fixed.append(float(np.max(sign * np.asarray(values).ravel())))
+        best = max(fixed) if fixed else -np.inf
+        if release in definition.history_phases(history):
+            H = sign * np.asarray(mapped(ph.histories[history], X.shape[0])(X.T, P)).ravel()
+            running = np.maximum.accumulate(H)
+            best = np.maximum(best, running[np.clip(upto - 1, 0, len(H) - 1)])
+        out[name] = sign * np.broadcast_to(best, (n,)).astype(float)
+    return out
 
 
 def halton(n: int, dim: int) -> np.ndarray:

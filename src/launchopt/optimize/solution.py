@@ -10,7 +10,7 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
-from ..trajectory import Trajectory
+from ..simulate.trajectory import Trajectory
 
 Status = Literal["optimal", "out_of_reach", "failed"]
 
@@ -68,7 +68,10 @@ class Solution:
     trajectory
         The verified throw (None when none could be simulated).
     warm
-        What a warm start needs: the NLP's variable vector and the flight time.
+        What a warm start needs: the NLP's variable vector and the free durations.
+    resimulated
+        True when ``quantities`` come from the verification's CVODES re-simulation; False
+        when they are the NLP's own (a failed solve whose design could not be simulated).
     """
 
     status: Status
@@ -88,6 +91,7 @@ class Solution:
     warm: Mapping[str, Any] = field(default_factory=dict, repr=False)
     parameters: Mapping[str, float] = field(default_factory=dict)
     ipopt_time: float = 0.0
+    resimulated: bool = False
 
     @property
     def optimal(self) -> bool:
@@ -126,6 +130,7 @@ class Solution:
             "ipopt_time": self.ipopt_time,
             "transcription": self.transcription,
             "starts": self.starts,
+            "resimulated": self.resimulated,
             "parameters": {k: _num(v) for k, v in self.parameters.items()},
             "warm": {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in self.warm.items()},
         }
@@ -157,6 +162,7 @@ class Solution:
             warm={k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d.get("warm", {}).items()},
             parameters={k: _float(v) for k, v in d.get("parameters", {}).items()},
             ipopt_time=d.get("ipopt_time", 0.0),
+            resimulated=bool(d.get("resimulated", d.get("trajectory") is not None)),
         )
 
     def save(self, path: str | Path) -> None:

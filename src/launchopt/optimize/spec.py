@@ -8,25 +8,20 @@ one NLP serves every parameter value of a study.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
 
 from ..expr import Expression
+from ..throw.definition import BASE_QUANTITIES
 
-#: Quantities of a throw that objectives and constraints may name.
-QUANTITY_NAMES = (
-    "range",
-    "flight_time",
-    "revolutions",
-    "release_time",
-    "release_speed",
-    "release_angle",
-    "impact_speed",
-    "spin_rate",
-    "max_height",
-    "landing_x",
-    "landing_y",
-)
+if TYPE_CHECKING:
+    from ..throw import ThrowDefinition
+
+#: Quantities of every throw that objectives and constraints may name (a model adds the times
+#: of its events and the extremes of its force histories, see ``ThrowDefinition.quantity_names``).
+QUANTITY_NAMES = BASE_QUANTITIES
 
 TRANSCRIPTIONS = ("multiple_shooting", "collocation")
 SHOOTING_INTEGRATORS = ("rk", "cvodes")
@@ -54,25 +49,51 @@ class Constraint:
 
 
 @dataclass(frozen=True)
+class PathConstraint:
+    """``history op bound`` at every instant of the listed phases (``op`` ``>=`` or ``<=``):
+    enforced at every mesh point of the NLP, checked densely by the verification.
+
+    ``quantity`` is the extreme it bounds (``min_sling_tension`` for ``>=``, ``max_height``
+    for a ``<=`` on the flight's ``height``)."""
+
+    text: str
+    history: str
+    op: Literal[">=", "<="]
+    bound: Expression
+    phases: tuple[str, ...]
+
+    @property
+    def quantity(self) -> str:
+        return ("min_" if self.op == ">=" else "max_") + self.history
+
+
+@dataclass(frozen=True)
 class Design:
-    """The design block: variables, the objective (``minimize`` or ``maximize``), constraints."""
+    """The design block: variables, the objective (``minimize`` or ``maximize``), constraints
+    on quantities, and path constraints on histories."""
 
     variables: tuple[Variable, ...]
     sense: Literal["minimize", "maximize"]
     objective: Expression
     constraints: tuple[Constraint, ...] = ()
+    path_constraints: tuple[PathConstraint, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
         """Names of the decision variables, in file order."""
         return tuple(v.name for v in self.variables)
 
-    def quantities_used(self) -> tuple[str, ...]:
-        """Quantities named by the objective or a constraint."""
+    def quantities_used(self, names: tuple[str, ...] = QUANTITY_NAMES) -> tuple[str, ...]:
+        """Quantities (among ``names``) named by the objective or a constraint."""
         used = set(self.objective.names)
         for c in self.constraints:
             used |= c.lhs.names | c.rhs.names
-        return tuple(q for q in QUANTITY_NAMES if q in used)
+        return tuple(q for q in names if q in used)
+
+    def key(self) -> str:
+        """Everything an NLP of this design depends on, as text."""
+        return repr((self.names, self.sense, self.objective.text, [c.text for c in self.constraints],
+                     [(c.history, c.op, c.bound.text, c.phases) for c in self.path_constraints]))
 
 
 @dataclass(frozen=True)
@@ -147,3 +168,31 @@ class SolverOptions:
         if self.integrator == "rk":
             return replace(self, steps=factor * self.steps)
         return replace(self, intervals=factor * self.intervals)
+
+
+@dataclass(frozen=True)
+class DesignProblem:
+    """What the optimizer solves, with every value evaluated: the throw's definition (its
+    inputs are the named parameters ``named``, then the design variables), the design block,
+    the named parameters' values ``theta``, the bounds and guesses of the variables, and the
+    solver options.
+
+    ``release_variable`` names the design variable that is the release time or angle (the
+    release scan samples it); ``where`` names the problem in messages.
+    """
+
+    name: str
+    definition: "ThrowDefinition"
+    design: Design
+    named: tuple[str, ...]
+    theta: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    guess: np.ndarray
+    options: SolverOptions = field(default_factory=SolverOptions)
+    release_variable: str | None = None
+    where: str = ""
+
+    def inputs(self, z) -> np.ndarray:
+        """The throw's input vector at the design ``z``."""
+        return np.concatenate([self.theta, np.asarray(z, dtype=float)])

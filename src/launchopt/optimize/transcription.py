@@ -1,7 +1,8 @@
 """Transcriptions of one phase of a throw into NLP variables and constraints.
 
 Every phase runs on normalized time tau in [0, 1] with its duration ``D`` as an NLP
-expression (the release time, or the free flight time), so ``dx/dtau = D f(x, p, c)``.
+expression (a free duration that ends at an event, or what a fixed end time leaves), so
+``dx/dtau = D f(x, P)``, ``f`` the phase's ODE Function of the throw's definition.
 
 * :class:`RKShooting` - fixed-step RK4 written in SX, ``steps`` steps per phase split over
   ``intervals`` shooting intervals (``intervals = 1`` is single shooting);
@@ -22,6 +23,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
+from ..simulate.integrators import rk4_step
 from .spec import SolverOptions
 
 
@@ -51,7 +53,7 @@ class PhaseResult:
 
 
 class Transcription(Protocol):
-    def phase(self, name: str, f: ca.Function, p: ca.MX, c: ca.MX, x0: ca.MX, D: ca.MX,
+    def phase(self, name: str, f: ca.Function, P: ca.MX, x0: ca.MX, D: ca.MX,
               grading: float = 1.0) -> PhaseResult: ...
 
 
@@ -59,19 +61,6 @@ def graded(n: int, grading: float) -> np.ndarray:
     """``n + 1`` normalized times ``1 - (1 - k/n)**grading``: uniform for 1, finer towards the
     phase's end for > 1 (a sling whips just before release)."""
     return 1.0 - (1.0 - np.linspace(0.0, 1.0, n + 1)) ** grading
-
-
-def rk4_step(f: ca.Function, name: str) -> ca.Function:
-    """One RK4 step ``x(h) = step(x, p, c, h)`` of ``x' = f(x, p, c)``, in SX."""
-    x = ca.SX.sym("x", f.size1_in(0))
-    p = ca.SX.sym("p", f.size1_in(1))
-    c = ca.SX.sym("c", f.size1_in(2))
-    h = ca.SX.sym("h")
-    k1 = f(x, p, c)
-    k2 = f(x + h / 2 * k1, p, c)
-    k3 = f(x + h / 2 * k2, p, c)
-    k4 = f(x + h * k3, p, c)
-    return ca.Function(f"{name}_rk4", [x, p, c, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
 def _shooting_nodes(name: str, nx: int, n: int) -> tuple[list[ca.MX], list[np.ndarray]]:
@@ -89,7 +78,7 @@ class RKShooting:
         self.per_interval = max(1, -(-options.steps // options.intervals))
         self._steps: dict[str, ca.Function] = {}
 
-    def phase(self, name, f, p, c, x0, D, grading: float = 1.0) -> PhaseResult:
+    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
         if f.name() not in self._steps:
             self._steps[f.name()] = rk4_step(f, f.name()).mapaccum(self.per_interval)
         run = self._steps[f.name()]
@@ -102,7 +91,7 @@ class RKShooting:
         path, defects, end = [x0], [], None
         for k, xs in enumerate(starts):
             h = D * ca.DM(np.diff(tau[k * s:(k + 1) * s + 1])).T
-            X = run(xs, ca.repmat(p, 1, s), ca.repmat(c, 1, s), h)
+            X = run(xs, ca.repmat(P, 1, s), h)
             path.append(X)
             end = X[:, -1]
             if k + 1 < n:
@@ -121,10 +110,9 @@ class CvodesShooting:
     def _integrator(self, f: ca.Function) -> ca.Function:
         if f.name() not in self._integrators:
             x = ca.SX.sym("x", f.size1_in(0))
-            p = ca.SX.sym("p", f.size1_in(1))
-            c = ca.SX.sym("c", f.size1_in(2))
+            P = ca.SX.sym("P", f.size1_in(1))
             D = ca.SX.sym("D")
-            dae = {"x": x, "p": ca.vertcat(p, c, D), "ode": D * f(x, p, c)}
+            dae = {"x": x, "p": ca.vertcat(P, D), "ode": D * f(x, P)}
             opts = dict(abstol=self.atol, reltol=self.rtol, max_num_steps=100_000, linear_multistep_method="adams",
                         nonlinear_solver_iteration="functional", disable_internal_warnings=True,
                         show_eval_warnings=False)
@@ -132,7 +120,7 @@ class CvodesShooting:
                                                         1.0 / self.intervals, opts)
         return self._integrators[f.name()]
 
-    def phase(self, name, f, p, c, x0, D, grading: float = 1.0) -> PhaseResult:
+    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
         integ = self._integrator(f)
         n, nx = self.intervals, x0.numel()
         tau = graded(n, grading)
@@ -142,7 +130,7 @@ class CvodesShooting:
         starts = [x0] + ([variables[0][:, k] for k in range(n - 1)] if variables else [])
         path, defects, end = [x0], [], None
         for k, xs in enumerate(starts):  # each interval integrated over [0, 1/n]: scale its duration
-            end = integ(x0=xs, p=ca.vertcat(p, c, D * (tau[k + 1] - tau[k]) * n))["xf"]
+            end = integ(x0=xs, p=ca.vertcat(P, D * (tau[k + 1] - tau[k]) * n))["xf"]
             path.append(end)
             if k + 1 < n:
                 defects.append(variables[0][:, k] - end)
@@ -169,13 +157,13 @@ class Collocation:
                 self.C[r, j] = deriv(tau[j])
         self.tau = tau
 
-    def phase(self, name, f, p, c, x0, D, grading: float = 1.0) -> PhaseResult:
+    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
         n, d, nx = self.intervals, self.degree, x0.numel()
         mesh = graded(n, grading)
         points = ca.MX.sym(f"{name}_colloc", nx, n * d)
         starts = ca.MX.sym(f"{name}_starts", nx, n - 1) if n > 1 else None
         fmap = f.map(n * d)
-        rates = fmap(points, ca.repmat(p, 1, n * d), ca.repmat(c, 1, n * d))
+        rates = fmap(points, ca.repmat(P, 1, n * d))
         defects, path, end = [], [x0], None
         for k in range(n):
             h = D * (mesh[k + 1] - mesh[k])

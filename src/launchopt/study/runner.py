@@ -300,7 +300,7 @@ def _prepare(problem: Problem) -> None:
     from ..optimize.designer import design_nlp
 
     if problem.design is not None:
-        design_nlp(problem, problem.solver_options)._warm_solver()
+        design_nlp(problem.design_problem())._warm_solver()
 
 
 def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, scheduler, warm_starts: bool) -> None:

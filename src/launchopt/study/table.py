@@ -76,8 +76,8 @@ def _limit_problem(problem: Problem, parameter: str, sense: str, range_scale: fl
             weight = float(TIE_BREAK * max(float(range_scale), 1.0) / scale)
             same = (design.sense == "minimize") == (sense == "minimize")
             objective = f"range {'+' if same else '-'} {weight!r} * ({design.objective.text})"
-    limit = Design(design.variables, sense, parse(objective), others)
-    return replace(problem, name=f"{problem.name}_{sense[:3]}_range", design=limit, expect=(), _nlps={})
+    limit = Design(design.variables, sense, parse(objective), others, design.path_constraints)
+    return replace(problem, name=f"{problem.name}_{sense[:3]}_range", design=limit, expect=())
 
 
 def range_limits(problem: Problem, parameter: str, range_scale: float = 1.0) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from .trajectory import Phase, Trajectory
+from ..simulate.trajectory import Phase, Trajectory
 
 UNITS = "(conditional units)"
 DPI = 150

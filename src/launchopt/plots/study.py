@@ -7,14 +7,12 @@ import json
 import math
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-
-from .store import read_store  # noqa: E402
+from ..study.store import read_store
 
 NOT_OPTIMAL = "#bdbdbd"
 
@@ -34,9 +32,16 @@ def save_study_plot(store_path: str | Path, png: str | Path) -> Path:
     else:
         fig = _map_figure(rows, grid, variables, title, objective)
     png = Path(png)
+    FigureCanvasAgg(fig)
     fig.savefig(png, dpi=110)
-    plt.close(fig)
     return png
+
+
+def _subplots(nrows: int, ncols: int, figsize, **kwargs):
+    """A figure (no pyplot: no global state) and its axes, as ``plt.subplots`` gives them."""
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(nrows, ncols, **kwargs)
+    return fig, axes
 
 
 def _sets(meta) -> str:
@@ -60,7 +65,7 @@ def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: s
             data["objective"][i, j] = r["objective"]
             for v in variables:
                 data[v][i, j] = r["variables"].get(v, np.nan)
-    fig, axes = plt.subplots(1, len(fields), figsize=(4.6 * len(fields), 4.2), constrained_layout=True, squeeze=False)
+    fig, axes = _subplots(1, len(fields), (4.6 * len(fields), 4.2), squeeze=False)
     bad = status != "optimal"
     for ax, f in zip(axes[0], fields):
         z = np.ma.masked_invalid(data[f])
@@ -94,7 +99,7 @@ def _curve_figure(rows, name: str, variables: list[str], title: str, objective: 
     rows = sorted(rows, key=lambda r: r["parameters"][name])
     x = np.array([r["parameters"][name] for r in rows])
     ok = np.array([r["status"] == "optimal" for r in rows])
-    fig, axes = plt.subplots(len(fields), 1, figsize=(7, 2.3 * len(fields)), sharex=True, constrained_layout=True)
+    fig, axes = _subplots(len(fields), 1, (7, 2.3 * len(fields)), sharex=True)
     axes = np.atleast_1d(axes)
     for ax, f in zip(axes, fields):
         y = np.array([r["objective"] if f == "objective" else r["variables"].get(f, np.nan) for r in rows])
@@ -117,8 +122,7 @@ def _table_figure(rows, name: str, variables: list[str], limits: dict, title: st
     rows = sorted(rows, key=lambda r: r["parameters"][name])
     x = np.array([r["parameters"][name] for r in rows])
     ok = np.array([r["status"] == "optimal" for r in rows])
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True, constrained_layout=True,
-                                      gridspec_kw={"height_ratios": [3, 2]})
+    fig, (top, bottom) = _subplots(2, 1, (7.5, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for v in variables:
         y = np.array([r["variables"].get(v, np.nan) for r in rows])
         top.plot(x[ok], y[ok], "o-", ms=3, label=v)

@@ -101,3 +101,17 @@ def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True,
     if library is None:
         return solver, None
     return ca.nlpsol(name, "ipopt", str(library), options), library
+
+
+_MAPPED: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+
+
+def mapped(function: ca.Function, n: int) -> ca.Function:
+    """``function.map(n)``, built once per function and ``n`` (evaluating a Function on many
+    columns at once is how numbers are vectorized here)."""
+    key = (id(function), n)
+    if key not in _MAPPED:
+        if len(_MAPPED) > 4096:  # sizes vary with the data: keep the cache bounded
+            _MAPPED.clear()
+        _MAPPED[key] = (function, function.map(n))  # the Function is kept: its id stays its own
+    return _MAPPED[key][1]

@@ -63,6 +63,11 @@ class Phase:
         T + V whenever T is quadratic in the rates (every built-in model).
     kinetic
         Kinetic energy T, shape (N,): the scale against which energy drift is judged.
+    forces
+        Force histories of the phase by name (``normal_force``, ``sling_tension``), each
+        shape (N,).
+    drift
+        Largest |c| and |c'| of the phase's constraints along it (0 without constraints).
 
     The arrays are read-only: a result is a record, not a workspace.
     """
@@ -76,9 +81,12 @@ class Phase:
     com: np.ndarray
     energy: np.ndarray
     kinetic: np.ndarray
+    forces: Mapping[str, np.ndarray] = field(default_factory=dict)
+    drift: float = 0.0
 
     def __post_init__(self):
-        for array in (self.t, self.q, self.qdot, self.com, self.energy, self.kinetic, *self.points.values()):
+        for array in (self.t, self.q, self.qdot, self.com, self.energy, self.kinetic, *self.points.values(),
+                      *self.forces.values()):
             array.flags.writeable = False
 
     def coordinate(self, name: str) -> np.ndarray:
@@ -101,6 +109,8 @@ class Phase:
             "com": self.com.tolist(),
             "energy": self.energy.tolist(),
             "kinetic": self.kinetic.tolist(),
+            "forces": {k: v.tolist() for k, v in self.forces.items()},
+            "drift": float(self.drift),
         }
 
     @classmethod
@@ -118,6 +128,8 @@ class Phase:
             com=arr(d["com"], -1, 2),
             energy=arr(d["energy"], -1),
             kinetic=arr(d["kinetic"], -1),
+            forces={k: arr(v, -1) for k, v in d.get("forces", {}).items()},
+            drift=float(d.get("drift", 0.0)),
         )
 
 
@@ -163,6 +175,15 @@ class Trajectory:
         Rate of the spin coordinate at impact (0 for a point mass).
     max_height
         Highest point of the flying body (payload or centre of mass) in flight.
+    events
+        Time of every event that ended a phase (``lift_off``, ``release``, ``landing``).
+    values
+        Every quantity of the throw by name (those above, the events' times
+        ``lift_off_time``, ..., and the extremes of the force histories ``min_sling_tension``,
+        ...), as the optimizer names them.
+    warnings
+        What the simulation noticed and could not fix (the payload below the ground during
+        the launch, energy drift, ...).
     """
 
     model: str
@@ -183,6 +204,9 @@ class Trajectory:
     drag: Mapping[str, Any] = field(default_factory=dict)
     title: str = ""
     loads: tuple[str, ...] = ()
+    events: Mapping[str, float] = field(default_factory=dict)
+    values: Mapping[str, float] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     @property
     def flight(self) -> Phase:
@@ -227,6 +251,9 @@ class Trajectory:
         d["parameters"] = {k: float(v) for k, v in self.parameters.items()}
         d["drag"] = dict(self.drag)
         d["links"] = [list(link) for link in self.links]
+        d["events"] = {k: float(v) for k, v in self.events.items()}
+        d["quantities"] = {k: _num(v) for k, v in self.values.items()}
+        d["warnings"] = list(self.warnings)
         if arrays:
             d["phases"] = [ph.to_dict() for ph in self.phases]
         return d
@@ -253,6 +280,9 @@ class Trajectory:
             drag=dict(d.get("drag", {})),
             title=d.get("title", ""),
             loads=tuple(d.get("loads", ())),
+            events=dict(d.get("events", {})),
+            values={k: (math.nan if v is None else float(v)) for k, v in d.get("quantities", {}).items()},
+            warnings=tuple(d.get("warnings", ())),
         )
 
     def save(self, path: str | Path) -> None:
@@ -263,3 +293,9 @@ class Trajectory:
     def load(cls, path: str | Path) -> "Trajectory":
         """Read a trajectory written by :meth:`save` (or ``launchopt simulate --json``)."""
         return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+def _num(value: float) -> float | None:
+    """JSON has no NaN / inf: None stands for them."""
+    value = float(value)
+    return value if math.isfinite(value) else None
