@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -455,14 +456,17 @@ def test_store_paths_with_uri_characters_and_foreign_databases(problem, tmp_path
     assert "more than" in capsys.readouterr()[1]
 
 
-def test_dask_workers_with_several_threads(problem, tmp_path):
+def test_dask_workers_with_several_threads(problem, tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     grid = Grid([parse_axis("K=0:15:4"), parse_axis("target=20:60:3")])
     with distributed.LocalCluster(n_workers=1, threads_per_worker=3, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         rows = run_sweep(problem, grid, tmp_path / "t.sqlite", scheduler=cluster.scheduler_address,
                          progress=quiet(grid.size)).rows
+        code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(tmp_path / "c.sqlite"),
+                     "--scheduler", cluster.scheduler_address])  # the command line connects, then sweeps
     assert [r["status"] for r in rows] == ["optimal"] * grid.size
+    assert code == 0 and f"dask {cluster.scheduler_address}" in capsys.readouterr()[0]
 
 
 def test_ctrl_c_in_process_stops_between_cases(tmp_path):
@@ -529,3 +533,128 @@ def test_ctrl_c_is_left_alone_when_the_parent_ignores_it(tmp_path):
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert len(_stored(store)) == 6
+
+
+# -- scheduler addresses ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("address, pattern", [
+    ("garbage://x", r"--scheduler 'garbage://x': unknown scheme 'garbage'; expected tcp://HOST:PORT"),
+    ("", r"--scheduler '': empty"),
+    ("   ", r"--scheduler '   ': empty"),
+    ("tcp://127.0.0.1:99999", r"port '99999' is not a number from 1 to 65535"),
+    ("tcp://127.0.0.1:0", r"port '0' is not a number from 1 to 65535"),
+    ("127.0.0.1", r"--scheduler '127.0.0.1': expected HOST:PORT, got '127.0.0.1'"),
+    ("tcp://", r"no location after tcp://"),
+    ("tcp://:8786", r"expected HOST:PORT after tcp://"),
+    ("tcp://a b:1", r"contains spaces"),
+    ("tcp://a/b:1", r"'a/b' is not a host name"),
+    ("tcp://" + "h" * 100_000 + ":1", r"--scheduler 'tcp://h{70,}\.\.\.': "),
+])
+def test_malformed_scheduler_addresses_are_one_line_at_once(address, pattern, tmp_path, capsys):
+    store = tmp_path / "s.sqlite"
+    t0 = time.perf_counter()
+    code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(store), "--scheduler", address])
+    err = capsys.readouterr()[1]
+    assert code == 2 and err.count("\n") == 1 and re.search(pattern, err), err
+    assert len(err) < 300 and "Traceback" not in err
+    assert time.perf_counter() - t0 < 3 and not store.exists()  # before any work, without connecting
+
+
+def test_scheduler_address_forms():
+    from launchopt.study.runner import SchedulerError, check_scheduler_address
+
+    for good in ("tcp://127.0.0.1:8786", "localhost:8786", "tls://scheduler.example.org:8786", "ws://h:80",
+                 "wss://h-1.x:443", "tcp://[::1]:8786", "inproc://192.0.2.2/5932/1", " tcp://h:1 "):
+        assert check_scheduler_address(good) == good.strip()
+    for bad in ("garbage://x", "", "http://h:80", "tcp://h:port", "tcp://h:-1", "h:65536", None):
+        with pytest.raises(SchedulerError):
+            check_scheduler_address(bad)
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("command", ["sweep", "table"])
+@pytest.mark.parametrize("address", ["closed", "tcp://10.255.255.1:8786"])
+def test_unreachable_schedulers_end_in_exit_2_within_10_s(command, address, tmp_path, capsys):
+    """A closed port, and an unroutable address (where a proxy may answer in another protocol:
+    Dask then tried to allocate 3 EiB), are one line and exit 2 within 10 s, nothing stored."""
+    pytest.importorskip("distributed")
+    address = f"tcp://127.0.0.1:{_closed_port()}" if address == "closed" else address
+    store = tmp_path / "s.sqlite"
+    argv = ["--grid", "target=30,35"] if command == "sweep" else ["--range", "30:35:2"]
+    t0 = time.perf_counter()
+    code = main([command, str(MIN_PULSE), *argv, "--store", str(store), "--scheduler", address])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr()[1]
+    assert code == 2 and err.count("\n") == 1, err
+    assert re.search(rf"--scheduler '{re.escape(address)}': cannot connect \(", err), err
+    assert "Traceback" not in err and "MemoryError" not in err
+    assert elapsed <= 10 and not store.exists()
+
+
+def test_unreachable_scheduler_from_the_library(problem, tmp_path):
+    pytest.importorskip("distributed")
+    from launchopt.study.runner import SchedulerError
+
+    with pytest.raises(SchedulerError, match=r"^scheduler address 'tcp://127.0.0.1:\d+': cannot connect"):
+        run_sweep(problem, small_grid(), tmp_path / "l.sqlite", scheduler=f"tcp://127.0.0.1:{_closed_port()}")
+    with pytest.raises(ProblemError, match="unknown scheme"):
+        build_table(problem, [30, 35], tmp_path / "t.sqlite", scheduler="garbage://x")
+    assert not (tmp_path / "l.sqlite").exists() and not (tmp_path / "t.sqlite").exists()
+
+
+@pytest.fixture
+def fake_scheduler():
+    """A TCP server that is not a Dask scheduler: it answers in HTTP (as a proxy on an
+    unroutable address did) or, with ``silent``, accepts and never answers."""
+    import socket
+    import threading
+
+    servers = []
+
+    def start(silent: bool) -> str:
+        server = socket.socket()
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        servers.append(server)
+
+        def serve():
+            while True:
+                try:
+                    conn, _ = server.accept()
+                except OSError:
+                    return
+                if not silent:
+                    conn.sendall(b"HTTP/1.1 400 Bad Request\r\nconnection: close\r\ncontent-length: 0\r\n\r\n")
+                    conn.close()
+                else:
+                    servers.append(conn)  # held open, never answered
+
+        threading.Thread(target=serve, daemon=True).start()
+        return f"tcp://127.0.0.1:{server.getsockname()[1]}"
+
+    yield start
+    for s in servers:
+        s.close()
+
+
+@pytest.mark.parametrize("silent", [False, True])
+def test_a_server_that_is_not_a_scheduler_is_exit_2_within_10_s(silent, fake_scheduler, tmp_path, capsys):
+    pytest.importorskip("distributed")
+    address = fake_scheduler(silent)
+    t0 = time.perf_counter()
+    code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(tmp_path / "s.sqlite"),
+                 "--scheduler", address])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr()[1]
+    assert code == 2 and err.count("\n") == 1, err
+    expected = "no answer within 5 s" if silent else "the reply is not Dask's protocol"
+    assert f"--scheduler '{address}': cannot connect ({expected}" in err, err
+    assert elapsed <= 10 and (silent or elapsed < 3)

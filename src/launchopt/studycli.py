@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
+from .messages import shorten
 from .problem import Problem, load
 from .study.grid import Grid, grid_from_mapping, parse_axis, parse_range
 from .yamlfile import ProblemError
@@ -87,9 +88,32 @@ def _axis_text(grid: Grid) -> str:
 def _study_inputs(args, output_path: Callable, parse_sets: Callable) -> tuple[Path | None, Path | None, Problem]:
     """The output paths (checked before any work) and the problem of a sweep or a table."""
     _check_workers(args)
+    if args.scheduler is not None:
+        from .study.runner import SchedulerError, check_scheduler_address
+
+        try:
+            check_scheduler_address(args.scheduler)
+        except SchedulerError as err:
+            raise _scheduler_error(err) from None
     csv_path = output_path("--csv", args.csv, (".csv",))
     plot_path = output_path("--plot", args.plot, (".png",))
     return csv_path, plot_path, load(args.file, parse_sets(args.set))
+
+
+def _scheduler_error(err) -> ProblemError:
+    return ProblemError(f"--scheduler {shorten(str(err.address))!r}: {err.detail}")
+
+
+def _connect(args):
+    """The Dask client of ``--scheduler``, connected before any work (None without it)."""
+    if args.scheduler is None:
+        return None
+    from .study.runner import SchedulerError, connect_scheduler
+
+    try:
+        return connect_scheduler(args.scheduler)
+    except SchedulerError as err:
+        raise _scheduler_error(err) from None
 
 
 def _resumable(store: Path, what: str, run: Callable):
@@ -119,9 +143,15 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
     store = Path(store) if store else \
         Path("out") / "sweeps" / f"{problem.name}-{_key(problem_ref(problem).key, grid.to_dict())}.sqlite"
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
-    print(f"{problem.name}: sweeping {grid.size} cases over {_axis_text(grid)} -> {store}", file=sys.stderr, flush=True)
-    result, code = _resumable(store, "cases", lambda: run_sweep(problem, grid, store, workers=args.workers,
-                                                                scheduler=args.scheduler))
+    client = _connect(args)
+    try:
+        print(f"{problem.name}: sweeping {grid.size} cases over {_axis_text(grid)} -> {store}", file=sys.stderr,
+              flush=True)
+        result, code = _resumable(store, "cases", lambda: run_sweep(problem, grid, store, workers=args.workers,
+                                                                    scheduler=client))
+    finally:
+        if client is not None:
+            client.close()
     if result is None:
         return code
     written = _exports(result.store, csv_path, plot_path)  # before printing: a closed pipe loses nothing
@@ -168,9 +198,14 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
     parameter = range_parameter(problem, args.param)
     store = Path(args.store) if args.store else default_table_path(problem, ranges, parameter)
     output_path("--store", str(store), (".sqlite", ".db", ".sqlite3"))
-    print(f"{problem.name}: firing table of {len(ranges)} ranges -> {store}", file=sys.stderr, flush=True)
-    done, code = _resumable(store, "entries", lambda: build_table(problem, ranges, store, parameter, args.workers,
-                                                                  args.scheduler))
+    client = _connect(args)
+    try:
+        print(f"{problem.name}: firing table of {len(ranges)} ranges -> {store}", file=sys.stderr, flush=True)
+        done, code = _resumable(store, "entries", lambda: build_table(problem, ranges, store, parameter,
+                                                                      args.workers, client))
+    finally:
+        if client is not None:
+            client.close()
     if done is None:
         return code
     result, table = done

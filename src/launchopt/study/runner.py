@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import re
 import signal
 import threading
 import time
@@ -31,6 +32,7 @@ from pathlib import Path as FilePath
 from typing import Any
 
 from ..problem import Problem
+from ..messages import shorten
 from ..yamlfile import ProblemError, suggestion
 from .grid import Grid, Path
 from .paths import ProblemRef, problem_of, problem_ref, solve_path
@@ -40,9 +42,33 @@ from .store import Store, StudyIdentity
 #: How often the pool's driver looks at the store for newly finished cases (s).
 POLL_INTERVAL = 0.02
 
+#: Schemes of the Dask scheduler addresses accepted (``HOST:PORT`` alone is ``tcp://``).
+SCHEDULER_SCHEMES = ("tcp", "tls", "inproc", "ws", "wss")
+
+#: How long connecting to a Dask scheduler may take before the study gives up (s).
+CONNECT_TIMEOUT = 5.0
+
+_HOST = re.compile(r"[A-Za-z0-9_](?:[A-Za-z0-9_.-]*[A-Za-z0-9_])?|\[[0-9A-Fa-f:.]+\]")
+
 
 class WorkerDied(RuntimeError):
     """A worker process ended without finishing its path (killed, or out of memory)."""
+
+
+class SchedulerError(ProblemError):
+    """A Dask scheduler address that is malformed, or where no scheduler answers (bad input).
+
+    Attributes
+    ----------
+    address
+        The address as given.
+    detail
+        What is wrong with it (the message without the address).
+    """
+
+    def __init__(self, address: object, detail: str):
+        self.address, self.detail = address, detail
+        super().__init__(f"scheduler address {shorten(str(address))!r}: {detail}")
 
 
 @dataclass
@@ -133,7 +159,7 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, workers:
     identity = study_identity(kind, problem, grid)
     ref = problem_ref(problem)
     store_path = FilePath(store_path)
-    with Store(store_path, identity) as store:
+    with scheduler_client(scheduler) as client, Store(store_path, identity) as store:  # connected first
         store.forget_errors()  # cases that raised are tried again
         done = store.finished()
         skipped = len(done & set(range(grid.size)))
@@ -142,9 +168,9 @@ def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, workers:
         first, later = grid.plan()
         if workers is None:
             workers = default_workers()
-        if scheduler is not None:
-            backend = f"dask {scheduler if isinstance(scheduler, str) else 'client'}"
-            _run_dask(ref, first, later, store, progress, scheduler, warm_starts)
+        if client is not None:
+            backend = f"dask {getattr(getattr(client, 'scheduler', None), 'address', None) or 'client'}"
+            _run_dask(ref, first, later, store, progress, client, warm_starts)
         elif min(workers, len(first) + len(later)) <= 1:  # one process, or one path: no pool
             backend = "serial"
             _run_serial(ref, first, later, store, progress, warm_starts)
@@ -303,52 +329,165 @@ def _prepare(problem: Problem) -> None:
         design_nlp(problem, problem.solver_options)._warm_solver()
 
 
-def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, scheduler, warm_starts: bool) -> None:
+def check_scheduler_address(address: object) -> str:
+    """A Dask scheduler address, checked without connecting.
+
+    Accepted: ``SCHEME://HOST:PORT`` with a scheme of :data:`SCHEDULER_SCHEMES` (``tcp``,
+    ``tls``, ``ws``, ``wss``; ``inproc://`` takes any non-empty location), or ``HOST:PORT``
+    (tcp). HOST is a name, an IPv4 address or a bracketed IPv6 address; PORT is 1 to 65535.
+
+    Returns
+    -------
+    str
+        The address, surrounding spaces removed.
+
+    Raises
+    ------
+    SchedulerError
+        For anything else: an empty address, an unknown scheme, a missing or bad port.
+    """
+    if not isinstance(address, str):
+        raise SchedulerError(address, f"expected an address string, got {type(address).__name__}")
+    text = address.strip()
+    expected = "expected tcp://HOST:PORT, tls://, ws://, wss://, inproc:// or HOST:PORT"
+    if not text:
+        raise SchedulerError(address, f"empty; {expected}")
+    if any(ch.isspace() for ch in text):
+        raise SchedulerError(address, f"contains spaces; {expected}")
+    scheme, sep, location = text.partition("://")
+    if not sep:
+        scheme, location = "tcp", text
+    elif scheme.lower() not in SCHEDULER_SCHEMES:
+        raise SchedulerError(address, f"unknown scheme {shorten(scheme)!r}; {expected}")
+    if not location:
+        raise SchedulerError(address, f"no location after {scheme}://; {expected}")
+    if scheme.lower() == "inproc":
+        return text
+    host, colon, port = location.rpartition(":")
+    if not colon or not host:
+        after = f" after {scheme}://" if sep else ""
+        raise SchedulerError(address, f"expected HOST:PORT{after}, got {shorten(location)!r}")
+    if not _HOST.fullmatch(host) or len(host) > 253 or max(len(label) for label in host.split(".")) > 63:
+        raise SchedulerError(address, f"{shorten(host)!r} is not a host name or IP address")
+    if not port.isdigit() or not 1 <= int(port[:6]) <= 65535:
+        raise SchedulerError(address, f"port {shorten(port)!r} is not a number from 1 to 65535")
+    return text
+
+
+def connect_scheduler(address: str, timeout: float = CONNECT_TIMEOUT):
+    """A ``distributed.Client`` connected to the scheduler at ``address``.
+
+    The address is checked first (:func:`check_scheduler_address`), then asked who it is
+    over Dask's own protocol within ``timeout`` seconds, and only then is the client made:
+    whatever fails (a closed port, an unroutable host, something that is not a Dask
+    scheduler, even the huge allocation Dask attempts on a reply in another protocol) is a
+    :class:`SchedulerError` within about ``timeout`` seconds.
+    """
+    address = check_scheduler_address(address)
     try:
-        from distributed import Client, as_completed
-        from distributed.scheduler import KilledWorker
+        from distributed import Client
     except ImportError:
-        raise ProblemError("--scheduler needs Dask distributed: pip install 'launchopt[dask]'") from None
-    own = not isinstance(scheduler, Client)
+        raise SchedulerError(address, "needs Dask distributed: pip install 'launchopt[dask]'") from None
+    _probe(address, timeout)
     try:
-        client = Client(scheduler, set_as_default=False, timeout=30) if own else scheduler
-    except (OSError, TimeoutError) as err:
-        raise ProblemError(f"--scheduler {scheduler}: cannot connect ({err})") from None
+        return Client(address, set_as_default=False, timeout=timeout)
+    except Exception as err:  # noqa: BLE001 - Dask raises many kinds here (OSError, ValueError, MemoryError)
+        raise SchedulerError(address, f"cannot connect ({_reason(err, timeout)})") from None
+
+
+def _reason(err: BaseException, timeout: float) -> str:
+    if isinstance(err, TimeoutError) and not str(err):
+        return f"no answer within {timeout:g} s"
+    if isinstance(err, MemoryError):  # a length prefix read from a reply that is not Dask's
+        return "the reply is not Dask's protocol: is it a Dask scheduler?"
+    return shorten(" ".join(str(err).split()) or type(err).__name__)
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Ask the scheduler at ``address`` for its identity, in a thread of its own (so that a
+    running event loop of the caller does not matter), within ``timeout`` seconds."""
+    import asyncio
+    import socket
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed.core import rpc
+    from distributed.security import Security
+
+    scheme, sep, location = address.partition("://")
+    if not sep or scheme.lower() == "tcp":  # a closed port or an unknown host: at once, not after the timeout
+        host, _, port = (location if sep else address).rpartition(":")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+        except (OSError, UnicodeError, ValueError) as err:
+            reason = f"no answer within {timeout:g} s" if isinstance(err, TimeoutError) else \
+                shorten(getattr(err, "strerror", None) or str(err) or type(err).__name__)
+            raise SchedulerError(address, f"cannot connect ({reason})") from None
+
+    async def identity() -> Any:
+        async with rpc(address, timeout=timeout, connection_args=Security().get_connection_args("client")) as r:
+            return await r.identity()
+
+    def ask() -> Any:
+        return asyncio.run(asyncio.wait_for(identity(), timeout))
+
+    with ThreadPoolExecutor(1) as executor:
+        try:
+            reply = executor.submit(ask).result()
+        except Exception as err:  # noqa: BLE001 - see connect_scheduler
+            raise SchedulerError(address, f"cannot connect ({_reason(err, timeout)})") from None
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise SchedulerError(address, "answers, but is not a Dask scheduler")
+
+
+@contextlib.contextmanager
+def scheduler_client(scheduler):
+    """The ``distributed.Client`` of ``scheduler``: None for None, a given client as it is, or
+    a client connected to an address (:func:`connect_scheduler`) and closed afterwards."""
+    if scheduler is None or not isinstance(scheduler, str) and hasattr(scheduler, "submit"):
+        yield scheduler
+        return
+    client = connect_scheduler(scheduler)
     try:
-        waiting = list(first) + list(later)
-        done = store.finished()
-
-        def submit_ready() -> list:
-            new = []
-            for path in [p for p in waiting if _ready(p, done)]:
-                waiting.remove(path)
-                todo = _remaining(path, store, done)
-                if todo is not None:
-                    new.append(client.submit(_dask_task, ref, todo[0], todo[1], warm_starts, pure=False))
-            return new
-
-        batch = submit_ready()
-        futures = as_completed(batch, loop=client.loop) if batch else None
-        pending = len(batch)
-        while pending:
-            future = next(futures)
-            pending -= 1
-            try:
-                rows = future.result()
-            except KilledWorker as err:
-                raise WorkerDied(f"a Dask worker died ({err})") from None
-            for row in rows:
-                store.add(row)
-                progress.update(row)
-                done.add(row["case"])
-            if not pending and waiting and not any(_ready(p, done) for p in waiting):
-                waiting[:] = [Path(p.cases, None) for p in waiting]  # their warm cases failed to store: cold
-            for f in submit_ready():
-                futures.add(f)
-                pending += 1
+        yield client
     finally:
-        if own:
-            client.close()
+        client.close()
+
+
+def _run_dask(ref: ProblemRef, first, later, store: Store, progress: Progress, client, warm_starts: bool) -> None:
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    waiting = list(first) + list(later)
+    done = store.finished()
+
+    def submit_ready() -> list:
+        new = []
+        for path in [p for p in waiting if _ready(p, done)]:
+            waiting.remove(path)
+            todo = _remaining(path, store, done)
+            if todo is not None:
+                new.append(client.submit(_dask_task, ref, todo[0], todo[1], warm_starts, pure=False))
+        return new
+
+    batch = submit_ready()
+    futures = as_completed(batch, loop=client.loop) if batch else None
+    pending = len(batch)
+    while pending:
+        future = next(futures)
+        pending -= 1
+        try:
+            rows = future.result()
+        except KilledWorker as err:
+            raise WorkerDied(f"a Dask worker died ({err})") from None
+        for row in rows:
+            store.add(row)
+            progress.update(row)
+            done.add(row["case"])
+        if not pending and waiting and not any(_ready(p, done) for p in waiting):
+            waiting[:] = [Path(p.cases, None) for p in waiting]  # their warm cases failed to store: cold
+        for f in submit_ready():
+            futures.add(f)
+            pending += 1
 
 
 def _dask_task(ref: ProblemRef, path: Path, warm_rows, warm_starts: bool) -> list[dict]:

@@ -30,7 +30,7 @@ from ..problem import Problem
 from ..yamlfile import ProblemError
 from .grid import Axis, Grid
 from .paths import along, carried_mesh, problem_ref, warm_solution
-from .runner import SweepResult, run_sweep, study_identity
+from .runner import SweepResult, run_sweep, scheduler_client, study_identity
 from .store import Store, read_store
 
 
@@ -207,13 +207,14 @@ def build_table(problem: Problem, ranges: Sequence[float], store_path: str | Fil
     grid = Grid([Axis(parameter, tuple(float(r) for r in ranges))])
     store_path = FilePath(store_path) if store_path else default_table_path(problem, ranges, parameter)
     identity = study_identity("table", problem, grid)
-    with Store(store_path, identity) as store:
-        if "limits" not in store.meta():
-            store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
-                                                 for k, v in range_limits(problem, parameter,
-                                                                          max(abs(r) for r in ranges)).items()}))
-    result = run_sweep(problem, grid, store_path, workers=workers, scheduler=scheduler, progress=progress,
-                       kind="table")
+    with scheduler_client(scheduler) as client:  # connected before the limits are solved
+        with Store(store_path, identity) as store:
+            if "limits" not in store.meta():
+                store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+                                                     for k, v in range_limits(problem, parameter,
+                                                                              max(abs(r) for r in ranges)).items()}))
+        result = run_sweep(problem, grid, store_path, workers=workers, scheduler=client, progress=progress,
+                           kind="table")
     return result, FiringTable.load(store_path)
 
 
