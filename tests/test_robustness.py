@@ -218,3 +218,57 @@ def test_api_rejects_unknown_drag_options_and_misplaced_directions():
         launchopt.Drag(law="cubic")
     with pytest.raises(launchopt.InvalidThrow, match="directions belong to the impulse convention"):
         simulate(Throw(models.get("dumbbell"), launch=Pulses("paper", {"Px": 8, "Py": 8}, {"J2": 0.0})))
+
+
+@pytest.fixture
+def no_hang():
+    """Fail (instead of hanging the suite) when a read blocks for more than 10 s."""
+    import signal
+
+    def alarm(signum, frame):
+        raise TimeoutError("blocked for 10 s")
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(10)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.mark.parametrize("kind, pattern", [
+    ("fifo", r"is a named pipe, not a problem file \(only regular files are read\)"),
+    ("directory", r"is a directory, not a problem file"),
+    ("/dev/zero", r"/dev/zero: is a character device, not a problem file"),
+    ("large", r"the problem file is larger than 1000000 bytes \(the limit\)"),
+])
+@pytest.mark.parametrize("command", ["simulate", "solve", "sweep", "aim"])
+def test_only_regular_files_are_read_as_problem_files(kind, pattern, command, tmp_path, capsys, no_hang):
+    import os
+    import time
+
+    path = tmp_path / "p.yaml"
+    if kind == "fifo":
+        os.mkfifo(path)  # nobody writes: opening it to read would wait forever
+    elif kind == "directory":
+        path.mkdir()
+    elif kind == "large":
+        path.write_text("model: dumbbell\n" + "#" * 1_000_000 + "\n")
+    else:
+        path = Path(kind)
+    extra = {"sweep": ["--grid", "K=1,2"], "aim": ["--range", "30"]}.get(command, [])
+    t0 = time.perf_counter()
+    code, out, err = run(capsys, command, path, *extra)
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"launchopt: error: {path}: ") and re.search(pattern, err), err
+    assert time.perf_counter() - t0 < 2
+
+
+def test_check_does_not_block_on_a_named_pipe_under_a_directory(tmp_path, capsys, no_hang):
+    import os
+
+    (tmp_path / "sub").mkdir()
+    os.mkfifo(tmp_path / "sub" / "pipe.yaml")
+    code, out, err = run(capsys, "check", tmp_path)
+    assert code == 2 and "pipe.yaml: is a named pipe" in err, err
+    with pytest.raises(launchopt.ProblemError, match="is a named pipe"):
+        launchopt.load(tmp_path / "sub" / "pipe.yaml")

@@ -15,7 +15,7 @@ from typing import Iterable
 from .designfile import ExpectCase
 from .optimize.solution import Solution
 from .problem import Problem, load
-from .yamlfile import ProblemError
+from .yamlfile import ProblemError, read_problem_text
 
 
 @dataclass(frozen=True)
@@ -85,8 +85,8 @@ def problem_files(paths: Iterable[str | Path]) -> list[Path]:
         if path.is_dir():
             for f in sorted(path.rglob("*.yaml")):
                 try:
-                    text = f.read_text(encoding="utf-8")
-                except (OSError, UnicodeDecodeError):
+                    text = read_problem_text(f)  # never blocks (a named pipe) or reads without end
+                except ProblemError:
                     out.append(f)  # reported as bad input when loaded
                     continue
                 if any(line.startswith("expect:") for line in text.splitlines()):

@@ -35,7 +35,7 @@ from .trajectory import Phase, Trajectory
 from .designfile import ExpectCase, SweepSpec, read_design, read_expect, read_solver_options, read_sweep, variable_names
 from .optimize.nlp import SymbolicThrow
 from .optimize.spec import QUANTITY_NAMES, Design, SolverOptions
-from .yamlfile import ProblemError, Section, load_yaml, suggestion
+from .yamlfile import ProblemError, Section, load_yaml, read_problem_text, suggestion
 
 
 
@@ -315,12 +315,7 @@ class Problem:
 def load(path: str | Path, overrides: Mapping[str, float | str] | None = None) -> Problem:
     """Read and validate a problem file; ``overrides`` are ``--set`` values."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
-    except UnicodeDecodeError as err:
-        raise ProblemError(f"{path}: not a text file (UTF-8): {err.reason} at byte {err.start}") from None
+    text = read_problem_text(path)  # only a regular file, of a bounded size
     problem = loads(text, filename=str(path), name=path.stem)
     problem = replace(problem, path=path)
     return problem.with_parameters(overrides) if overrides else problem

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import stat
+from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
@@ -19,6 +22,51 @@ from .expr import Expression, ExpressionError, parse
 
 class ProblemError(ValueError):
     """Bad input in a problem file or on the command line (one-line message)."""
+
+
+#: Largest problem file read, in bytes (the shipped ones have a few KB).
+MAX_FILE_BYTES = 1_000_000
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def read_problem_text(path: str | Path) -> str:
+    """The text of a problem file: only a regular file of at most :data:`MAX_FILE_BYTES`
+    bytes of UTF-8 is read.
+
+    The file is opened without blocking and checked before anything is read, so a named
+    pipe, a directory or a device such as ``/dev/zero`` is an error at once, never a wait
+    or an endless read.
+
+    Raises
+    ------
+    ProblemError
+        One line naming the file: it cannot be opened, is not a regular file, is too large,
+        or is not UTF-8 text.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except OSError as err:
+        raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+            raise ProblemError(f"{path}: is {kind}, not a problem file (only regular files are read)")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as err:
+        raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise ProblemError(f"{path}: the problem file is larger than {MAX_FILE_BYTES} bytes (the limit)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ProblemError(f"{path}: not a text file (UTF-8): {err.reason} at byte {err.start}") from None
 
 
 class _Map(dict):
