@@ -272,3 +272,83 @@ def test_check_does_not_block_on_a_named_pipe_under_a_directory(tmp_path, capsys
     assert code == 2 and "pipe.yaml: is a named pipe" in err, err
     with pytest.raises(launchopt.ProblemError, match="is a named pipe"):
         launchopt.load(tmp_path / "sub" / "pipe.yaml")
+
+
+MIN_PULSE_TEXT = (ROOT / "problems" / "dumbbell_min_pulse.yaml").read_text()
+POTENTIAL_TEXT = (PAPER / "pendulum_dumbbell_paper_potential.yaml").read_text()
+OBJECTIVE, CONSTRAINTS = "minimize: J1**2 + J2**2", "subject_to: [range == target, revolutions >= turns]"
+BIG = "1" * 5000  # more digits than Python converts to an int (4300)
+
+
+def _min_pulse(old: str, new: str) -> str:
+    assert old in MIN_PULSE_TEXT
+    return MIN_PULSE_TEXT.replace(old, new)
+
+
+def _chain(term: str, n: int) -> str:
+    return "+".join([term] * n)
+
+
+LIMIT_FILES = [
+    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + "(" * 400 + "turns" + ")" * 400 + "]"),
+     r"design.subject_to: expression '\.\.\.\(+\.\.\.' is nested too deeply: more than 50 levels of parentheses"),
+    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + "-" * 300 + "turns]"),
+     r"design.subject_to: .*nested too deeply: more than 50 levels"),
+    (_min_pulse(OBJECTIVE, "minimize: J1**2 + J2**2 + " + _chain("K", 900)),
+     r"design.minimize: expression 'J1\*\*2 \+ J2\*\*2 \+ K\+K\+.{40,90}\.\.\.' is nested too deeply: 90\d levels of "
+     r"operations \(at most 200;"),
+    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + _chain("K", 900) + "]"),
+     r"design.subject_to: .*nested too deeply: 899 levels of operations \(at most 200;"),
+    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + _chain("turns", 500) + "]"),
+     r"design.subject_to: expression of 3014 characters is too long \(at most 2000\): 'revolutions >= turns\+"),
+    (_min_pulse(OBJECTIVE, "minimize: " + "*".join(["(" + _chain("K", 150) + ")"] * 4)),
+     r"design.minimize: expression .* is too large: 1199 numbers, names and operations \(at most 1000\)"),
+    (POTENTIAL_TEXT.replace("load1: {x: u, y: v, mass: m1}", "load1: {x: u" + "+h" * 900 + ", y: v, mass: m1}"),
+     r"pendulum.yaml:12: model.custom.points.load1.x: .*nested too deeply: 900 levels of operations"),
+    (_min_pulse("target: 40", "target: " + BIG),
+     r"bad.yaml:6: parameters.target: the integer '1{40}\.\.\.' is too large \(a float holds at most about 1.8e308\)"),
+    (_min_pulse("target: 40", "target: -0x" + "f" * 5000), r"parameters.target: the integer '-0xf+\.\.\.' is too large"),
+    (_min_pulse("target: 40", "target: " + BIG + ".5"), r"parameters.target: the number '1{40}\.\.\.' is too large"),
+    (_min_pulse("target: 40", "target: 1.5e+999"), r"parameters.target: the number '1.5e\+999' is too large"),
+    (_min_pulse(CONSTRAINTS, f"subject_to: [range == target, {BIG}]"), r"design.subject_to\[1\]: the integer"),
+    (_min_pulse(CONSTRAINTS, CONSTRAINTS + f"\nsolver: {{max_iter: {BIG}}}"), r"bad.yaml:\d+: solver.max_iter: the integer"),
+    (_min_pulse("sweep:", f"sweep:\n  store: {BIG}\n"), r"sweep.store: the integer"),
+]
+
+
+@pytest.mark.parametrize("text, pattern", LIMIT_FILES)
+@pytest.mark.parametrize("command", ["simulate", "solve"])
+def test_expression_and_number_limits_are_bad_input(tmp_path, capsys, text, pattern, command):
+    """Once RecursionError, 'nested too deeply' or int-to-str ValueError escaped as exit 1."""
+    name = "pendulum.yaml" if "custom" in text else "bad.yaml"
+    code, out, err = run(capsys, command, write(tmp_path, text, name))
+    assert code == 2, err
+    assert err.count("\n") == 1 and "internal error" not in err, err
+    assert re.search(pattern, err), err
+    assert len(err) < 400  # the long value is cut, not echoed
+
+
+def test_expression_limits_leave_room_below_the_recursion_limit():
+    import sys
+
+    from launchopt import expr
+
+    deepest = expr.parse("(" * expr.MAX_NESTING + "1" + ")" * expr.MAX_NESTING)
+    longest_chain = expr.parse(_chain("x", expr.MAX_DEPTH + 1))  # MAX_DEPTH operations deep: accepted
+    assert deepest.evaluate({}) == 1 and longest_chain.evaluate({"x": 1.0}) == expr.MAX_DEPTH + 1
+    assert float(longest_chain.to_sx({"x": 2.0})) == 2 * (expr.MAX_DEPTH + 1)
+    with pytest.raises(expr.ExpressionError, match=r"201 levels of operations \(at most 200"):
+        expr.parse(_chain("x", expr.MAX_DEPTH + 2))
+    with pytest.raises(expr.ExpressionError, match="nested too deeply"):
+        expr.parse("(" * (expr.MAX_NESTING + 1) + "1" + ")" * (expr.MAX_NESTING + 1))
+    with pytest.raises(expr.ExpressionError, match="too long"):
+        expr.parse_comparison("x <= " + _chain("1", 1000))
+    with pytest.raises(expr.ExpressionError, match="nested too deeply"):
+        expr.parse_comparison("x <= " + "(" * 400 + "1" + ")" * 400)
+
+    def at_depth(n, f):  # evaluate with n frames already on the stack
+        return f() if n == 0 else at_depth(n - 1, f)
+
+    room = sys.getrecursionlimit() - 2 * expr.MAX_DEPTH - 100
+    assert at_depth(room, lambda: longest_chain.evaluate({"x": 1.0})) == expr.MAX_DEPTH + 1
+    assert at_depth(room, lambda: deepest.to_sx({})) is not None

@@ -15,6 +15,17 @@ Grammar (precedence as in Python, ``^`` is an alias of ``**``)::
 
 The constant ``pi`` is always ``math.pi``: a ``'pi'`` key in an environment is
 ignored, and ``pi`` never appears in :attr:`Expression.names`.
+
+Limits (an :class:`ExpressionError` beyond them, so that parsing, building CasADi
+expressions and evaluating never exhaust Python's recursion limit of about 1000 frames;
+the shipped problem files stay below 6 levels and 15 nodes):
+
+- :data:`MAX_LENGTH` characters of text (an expression, or a whole comparison);
+- :data:`MAX_NESTING` levels of parentheses, function calls, signs and exponents nested
+  inside each other while parsing (``((1))`` is 2, ``-sin(-x)`` is 3);
+- :data:`MAX_DEPTH` levels of operations in the parsed tree (operations on its longest path
+  from the root to a number or name): a chain ``a + b + c + ...`` of n terms is n - 1 levels;
+- :data:`MAX_NODES` numbers, names and operations in the tree.
 """
 
 from __future__ import annotations
@@ -30,10 +41,23 @@ from typing import Callable, Mapping, NamedTuple, NoReturn
 
 import casadi as ca
 
-__all__ = ["ExpressionError", "Expression", "RESERVED_NAMES", "parse", "parse_comparison"]
+from .messages import ECHO_LIMIT, shorten
 
-#: Longest expression text accepted.
+__all__ = ["ExpressionError", "Expression", "RESERVED_NAMES", "MAX_LENGTH", "MAX_NESTING", "MAX_DEPTH",
+           "MAX_NODES", "parse", "parse_comparison"]
+
+#: Longest expression text accepted (also of a whole comparison).
 MAX_LENGTH = 2_000
+
+#: Deepest nesting of parentheses, calls, signs and exponents accepted by the parser (a level
+#: costs the recursive-descent parser up to 8 Python frames).
+MAX_NESTING = 50
+
+#: Deepest tree accepted: the one walker recurses once per level.
+MAX_DEPTH = 200
+
+#: Most nodes (numbers, names, operations) of a tree accepted.
+MAX_NODES = 1_000
 
 
 class ExpressionError(ValueError):
@@ -99,8 +123,30 @@ _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _OPERATORS = ("**", "==", "<=", ">=", "!=", "+", "-", "*", "/", "^", "(", ")", ",", "<", ">", "=")
 
 
+def _excerpt(text: str, pos: int | None = None) -> str:
+    """The text to quote in a message: all of it when short, else about
+    :data:`~launchopt.messages.ECHO_LIMIT` characters around column ``pos`` (or from the
+    start), cuts marked with ``...``."""
+    if len(text) <= ECHO_LIMIT:
+        return text
+    if pos is None or pos < ECHO_LIMIT // 2:
+        return shorten(text)
+    start = min(pos - ECHO_LIMIT // 2, len(text) - ECHO_LIMIT)
+    return "..." + shorten(text[start:], ECHO_LIMIT)
+
+
 def _syntax_error(text: str, pos: int, detail: str) -> ExpressionError:
-    return ExpressionError(f"malformed expression {text!r} at column {pos}: {detail}", text, pos)
+    return ExpressionError(f"malformed expression {_excerpt(text, pos)!r} at column {pos}: {detail}", text, pos)
+
+
+def _too_long(text: str) -> ExpressionError:
+    return ExpressionError(f"expression of {len(text)} characters is too long (at most {MAX_LENGTH}): "
+                           f"{_excerpt(text)!r}", text)
+
+
+def _too_deep(text: str, pos: int | None = None) -> ExpressionError:
+    return ExpressionError(f"expression {_excerpt(text, pos)!r} is nested too deeply: more than {MAX_NESTING} "
+                           "levels of parentheses, function calls, signs or exponents", text, pos)
 
 
 def _suggest(word: str, candidates: list[str]) -> str:
@@ -147,6 +193,13 @@ class _Parser:
     def __init__(self, text: str, tokens: list[_Token]):
         self.text, self.tokens, self.i = text, tokens, 0
         self.names: set[str] = set()
+        self.depth = 0  # parentheses, calls, signs and exponents open around the current token
+
+    def enter(self, tok: _Token) -> None:
+        """One level deeper (checked against MAX_NESTING before the parser recurses)."""
+        self.depth += 1
+        if self.depth > MAX_NESTING:
+            raise _too_deep(self.text, tok.pos)
 
     def peek(self) -> _Token:
         return self.tokens[self.i]
@@ -200,14 +253,19 @@ class _Parser:
 
     def unary(self) -> _Node:
         if tok := self.accept("+", "-"):
+            self.enter(tok)
             operand = self.unary()
+            self.depth -= 1
             return _Node("neg", (operand,), pos=tok.pos) if tok.value == "-" else operand
         return self.power()
 
     def power(self) -> _Node:
         base = self.atom()
         if tok := self.accept("**", "^"):
-            return _Node("**", (base, self.unary()), pos=tok.pos)
+            self.enter(tok)
+            exponent = self.unary()
+            self.depth -= 1
+            return _Node("**", (base, exponent), pos=tok.pos)
         return base
 
     def atom(self) -> _Node:
@@ -215,8 +273,10 @@ class _Parser:
         if tok.kind == "num":
             return _Node("num", value=float(tok.value), pos=tok.pos)
         if tok.kind == "op" and tok.value == "(":
+            self.enter(tok)
             node = self.sum()
             self.expect(")")
+            self.depth -= 1
             return node
         if tok.kind == "name":
             if self.accept("("):
@@ -233,14 +293,16 @@ class _Parser:
         if name.value not in _FUNCTIONS:
             allowed = sorted(_FUNCTIONS)
             raise ExpressionError(
-                f"unknown function {name.value!r} in {self.text!r}; allowed: "
+                f"unknown function {shorten(name.value)!r} in {_excerpt(self.text, name.pos)!r}; allowed: "
                 f"{', '.join(allowed)}{_suggest(name.value, allowed)}", self.text, name.pos)
         args = []
+        self.enter(name)
         if not self.accept(")"):
             args.append(self.sum())
             while self.accept(","):
                 args.append(self.sum())
             self.expect(")")
+        self.depth -= 1
         arity = _FUNCTIONS[name.value][0]
         if len(args) != arity:
             self.fail(name, f"{name.value}() takes {arity} argument{'s' * (arity > 1)}, got {len(args)}")
@@ -258,16 +320,18 @@ def _walk(node: _Node, ops: Mapping[str, Callable], lookup: Callable[[_Node], ob
         return ops["num"](node.value)
     if node.op == "name":
         return lookup(node)
-    args = [_walk(arg, ops, lookup, text) for arg in node.args]
+    args = []
+    for arg in node.args:  # a loop, not a comprehension: one Python frame per level of the tree
+        args.append(_walk(arg, ops, lookup, text))
     try:
         return ops[node.op](*args)
     except (ArithmeticError, ValueError) as err:
-        shown = [_fmt(a) for a in args]
+        shown = [shorten(_fmt(a)) for a in args]
         if node.op in _FUNCTIONS:
             what = f"{node.op}({', '.join(shown)})"
         else:
             what = f"-({shown[0]})" if node.op == "neg" else f" {node.op} ".join(shown)
-        raise ExpressionError(f"cannot evaluate {text!r} at column {node.pos}: "
+        raise ExpressionError(f"cannot evaluate {_excerpt(text, node.pos)!r} at column {node.pos}: "
                               f"math error in {what} ({err})", text, node.pos) from None
 
 
@@ -297,8 +361,8 @@ class Expression:
             return env[node.value]
         known = sorted(str(k) for k in env if k != "pi")
         raise ExpressionError(
-            f"unknown name {node.value!r} in {self.text!r}; known names: "
-            f"{', '.join(known) or '(none)'}{_suggest(node.value, known)}", self.text, node.pos)
+            f"unknown name {shorten(node.value)!r} in {_excerpt(self.text, node.pos)!r}; known names: "
+            f"{shorten(', '.join(known), 400) or '(none)'}{_suggest(node.value, known)}", self.text, node.pos)
 
     def to_sx(self, env: Mapping[str, object]) -> ca.SX:
         """Build the expression with CasADi operations.
@@ -320,8 +384,8 @@ class Expression:
             try:
                 return ca.DM(value)
             except (NotImplementedError, TypeError, ValueError, RuntimeError):
-                raise ExpressionError(f"value of {node.value!r} in {self.text!r} must be a number "
-                                      f"or a casadi expression, got {type(value).__name__}",
+                raise ExpressionError(f"value of {node.value!r} in {_excerpt(self.text, node.pos)!r} must be a "
+                                      f"number or a casadi expression, got {type(value).__name__}",
                                       self.text, node.pos) from None
 
         result = self._guarded(_CASADI_OPS, lookup)
@@ -330,8 +394,8 @@ class Expression:
     def _guarded(self, ops: Mapping[str, Callable], lookup: Callable[[_Node], object]):
         try:
             return _walk(self._tree, ops, lookup, self.text)
-        except RecursionError:
-            raise ExpressionError(f"expression {self.text[:40]!r}... is nested too deeply", self.text) from None
+        except RecursionError:  # a last guard: parse() bounds the tree's depth far below the limit
+            raise ExpressionError(f"expression {_excerpt(self.text)!r} is nested too deeply", self.text) from None
 
     def evaluate(self, env: Mapping[str, float]) -> float:
         """Evaluate to a float with the ``math`` module.
@@ -353,15 +417,39 @@ class Expression:
                     value = ca.evalf(value)  # float() of a free SX symbol would be nan
                 return float(value)
             except (TypeError, ValueError, RuntimeError):
-                raise ExpressionError(f"value of {node.value!r} in {self.text!r} must be a number, "
-                                      f"got {type(value).__name__}", self.text, node.pos) from None
+                raise ExpressionError(f"value of {node.value!r} in {_excerpt(self.text, node.pos)!r} must be a "
+                                      f"number, got {type(value).__name__}", self.text, node.pos) from None
 
         return float(self._guarded(_FLOAT_OPS, lookup))
 
 
+def _measure(tree: _Node) -> tuple[int, int]:
+    """Depth (operations on the longest path from the root to a leaf) and node count of a
+    tree, without recursion."""
+    depth = nodes = 0
+    stack = [(tree, 0)]
+    while stack:
+        node, above = stack.pop()
+        nodes += 1
+        level = above + bool(node.args)
+        depth = max(depth, level)
+        stack.extend((arg, level) for arg in node.args)
+    return depth, nodes
+
+
 def _build(tokens: list[_Token], error_text: str, text: str) -> Expression:
     parser = _Parser(error_text, tokens)
-    tree = parser.parse()
+    try:
+        tree = parser.parse()
+    except RecursionError:  # a last guard: the parser stops at MAX_NESTING levels long before
+        raise _too_deep(error_text) from None
+    depth, nodes = _measure(tree)
+    if depth > MAX_DEPTH:
+        raise ExpressionError(f"expression {_excerpt(text)!r} is nested too deeply: {depth} levels of operations "
+                              f"(at most {MAX_DEPTH}; a chain a + b + c ... of n terms is n - 1 levels)", error_text)
+    if nodes > MAX_NODES:
+        raise ExpressionError(f"expression {_excerpt(text)!r} is too large: {nodes} numbers, names and operations "
+                              f"(at most {MAX_NODES})", error_text)
     return Expression(text, frozenset(parser.names), tree)
 
 
@@ -377,15 +465,15 @@ def parse(text: str | int | float) -> Expression:
         raise ExpressionError(f"expected a number or an expression string, got {type(text).__name__}")
     if not isinstance(text, str):
         try:
-            return Expression(str(text), frozenset(), _Node("num", value=float(text)))
-        except OverflowError:
-            raise ExpressionError(f"the number {str(text)[:20]}... is too large", str(text)[:40]) from None
+            value = float(text)
+        except OverflowError:  # str() of an int of more than 4300 digits would raise too
+            digits = int(int(text).bit_length() * math.log10(2)) + 1
+            raise ExpressionError(f"the number of about {digits} digits is too large (at most about 1.8e308)") \
+                from None
+        return Expression(str(text), frozenset(), _Node("num", value=value))
     if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"expression of {len(text)} characters is too long (at most {MAX_LENGTH})", text)
-    try:
-        return _build(_tokenize(text), text, text)
-    except RecursionError:
-        raise ExpressionError(f"expression {text[:40]!r}... is nested too deeply", text) from None
+        raise _too_long(text)
+    return _build(_tokenize(text), text, text)
 
 
 def parse_comparison(text: str) -> tuple[Expression, str, Expression]:
@@ -398,6 +486,8 @@ def parse_comparison(text: str) -> tuple[Expression, str, Expression]:
     """
     if not isinstance(text, str):
         raise ExpressionError(f"expected a comparison string, got {type(text).__name__}")
+    if len(text) > MAX_LENGTH:
+        raise _too_long(text)
     tokens = _tokenize(text)
     found, depth = [], 0
     for i, tok in enumerate(tokens):
@@ -409,7 +499,7 @@ def parse_comparison(text: str) -> tuple[Expression, str, Expression]:
             found.append(i)
     if len(found) != 1:
         where = tokens[found[1]].pos if found else None
-        raise ExpressionError(f"malformed comparison {text!r}: expected exactly one of "
+        raise ExpressionError(f"malformed comparison {_excerpt(text, where)!r}: expected exactly one of "
                               f"'==', '<=', '>=' at top level, found {len(found)}", text, where)
     i = found[0]
     op = tokens[i]

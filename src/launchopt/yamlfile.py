@@ -18,6 +18,7 @@ from typing import Any, Iterable
 import yaml
 
 from .expr import Expression, ExpressionError, parse
+from .messages import shorten
 
 
 class ProblemError(ValueError):
@@ -84,7 +85,14 @@ class _List(list):
 
 
 class _Loader(yaml.SafeLoader):
-    pass
+    name: str
+    #: keys and item indices leading to the node being constructed (for messages)
+    trail: list
+
+    def where(self, node: yaml.Node) -> str:
+        """``file:line: dotted.key`` of ``node``."""
+        key = "".join(k if k.startswith("[") else f".{k}" for k in self.trail).lstrip(".")
+        return f"{self.name}:{node.start_mark.line + 1}: {key or 'the file'}"
 
 
 def _mapping(loader: _Loader, node: yaml.MappingNode) -> _Map:
@@ -95,32 +103,68 @@ def _mapping(loader: _Loader, node: yaml.MappingNode) -> _Map:
         key = loader.construct_object(key_node, deep=True)
         line = key_node.start_mark.line + 1
         if not isinstance(key, str):
-            raise ProblemError(f"{loader.name}:{line}: keys must be names, got {key!r}")
+            raise ProblemError(f"{loader.name}:{line}: keys must be names, got {shorten(repr(key))}")
         if key in out:
-            raise ProblemError(f"{loader.name}:{line}: {key}: duplicate key (first on line {out.lines[key]})")
+            raise ProblemError(f"{loader.name}:{line}: {shorten(key)}: duplicate key (first on line {out.lines[key]})")
+        loader.trail.append(shorten(key))
         out[key] = loader.construct_object(value_node, deep=True)
+        loader.trail.pop()
         out.lines[key] = line
     return out
 
 
 def _sequence(loader: _Loader, node: yaml.SequenceNode) -> _List:
-    out = _List(loader.construct_object(item, deep=True) for item in node.value)
+    out = _List()
+    for i, item in enumerate(node.value):
+        loader.trail.append(f"[{i}]")
+        out.append(loader.construct_object(item, deep=True))
+        loader.trail.pop()
     out.line, out.lines = node.start_mark.line + 1, [item.start_mark.line + 1 for item in node.value]
     return out
 
 
+#: Most significant digits of an integer in a problem file: a larger one is beyond the range
+#: of a float (about 1.8e308) anyway, and Python refuses to convert more than 4300 digits.
+MAX_INT_DIGITS = 309
+
+
+def _too_large(loader: _Loader, node: yaml.ScalarNode, what: str) -> ProblemError:
+    return ProblemError(f"{loader.where(node)}: the {what} {shorten(node.value, 40)!r} is too large "
+                        "(a float holds at most about 1.8e308)")
+
+
 def _number(construct):
     """YAML 1.1 reads ``30:40:2`` as a base-60 number (110402): keep such scalars as text (a
-    grid's START:STOP:COUNT; anywhere else it is then reported as not a number)."""
+    grid's START:STOP:COUNT; anywhere else it is then reported as not a number). Numbers
+    beyond a float's range are errors naming the key (an integer is never converted from
+    more than :data:`MAX_INT_DIGITS` digits)."""
 
     def build(loader: _Loader, node: yaml.ScalarNode):
-        return node.value if ":" in node.value else construct(loader, node)
+        if ":" in node.value:
+            return node.value
+        if construct is _FLOAT:
+            value = construct(loader, node)
+            if math.isinf(value) and "inf" not in node.value.lower():
+                raise _too_large(loader, node, "number")
+            return value
+        digits = node.value.lstrip("+-").replace("_", "")
+        base_prefix = digits[:2].lower() in ("0x", "0b", "0o")
+        digits = digits[2:] if base_prefix else digits
+        if len(digits.lstrip("0")) > MAX_INT_DIGITS:
+            raise _too_large(loader, node, "integer")
+        value = construct(loader, node)
+        if abs(value) > _FLOAT_MAX:
+            raise _too_large(loader, node, "integer")
+        return value
 
     return build
 
 
-_Loader.add_constructor("tag:yaml.org,2002:int", _number(yaml.constructor.SafeConstructor.construct_yaml_int))
-_Loader.add_constructor("tag:yaml.org,2002:float", _number(yaml.constructor.SafeConstructor.construct_yaml_float))
+_INT = yaml.constructor.SafeConstructor.construct_yaml_int
+_FLOAT = yaml.constructor.SafeConstructor.construct_yaml_float
+_FLOAT_MAX = 1.7976931348623157e308
+_Loader.add_constructor("tag:yaml.org,2002:int", _number(_INT))
+_Loader.add_constructor("tag:yaml.org,2002:float", _number(_FLOAT))
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
 
@@ -130,7 +174,7 @@ def load_yaml(text: str, filename: str) -> Any:
     loader = None
     try:
         loader = _Loader(text)
-        loader.name = filename
+        loader.name, loader.trail = filename, []
         return loader.get_single_data()
     except RecursionError:
         raise ProblemError(f"{filename}: the YAML is nested too deeply") from None
