@@ -658,3 +658,74 @@ def test_a_server_that_is_not_a_scheduler_is_exit_2_within_10_s(silent, fake_sch
     expected = "no answer within 5 s" if silent else "the reply is not Dask's protocol"
     assert f"--scheduler '{address}': cannot connect ({expected}" in err, err
     assert elapsed <= 10 and (silent or elapsed < 3)
+
+
+# -- damaged stores -----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finished_stores(tmp_path_factory):
+    """A finished sweep store and a finished firing-table store (to be damaged by copies)."""
+    root = tmp_path_factory.mktemp("stores")
+    sweep, table = root / "sweep.sqlite", root / "table.sqlite"
+    assert main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(sweep), "--workers", "1"]) == 0
+    assert main(["table", str(MIN_PULSE), "--range", "30:35:2", "--store", str(table), "--workers", "1"]) == 0
+    return sweep, table
+
+
+def _commands(kind: str, store: Path, tmp_path: Path) -> list[list[str]]:
+    if kind == "sweep":
+        return [["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(store), "--workers", "1",
+                 "--csv", str(tmp_path / "o.csv")]]
+    return [["table", str(MIN_PULSE), "--range", "30:35:2", "--store", str(store), "--workers", "1"],
+            ["aim", str(MIN_PULSE), "--range", "32", "--table", str(store)]]
+
+
+def _damaged_copy(source: Path, target: Path, damage: str, seed: int = 0) -> Path:
+    import random
+    import shutil
+
+    shutil.copy(source, target)
+    if damage == "cases dropped":
+        db = sqlite3.connect(str(target))
+        db.execute("DROP TABLE cases")
+        db.commit()
+        db.close()
+        return target
+    rng = random.Random(seed)
+    data = bytearray(target.read_bytes())
+    if damage == "pages after the first":  # the schema survives, the tables' pages are noise
+        data[4096:] = bytes(rng.randrange(256) for _ in range(len(data) - 4096))
+    else:  # a few random bytes at random places
+        for _ in range(8):
+            at = rng.randrange(len(data))
+            data[at:at + 16] = bytes(rng.randrange(256) for _ in range(16))
+    target.write_bytes(bytes(data))
+    return target
+
+
+@pytest.mark.parametrize("kind", ["sweep", "table"])
+@pytest.mark.parametrize("damage", ["cases dropped", "pages after the first"])
+def test_damaged_stores_are_one_line_exit_2_naming_the_file(kind, damage, finished_stores, tmp_path, capsys):
+    source = finished_stores[0] if kind == "sweep" else finished_stores[1]
+    store = _damaged_copy(source, tmp_path / "damaged.sqlite", damage)
+    for argv in _commands(kind, store, tmp_path):
+        code = main(argv)
+        err = capsys.readouterr()[1]
+        last = err.strip().splitlines()[-1]
+        assert code == 2 and "internal error" not in err and "Traceback" not in err, (argv, err)
+        assert re.match(rf"launchopt: error: --(store|table) {re.escape(str(store))}: ", last), last
+        assert "damaged" in last or "not a launchopt results store" in last, last
+        assert err.count("\n") <= 2  # the "sweeping ..." / "firing table ..." line, then the error
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_bytes_in_a_store_never_an_internal_error(seed, finished_stores, tmp_path, capsys):
+    for kind, source in zip(("sweep", "table"), finished_stores):
+        store = _damaged_copy(source, tmp_path / f"{kind}.sqlite", "random", seed)
+        for argv in _commands(kind, store, tmp_path):
+            code = main(argv)
+            err = capsys.readouterr()[1]
+            assert code in (0, 2, 3, 4) and "internal error" not in err and "Traceback" not in err, (argv, err)
+            if code == 2:
+                assert str(store) in err.strip().splitlines()[-1], err

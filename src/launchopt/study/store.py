@@ -11,6 +11,7 @@ for the same study resumes it.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..messages import shorten
 from ..yamlfile import ProblemError
 
 #: Columns every store has, besides one per swept parameter and one per design variable.
@@ -99,16 +101,25 @@ class Store:
             self._db.execute("PRAGMA synchronous=NORMAL")
             tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         except (sqlite3.Error, OSError) as err:
-            raise ProblemError(f"{self.option} {self.path}: cannot open the results store ({err})") from None
+            raise ProblemError(f"{self.option} {self.path}: cannot open the results store ({_reason(err)})") from None
         if "meta" in tables:
             try:
                 self._check_identity()
             except sqlite3.Error as err:
-                raise ProblemError(f"{self.option} {self.path}: not a launchopt results store ({err})") from None
+                self._db.close()
+                raise ProblemError(f"{self.option} {self.path}: not a launchopt results store ({_reason(err)})") \
+                    from None
+            if "cases" not in tables:
+                self._db.close()
+                raise ProblemError(f"{self.option} {self.path}: a damaged results store (it has no table of cases)")
         elif tables:
             raise ProblemError(f"{self.option} {self.path}: is an SQLite file but not a launchopt results store")
         else:
-            self._create()
+            try:
+                self._create()
+            except sqlite3.Error as err:
+                raise ProblemError(f"{self.option} {self.path}: cannot create the results store ({_reason(err)})") \
+                    from None
 
     # -- set-up ----------------------------------------------------------------------------
 
@@ -128,7 +139,7 @@ class Store:
             self._db.execute(f"CREATE TABLE cases ({', '.join(columns)})")
 
     def _check_identity(self) -> None:
-        meta = self.meta()
+        meta = dict(self._db.execute("SELECT key, value FROM meta"))  # SQLite's errors: not a store of ours
         mine = self.identity.as_meta()
         where = f"{self.option} {self.path}"
         if meta.get("schema") != SCHEMA_VERSION:
@@ -153,13 +164,22 @@ class Store:
             raise ProblemError(f"{where}: holds {what[0]} ({_grid_text(meta.get('grid'))}); use another --store "
                                f"path or the same {what[1]}")
 
+    @contextlib.contextmanager
+    def _damage(self):
+        """SQLite's errors (a file with random bytes in it, a table dropped, ...) as one line."""
+        try:
+            yield
+        except sqlite3.Error as err:
+            raise ProblemError(f"{self.option} {self.path}: a damaged results store ({_reason(err)})") from None
+
     def meta(self) -> dict[str, str]:
         """The store's description (problem, hash, overrides, grid, ...)."""
-        return dict(self._db.execute("SELECT key, value FROM meta"))
+        with self._damage():
+            return dict(self._db.execute("SELECT key, value FROM meta"))
 
     def set_meta(self, key: str, value: str) -> None:
         """Add or replace one entry of the description (e.g. a firing table's limits)."""
-        with self._db:
+        with self._damage(), self._db:
             self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 
     def close(self) -> None:
@@ -176,24 +196,24 @@ class Store:
 
     def finished(self) -> set[int]:
         """Numbers of the cases already stored."""
-        try:
+        with self._damage():
             return {r[0] for r in self._db.execute('SELECT "case" FROM cases')}
-        except sqlite3.Error as err:
-            raise ProblemError(f"{self.option} {self.path}: a damaged results store ({err})") from None
 
     def forget_errors(self) -> int:
         """Delete the rows of cases that raised (an interrupted solver, a crashed worker): a
         resumed study solves them again. Returns how many there were."""
-        with self._db:
+        with self._damage(), self._db:
             return self._db.execute("DELETE FROM cases WHERE status = 'error'").rowcount
 
     def count(self) -> int:
         """How many cases are stored."""
-        return self._db.execute("SELECT count(*) FROM cases").fetchone()[0]
+        with self._damage():
+            return self._db.execute("SELECT count(*) FROM cases").fetchone()[0]
 
     def statuses(self) -> dict[int, str]:
         """Case number -> status of every stored case."""
-        return dict(self._db.execute('SELECT "case", status FROM cases'))
+        with self._damage():
+            return dict(self._db.execute('SELECT "case", status FROM cases'))
 
     def add(self, row: Mapping[str, Any]) -> bool:
         """Write one finished case in its own transaction; False when it was stored already."""
@@ -207,7 +227,7 @@ class Store:
                    json.dumps({k: _num(v) for k, v in row.get("quantities", {}).items()}),
                    json.dumps(row.get("warm") or {}), row.get("worker", "")]
         marks = ", ".join("?" * len(values))
-        with self._db:
+        with self._damage(), self._db:
             cursor = self._db.execute(f"INSERT OR IGNORE INTO cases VALUES ({marks})", values)
         return cursor.rowcount == 1
 
@@ -223,9 +243,8 @@ class Store:
     def _select(self, query: str, args: tuple = ()) -> list[dict[str, Any]]:
         try:
             return self._decode(self._db.execute(query, args))
-        except (sqlite3.Error, KeyError, ValueError) as err:
-            raise ProblemError(f"{self.option} {self.path}: a damaged results store ({type(err).__name__}: {err})") \
-                from None
+        except (sqlite3.Error, KeyError, ValueError, TypeError) as err:
+            raise ProblemError(f"{self.option} {self.path}: a damaged results store ({_reason(err)})") from None
 
     def _decode(self, cursor) -> list[dict[str, Any]]:
         ident = self.identity
@@ -275,6 +294,11 @@ class Store:
         return path
 
 
+def _reason(err: BaseException) -> str:
+    """An error of SQLite (or of decoding a row) on one short line."""
+    return f"{type(err).__name__}: {shorten(' '.join(str(err).split()))}"
+
+
 def _float(value) -> float:
     return math.nan if value is None else float(value)
 
@@ -307,7 +331,7 @@ def open_store(path: str | Path, option: str = "--store") -> Store:
                                  tuple(json.loads(meta["variables"])), meta.get("source", ""),
                                  meta.get("objective", ""), meta.get("solver", ""))
     except (sqlite3.Error, KeyError, ValueError) as err:
-        raise ProblemError(f"{option} {path}: not a launchopt results store ({err})") from None
+        raise ProblemError(f"{option} {path}: not a launchopt results store ({_reason(err)})") from None
     return Store(path, identity, option)
 
 

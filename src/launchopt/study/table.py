@@ -24,6 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..expr import parse
+from ..messages import shorten
 from ..optimize.solution import Solution
 from ..optimize.spec import QUANTITY_NAMES, Design
 from ..problem import Problem
@@ -154,12 +155,16 @@ class FiringTable:
         """Read a table written by :func:`build_table` (``launchopt table``)."""
         meta, rows = read_store(path, "--table")
         if meta.get("kind") != "table":
-            raise ProblemError(f"--table {path}: holds a {meta.get('kind')}, not a firing table")
-        parameter = json.loads(meta["parameters"])[0]
-        good = sorted((r for r in rows if r["status"] == "optimal"), key=lambda r: r["parameters"][parameter])
-        limits = json.loads(meta.get("limits", "{}"))
-        return cls(parameter, np.array([r["parameters"][parameter] for r in good]), tuple(good),
-                   {k: (math.nan if v is None else v) for k, v in limits.items() if k in ("min", "max")}, meta,
+            raise ProblemError(f"--table {path}: holds a {shorten(str(meta.get('kind')))}, not a firing table")
+        try:
+            parameter = json.loads(meta["parameters"])[0]
+            good = sorted((r for r in rows if r["status"] == "optimal"), key=lambda r: r["parameters"][parameter])
+            limits = json.loads(meta.get("limits", "{}"))
+            limits = {k: (math.nan if v is None else float(v)) for k, v in limits.items() if k in ("min", "max")}
+        except (KeyError, IndexError, ValueError, TypeError, AttributeError) as err:
+            raise ProblemError(f"--table {path}: a damaged firing table ({type(err).__name__}: "
+                               f"{shorten(str(err))})") from None
+        return cls(parameter, np.array([r["parameters"][parameter] for r in good]), tuple(good), limits, meta,
                    tuple(rows))
 
     def matches(self, problem: Problem, parameter: str) -> bool:
