@@ -150,3 +150,133 @@ def test_comparison_table_is_up_to_date():
                           capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     assert done.stdout == (ROOT / "problems" / "paper" / "COMPARISON.md").read_text(), "run `make paper`"
+
+
+# -- failure output -------------------------------------------------------------------------
+
+HUGE = "a" * 100_000  # a 100 KB value
+MIN_PULSE = ROOT / "problems" / "dumbbell_min_pulse.yaml"
+PULSES = "launch: {pulses: paper, Px: 8, Py: 8}\n"
+
+
+@pytest.mark.parametrize("text, argv, pattern", [
+    ("model: dumbbell\nparameters: {K: " + HUGE + "}\n" + PULSES, [], r"parameters.K: expression of 100000 characters"),
+    ("model: dumbbell\nparameters: {K: " + "b" * 1500 + "}\n" + PULSES, [], r"parameters.K: unknown name 'b{80}\.\.\.'"),
+    ("model: dumbbell\n? " + HUGE + "\n: 1\n" + PULSES, [], r"bad.yaml:2: a{80}\.\.\.: unknown key"),
+    ("model: dumbbell\nparameters:\n  ? " + HUGE + "!\n  : 1\n" + PULSES, [], r"parameters.a{80}\.\.\.: 'a+\.\.\.' cannot"),
+    ("model: dumbbell\n" + PULSES + "flight: {drag: {law: " + HUGE + "}}\n", [],
+     r"flight.drag.law: expected one of none, linear, quadratic, got 'a{80}\.\.\.'"),
+    ("model: dumbbell\n" + PULSES + "description: [" + HUGE + "]\n", [], r"description: expected a string, got a list"),
+    ("model: {name: dumbbell, params: {m1: " + HUGE + "}}\n" + PULSES, [], r"model.params.m1: expression of 100000"),
+    (MIN_PULSE.read_text().replace("[range == target,", "[{k: " + HUGE + "}, range == target,"), ["solve"],
+     r"design.subject_to: expected a comparison string, got a mapping"),
+    (MIN_PULSE.read_text().replace("[range == target,", "[range == target + " + "c" * 1500 + ","), ["solve"],
+     r"design.subject_to: unknown name 'c{80}\.\.\.' in 'range == target \+ c+\.\.\.'"),
+    (MIN_PULSE.read_text().replace("K: 0:15:20", "K: " + HUGE), ["sweep"], r"sweep.grid.K: .*got 'a{80}\.\.\.'"),
+    (None, ["simulate", "--set", "K=" + HUGE], r"--set K: expression of 100000 characters"),
+    (None, ["simulate", "--set", HUGE], r"--set 'a{80}\.\.\.': expected NAME=VALUE"),
+    (None, ["simulate", "--set", HUGE + "=1"], r"--set a{80}\.\.\.: .* no named parameter 'a+\.\.\.';"),  # the CLI's guard
+    (None, ["sweep", "--grid", HUGE + "=1,2"], r"--grid a{80}\.\.\.: .* has no named parameter 'a{80}\.\.\.'"),
+    (None, ["sweep", "--grid", "K=" + HUGE], r"--grid K: expected START:STOP:COUNT .* got 'a{80}\.\.\.'"),
+    (None, ["simulate", "--json", HUGE], r"--json a{80}\.\.\.: expected a file name ending in .json"),
+])
+def test_long_values_are_not_echoed_whole(tmp_path, capsys, text, argv, pattern):
+    """A 100 KB value once came back in a 100 KB error line: at most 80 characters of it now."""
+    command, *rest = argv or ["simulate"]
+    path = MIN_PULSE if text is None else tmp_path / "bad.yaml"
+    if text is not None:
+        path.write_text(text)
+    code, out, err = run(capsys, command, path, *rest)
+    assert code == 2, err[:500]
+    lines = [line for line in err.splitlines() if not line.endswith(": solving ...")]
+    assert len(lines) == 1 and len(err) < 600, err[:1000]
+    assert re.search(pattern, err), err
+
+
+@pytest.mark.parametrize("argv", [["--range", "-5"], ["--range=-5"], ["--range", "-5e1"], ["--range", "-.5"]])
+def test_negative_numbers_are_values_not_options(capsys, argv):
+    """argparse took '--range -5' for an option when the number had an exponent or a colon."""
+    code, out, err = run(capsys, "aim", MIN_PULSE, *argv)
+    assert "expected one argument" not in err and code == 3, err  # a negative range is out of reach
+    assert "status            out_of_reach" in out
+
+
+def test_negative_values_of_every_option_parse():
+    from launchopt.cli import _parser
+
+    args = _parser().parse_args(["table", "f.yaml", "--range", "-5:10:3", "--set", "K=-1", "--workers", "-1"])
+    assert (args.range, args.set, args.workers) == ("-5:10:3", ["K=-1"], -1)
+    args = _parser().parse_args(["sweep", "f.yaml", "--grid", "K=-1:1:3", "--set", "target=-1e3"])
+    assert (args.grid, args.set) == (["K=-1:1:3"], ["target=-1e3"])
+    assert _parser().parse_args(["aim", "f.yaml", "--range", "-1e-3"]).range == -1e-3
+
+
+WARN_AND_SUCCEED = """
+import sys
+import casadi as ca
+import numpy as np
+from launchopt import cli
+
+def run(args):  # a command that overflows in numpy and makes CasADi warn (through sys.stderr)
+    np.float64(1e308) * np.float64(10)
+    x = ca.SX.sym("x")
+    ca.integrator("F", "cvodes", {"x": x, "ode": -x}, {"t0": 0, "tf": 1})  # deprecated options
+    print("done")
+    return 0
+
+cli._run = run
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("debug", [False, True])
+def test_warnings_do_not_reach_stderr(debug):
+    """numpy's overflow RuntimeWarning and CasADi's warnings (printed by its C++ core) are not
+    shown; --debug says in one line that there were some."""
+    argv = ["--debug", "models"] if debug else ["models"]
+    done = subprocess.run([sys.executable, "-W", "default", "-c", WARN_AND_SUCCEED, *argv], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout == "done\n", done.stderr
+    if not debug:
+        assert done.stderr == ""
+    else:
+        assert done.stderr.count("\n") == 1, done.stderr
+        assert re.match(r"launchopt: note: 2 warnings hidden: RuntimeWarning: overflow encountered .*; "
+                        r"CasADi: The options 't0', 'tf'", done.stderr), done.stderr
+
+
+def test_warnings_made_errors_stay_errors():
+    done = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", WARN_AND_SUCCEED, "models"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and "internal error: RuntimeWarning: overflow encountered" in done.stderr, done.stderr
+    assert done.stderr.count("\n") == 1
+
+
+def test_casadi_warnings_in_process_are_counted(monkeypatch, capsys):
+    from launchopt import cli
+
+    def warns(args):  # the pieces CasADi 3.8 writes for one warning
+        for piece in ("CasADi - ", "2026", "-", "12", " 10:09:22", ' WARNING("', "The options 't0' have been\n"
+                      "deprecated.", '") [', ".../casadi/core/integrator.cpp:695", "]\n"):
+            sys.stderr.write(piece)
+        sys.stderr.write("ours\n")
+        return 0
+
+    monkeypatch.setattr(cli, "_run", warns)
+    assert run(capsys, "models")[1:] == ("", "ours\n")
+    code, out, err = run(capsys, "--debug", "models")
+    assert err == "ours\nlaunchopt: note: 1 warning hidden: CasADi: The options 't0' have been\n"
+
+
+def test_other_casadi_output_passes(monkeypatch, capsys):
+    from launchopt import cli
+
+    def prints(args):
+        for piece in ("CasADi - ", "2026-01-01 00:00:00", " NOTICE(\"", "something\nelse", "\") [", "x.cpp:1", "]\n"):
+            sys.stderr.write(piece)
+        sys.stderr.write("CasADi - unfinished")
+        return 0
+
+    monkeypatch.setattr(cli, "_run", prints)
+    code, out, err = run(capsys, "models")
+    assert code == 0 and err == 'CasADi - 2026-01-01 00:00:00 NOTICE("something\nelse") [x.cpp:1]\nCasADi - unfinished'

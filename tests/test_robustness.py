@@ -352,3 +352,4 @@ def test_expression_limits_leave_room_below_the_recursion_limit():
     room = sys.getrecursionlimit() - 2 * expr.MAX_DEPTH - 100
     assert at_depth(room, lambda: longest_chain.evaluate({"x": 1.0})) == expr.MAX_DEPTH + 1
     assert at_depth(room, lambda: deepest.to_sx({})) is not None
+

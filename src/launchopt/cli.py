@@ -12,14 +12,17 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import traceback
+import warnings
 from pathlib import Path
 from typing import Sequence
 
 from . import models
 from .problem import Problem, load
 from .errors import InvalidThrow, SimulationError
+from .messages import one_line, shorten
 from .trajectory import Trajectory
 from .yamlfile import ProblemError
 
@@ -34,7 +37,18 @@ class _UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error instead of usage + exit."""
+    """argparse with a one-line error instead of usage + exit, and negative numbers as values.
+
+    argparse takes an argument that starts with '-' for an option unless it matches its
+    pattern of negative numbers, which before Python 3.13 knows only ``-5`` and ``-.5``:
+    ``--range -5e1`` or ``--range -5:10:3`` were "expected one argument". No option of ours
+    looks like a number, so anything that starts with '-' and a digit (or '.' and a digit)
+    is a value.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
 
     def error(self, message: str):
         raise _UsageError(message)
@@ -70,7 +84,7 @@ def parse_sets(items: Sequence[str]) -> dict[str, str]:
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name.strip() or not value.strip():
-            raise ProblemError(f"--set {item!r}: expected NAME=VALUE, e.g. --set K=5")
+            raise ProblemError(f"--set {shorten(item)!r}: expected NAME=VALUE, e.g. --set K=5")
         out[name.strip()] = value.strip()
     return out
 
@@ -153,9 +167,9 @@ def _output_path(option: str, value: str | None, suffixes: tuple[str, ...]) -> P
         return None
     path = Path(value)
     if path.suffix.lower() not in suffixes:
-        raise ProblemError(f"{option} {value}: expected a file name ending in {' or '.join(suffixes)}")
+        raise ProblemError(f"{option} {shorten(value)}: expected a file name ending in {' or '.join(suffixes)}")
     if path.is_dir():
-        raise ProblemError(f"{option} {value}: is a directory")
+        raise ProblemError(f"{option} {shorten(value)}: is a directory")
     return path
 
 
@@ -258,7 +272,7 @@ def _check(args) -> int:
         try:
             result = check_file(path)
         except (ProblemError, InvalidThrow) as err:
-            print(f"launchopt: error: {err}", file=sys.stderr)
+            _error(f"launchopt: error: {err}")
             rows.append(CheckRow(Path(path).stem, "input", "valid", "error", "-", False))
             codes.append(EXIT_INPUT)
             continue
@@ -294,10 +308,86 @@ def _run(args) -> int:
     return _simulate(args)
 
 
+class _QuietStderr:
+    """``sys.stderr`` while a command runs: CasADi's warnings, which its C++ core prints through
+    ``sys.stderr`` in pieces (``CasADi - <time> WARNING("...") [file.cpp:line]``), are kept in
+    :attr:`warnings` instead of shown; everything else passes at once."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.pending: list[str] | None = None
+        self.warnings: list[str] = []
+
+    def write(self, text: str) -> int:
+        if self.pending is None:
+            if not text.startswith("CasADi - "):
+                return self.stream.write(text)
+            self.pending = []
+        self.pending.append(text)
+        block = "".join(self.pending)
+        if block.endswith("]\n") or len(block) > 100_000:  # CasADi ends a message with its source location
+            self.pending = None
+            if ' WARNING("' in block:
+                self.warnings.append(block.split(' WARNING("', 1)[1])
+            else:
+                self.stream.write(block)
+        return len(text)
+
+    def close_block(self) -> None:
+        """Show what was held back of a message that never ended."""
+        if self.pending:
+            self.stream.write("".join(self.pending))
+        self.pending = None
+
+    def __getattr__(self, name):  # flush, fileno, isatty, encoding, ... of the real stream
+        return getattr(self.stream, name)
+
+
+def _warnings_note(caught, casadi: list[str]) -> str:
+    """One line: how many warnings were hidden, and the first few of them."""
+    kinds: list[str] = []
+    for w in caught:
+        text = f"{w.category.__name__}: {str(w.message).splitlines()[0] if str(w.message) else ''}"
+        if text not in kinds:
+            kinds.append(text)
+    for text in casadi:
+        text = f"CasADi: {text.splitlines()[0]}"
+        if text not in kinds:
+            kinds.append(text)
+    count = len(caught) + len(casadi)
+    return one_line(f"launchopt: note: {count} warning{'s' * (count != 1)} hidden: "
+                    + "; ".join(shorten(k) for k in kinds[:3]) + ("; ..." if len(kinds) > 3 else ""))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
+    """Run the command line; returns the exit code.
+
+    Python warnings (numpy's overflow RuntimeWarnings, say) and CasADi's warnings are not
+    shown; with ``--debug`` one line at the end says how many there were. Warnings that the
+    interpreter turns into errors (``-W error``) stay errors.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    quiet = _QuietStderr(sys.stderr)
+    sys.stderr = quiet
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            code = _main(argv, debug)
+    finally:
+        quiet.close_block()
+        if sys.stderr is quiet:
+            sys.stderr = quiet.stream
+    if debug and (caught or quiet.warnings):
+        print(_warnings_note(caught, quiet.warnings), file=sys.stderr)
+    return code
+
+
+def _error(text: str) -> None:
+    """One line on stderr (long echoed values cut, see :func:`launchopt.messages.one_line`)."""
+    print(one_line(text), file=sys.stderr)
+
+
+def _main(argv: list[str], debug: bool) -> int:
     args = None
     try:
         args = _parser().parse_args(argv)
@@ -305,13 +395,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()  # here, not at exit: a reader that went away is handled below
         return code
     except _UsageError as err:
-        print(f"launchopt: error: {err} (see launchopt --help)", file=sys.stderr)
+        _error(f"launchopt: error: {err} (see launchopt --help)")
         return EXIT_INPUT
     except (ProblemError, InvalidThrow) as err:
-        print(f"launchopt: error: {err}", file=sys.stderr)
+        _error(f"launchopt: error: {err}")
         return EXIT_INPUT
     except SimulationError as err:
-        print(f"launchopt: simulation failed: {err}", file=sys.stderr)
+        _error(f"launchopt: simulation failed: {err}")
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("launchopt: interrupted", file=sys.stderr)
@@ -322,7 +412,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as err:  # noqa: BLE001 - the last line of defence: one line, no traceback
         if debug:
             traceback.print_exc()
-        print(f"launchopt: internal error: {type(err).__name__}: {err} (run with --debug for details)", file=sys.stderr)
+        _error(f"launchopt: internal error: {type(err).__name__}: {err} (run with --debug for details)")
         return EXIT_INTERNAL
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
 from .optimize.spec import QUANTITY_NAMES, Constraint, Design, SolverOptions, Variable
+from .messages import shorten
 from .yamlfile import ProblemError, Section, describe, suggestion
 
 #: Keys of ``solver`` that configure the NLP (the others configure simulation).
@@ -85,7 +86,7 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
     variables = []
     for name in v_sec.keys():
         if not name.isidentifier() or name in RESERVED_NAMES or name.startswith("__"):
-            raise v_sec.error(name, f"{name!r} cannot name a variable (a constant, a function or not a name)")
+            raise v_sec.error(name, f"{shorten(name)!r} cannot name a variable (a constant, a function or not a name)")
         if name in QUANTITY_NAMES:
             raise v_sec.error(name, f"{name!r} is a quantity of the throw, not something to choose")
         if name in named:
@@ -117,18 +118,19 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
         raise sec.error("subject_to", "expected a list of comparisons, e.g. [range == target, revolutions >= 3]")
     for item in raw:
         if not isinstance(item, str):
-            raise sec.error("subject_to", f"expected a comparison string, got {item!r}")
+            raise sec.error("subject_to", f"expected a comparison string, got {describe(item)}")
         try:
             lhs, op, rhs = parse_comparison(item)
         except ExpressionError as err:
             raise sec.error("subject_to", str(err)) from None
         for name in sorted((lhs.names | rhs.names) - allowed):
-            raise sec.error("subject_to", f"unknown name {name!r} in {item!r}{suggestion(name, allowed)}")
+            raise sec.error("subject_to", f"unknown name {shorten(name)!r} in {shorten(item)!r}"
+                                          f"{suggestion(name, allowed)}")
         if "max_height" in lhs.names | rhs.names:
             upper_bound = (lhs.text == "max_height" and op == "<=") or (rhs.text == "max_height" and op == ">=")
             other = rhs if lhs.text == "max_height" else lhs
             if not upper_bound or set(QUANTITY_NAMES) & other.names:
-                raise sec.error("subject_to", f"{item!r}: max_height can only be bounded from above, "
+                raise sec.error("subject_to", f"{shorten(item)!r}: max_height can only be bounded from above, "
                                               "as 'max_height <= <expression without quantities>'")
         constraints.append(Constraint(item, lhs, op, rhs))
     sec.locations["design.objective"] = sec.locations.get(f"design.{senses[0]}", "design")
@@ -155,7 +157,7 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
         if key in sec:
             value = sec.raw(key)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "refinements" else 1):
-                raise sec.error(key, f"expected a positive whole number, got {value!r}")
+                raise sec.error(key, f"expected a positive whole number, got {describe(value)}")
             values[key] = value
     for key in ("tol", "verify_tol"):
         if key in sec:
@@ -171,7 +173,7 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
     if "jit" in sec:
         jit = sec.raw("jit")
         if not isinstance(jit, bool):
-            raise sec.error("jit", f"expected true or false, got {jit!r}")
+            raise sec.error("jit", f"expected true or false, got {describe(jit)}")
         values["jit"] = jit
     if transcription == "collocation" and "intervals" not in values:
         values["intervals"] = 40
@@ -220,7 +222,7 @@ def _expect_case(sec: Section, allowed: set[str], named: set[str]) -> ExpectCase
         if name in ("status", "set"):
             continue
         if name not in allowed:
-            raise sec.error(name, f"cannot pin {name!r}{suggestion(name, allowed)}; expected a design variable, "
+            raise sec.error(name, f"cannot pin {shorten(name)!r}{suggestion(name, allowed)}; expected a design variable, "
                                   f"a quantity or objective")
         spec = sec.section(name) if isinstance(sec.data[name], dict) else None
         if spec is None:
@@ -313,4 +315,4 @@ def parse_range(text: str, what: str) -> tuple[float, ...]:
         if too_many:
             raise ProblemError(f"{what}: COUNT {too_many} is more than {MAX_CASES} values") from None
         raise ProblemError(f"{what}: expected START:STOP:COUNT (e.g. 0:15:20, COUNT >= 1) or a list "
-                           f"of numbers (e.g. 20,40,60), got {text!r}") from None
+                           f"of numbers (e.g. 20,40,60), got {shorten(text)!r}") from None

@@ -82,7 +82,8 @@ def _check_workers(args) -> None:
 
 
 def _axis_text(grid: Grid) -> str:
-    return " x ".join(f"{a.name} ({len(a.values)} values {a.values[0]:g}..{a.values[-1]:g})" for a in grid.axes)
+    return " x ".join(f"{shorten(a.name)} ({len(a.values)} values {a.values[0]:g}..{a.values[-1]:g})"
+                      for a in grid.axes)
 
 
 def _study_inputs(args, output_path: Callable, parse_sets: Callable) -> tuple[Path | None, Path | None, Problem]:
@@ -135,10 +136,11 @@ def _resumable(store: Path, what: str, run: Callable):
 def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
     """``launchopt sweep``."""
     from .study.paths import problem_ref
-    from .study.runner import run_sweep
+    from .study.runner import check_axes, run_sweep
 
     csv_path, plot_path, problem = _study_inputs(args, output_path, parse_sets)
     grid = _grid(args, problem)
+    check_axes(problem, grid)  # before the progress line: a bad axis is one line
     store = args.store or (problem.sweep.store if problem.sweep and problem.sweep.store else None)
     store = Path(store) if store else \
         Path("out") / "sweeps" / f"{problem.name}-{_key(problem_ref(problem).key, grid.to_dict())}.sqlite"

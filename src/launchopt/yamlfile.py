@@ -203,14 +203,19 @@ def describe(value: Any) -> str:
     if isinstance(value, bool):
         return f"the boolean {value}"
     if isinstance(value, (int, float)):
-        return f"the number {value}"
+        return f"the number {shorten(str(value))}"
     if isinstance(value, str):
-        return f"the string {value!r}"
+        return f"the string {shorten(value)!r}"
     if isinstance(value, dict):
         return "a mapping"
     if isinstance(value, list):
         return "a list"
     return type(value).__name__
+
+
+def _shown(key_path: str) -> str:
+    """A dotted key as messages show it: each long key cut (see :func:`shorten`)."""
+    return ".".join(shorten(part) for part in key_path.split("."))
 
 
 class Section:
@@ -248,8 +253,8 @@ class Section:
     def error(self, key: str | None, message: str) -> ProblemError:
         """A one-line error located at ``key`` (or at the section)."""
         if key is None:
-            return ProblemError(f"{self.filename}:{self.line}: {self.path or 'the file'}: {message}")
-        return ProblemError(f"{self.filename}:{self.line_of(key)}: {self.key_path(key)}: {message}")
+            return ProblemError(f"{self.filename}:{self.line}: {_shown(self.path) or 'the file'}: {message}")
+        return ProblemError(f"{self.filename}:{self.line_of(key)}: {_shown(self.key_path(key))}: {message}")
 
     def __contains__(self, key: str) -> bool:
         return key in self.data
@@ -276,7 +281,8 @@ class Section:
         if not isinstance(value, str):
             raise self.error(key, f"expected a string, got {describe(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}{suggestion(value, choices)}")
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {shorten(value)!r}"
+                                  f"{suggestion(value, choices)}")
         return value
 
     def section(self, key: str, required: bool = False) -> "Section | None":
@@ -304,8 +310,8 @@ class Section:
         except ExpressionError as err:
             raise self.error(key, str(err)) from None
         for name in sorted(expr.names - allowed):
-            raise self.error(key, f"unknown name {name!r} in {expr.text!r}{suggestion(name, allowed)}")
-        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}: {self.key_path(key)}"
+            raise self.error(key, f"unknown name {shorten(name)!r} in {shorten(expr.text)!r}{suggestion(name, allowed)}")
+        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}: {_shown(self.key_path(key))}"
         return expr
 
     def constant(self, key: str, env: dict[str, float], allowed: set[str] | None = None, default=None) -> float | None:
@@ -318,7 +324,7 @@ class Section:
         except ExpressionError as err:
             raise self.error(key, str(err)) from None
         if not math.isfinite(value):
-            raise self.error(key, f"{expr.text!r} is {value}; expected a finite number")
+            raise self.error(key, f"{shorten(expr.text)!r} is {value}; expected a finite number")
         return value
 
     def number(self, key: str, default: float | None = None, positive: bool = False) -> float | None:
@@ -350,5 +356,5 @@ class Section:
             if key not in self._seen:
                 hint = suggestion(key, known) or (f"; allowed keys: {', '.join(known)}" if known else "")
                 if not key.isprintable():
-                    raise self.error(None, f"unknown key {key!r}{hint}")
+                    raise self.error(None, f"unknown key {shorten(key)!r}{hint}")
                 raise self.error(key, f"unknown key{hint}")

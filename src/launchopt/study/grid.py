@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
 from ..designfile import MAX_CASES, parse_range
+from ..messages import shorten
 from ..yamlfile import ProblemError
 
 #: Longest path of a one-axis grid (each path starts cold; shorter paths share better).
@@ -56,8 +57,8 @@ def parse_axis(text: str, option: str = "--grid") -> Axis:
     """``NAME=START:STOP:COUNT`` or ``NAME=V1,V2,...`` -> :class:`Axis`."""
     name, sep, spec = str(text).partition("=")
     if not sep or not name.strip():
-        raise ProblemError(f"{option} {text!r}: expected NAME=START:STOP:COUNT, e.g. {option} K=0:15:20")
-    return Axis(name.strip(), parse_range(spec, f"{option} {name.strip()}"))
+        raise ProblemError(f"{option} {shorten(str(text))!r}: expected NAME=START:STOP:COUNT, e.g. {option} K=0:15:20")
+    return Axis(name.strip(), parse_range(spec, f"{option} {shorten(name.strip())}"))
 
 
 class Grid:

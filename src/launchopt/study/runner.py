@@ -127,7 +127,8 @@ def check_axes(problem: Problem, grid: Grid) -> None:
     for name in grid.names:
         if name not in problem.parameters:
             hint = suggestion(name, problem.parameters) or f"; named parameters: {', '.join(problem.parameters)}"
-            raise ProblemError(f"--grid {name}: {problem.path or problem.name} has no named parameter {name!r}{hint}")
+            raise ProblemError(f"--grid {shorten(name)}: {problem.path or problem.name} has no named parameter "
+                               f"{shorten(name)!r}{hint}")
 
 
 def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, workers: int | None = None, scheduler: str | Any | None = None, progress: Progress | None = None,
