@@ -353,3 +353,19 @@ def test_expression_limits_leave_room_below_the_recursion_limit():
     assert at_depth(room, lambda: longest_chain.evaluate({"x": 1.0})) == expr.MAX_DEPTH + 1
     assert at_depth(room, lambda: deepest.to_sx({})) is not None
 
+
+@pytest.mark.parametrize("value, pattern", [
+    ("!!float 1e999", r"parameters.K: the number '1e999' is too large"),
+    ("!!int abc", r"bad.yaml:3: parameters.K: not a valid 'int' value"),
+    ("!!bool maybe", r"parameters.K: not a valid 'bool' value"),
+    ("!!timestamp garbage", r"parameters.K: not a valid 'timestamp' value"),
+    ("!!map [1]", r"parameters.K: not a valid 'map' value"),
+    ("!!int {a: 1}", r"parameters.K: not a valid 'int' value"),
+    ("!!python/object/apply:os.system ['true']", r"not valid YAML: could not determine a constructor"),
+])
+def test_yaml_tags_that_do_not_fit_their_value(tmp_path, capsys, value, pattern):
+    """Found by the fuzz test: PyYAML's ValueError, KeyError, AttributeError and TypeError on
+    explicitly tagged values escaped as internal errors."""
+    code, out, err = run(capsys, "simulate", write(tmp_path, f"model: dumbbell\nparameters:\n  K: {value}\n" + PULSES))
+    assert code == 2 and err.count("\n") == 1 and "internal error" not in err, err
+    assert re.search(pattern, err), err

@@ -94,6 +94,17 @@ class _Loader(yaml.SafeLoader):
         key = "".join(k if k.startswith("[") else f".{k}" for k in self.trail).lstrip(".")
         return f"{self.name}:{node.start_mark.line + 1}: {key or 'the file'}"
 
+    def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
+        """PyYAML's, with its errors on values that do not fit their tag (``!!int abc``,
+        ``!!timestamp x``, ``!!bool maybe``, ``!!map [1]``) as one located line."""
+        try:
+            return super().construct_object(node, deep)
+        except (ProblemError, yaml.YAMLError, RecursionError):
+            raise
+        except (ValueError, TypeError, AttributeError, KeyError, IndexError, OverflowError):
+            tag = node.tag.rsplit(":", 1)[-1] if node.tag.startswith("tag:yaml.org,2002:") else node.tag
+            raise ProblemError(f"{self.where(node)}: not a valid {shorten(tag)!r} value") from None
+
 
 def _mapping(loader: _Loader, node: yaml.MappingNode) -> _Map:
     loader.flatten_mapping(node)
