@@ -397,7 +397,9 @@ def connect_scheduler(address: str, timeout: float = CONNECT_TIMEOUT):
 
 
 def _reason(err: BaseException, timeout: float) -> str:
-    if isinstance(err, TimeoutError) and not str(err):
+    import asyncio
+
+    if isinstance(err, (TimeoutError, asyncio.TimeoutError)) and not str(err):  # distinct before Python 3.11
         return f"no answer within {timeout:g} s"
     if isinstance(err, MemoryError):  # a length prefix read from a reply that is not Dask's
         return "the reply is not Dask's protocol: is it a Dask scheduler?"
