@@ -2,10 +2,10 @@
 
 Every case is built from one of the shipped problem files (``problems/``) by one to three
 mutations of its values (huge, tiny, negative, not-a-number strings, long strings, deep
-nesting, other types; or a number scaled by a plausible factor), of its structure (keys dropped, duplicated, renamed, sections swapped
-or moved) or of its raw bytes (flipped, cut, inserted, tabs, YAML tags and aliases), and
-is run by ``launchopt simulate``, or a small share by ``launchopt solve`` with a small
-iteration budget. A case depends only on ``(seed, index)``, so any case can be rebuilt alone.
+nesting, other types; or a number scaled by a plausible factor), of its structure (keys
+dropped, duplicated, renamed, sections swapped or moved) or of its raw bytes (flipped, cut,
+inserted, tabs, YAML tags and aliases), and is run by ``launchopt simulate``, or a small
+share by ``launchopt solve`` with a small iteration budget. A case depends only on ``(seed, index)``, so any case can be rebuilt alone.
 
 What every case must end in (:func:`verdict`): exit 0, 2, 3 or 4 within a time limit; when
 it is not 0, one line on stderr besides the progress line ``solve`` prints (``NAME: solving
@@ -180,7 +180,8 @@ def mutate_value(rng: random.Random, doc: Any) -> tuple[Any, str]:
 def perturb(rng: random.Random, doc: Any) -> tuple[Any, str]:
     """Scale one number (or expression) by a plausible factor: a file that still makes sense,
     so that the throw and the solver run on it."""
-    slots = [p for p in _slots(doc) if isinstance(_get(doc, p), (int, float, str)) and not isinstance(_get(doc, p), bool)]
+    slots = [p for p in _slots(doc)
+             if isinstance(_get(doc, p), (int, float, str)) and not isinstance(_get(doc, p), bool)]
     if not slots:
         return mutate_value(rng, doc)
     path = rng.choice(slots)

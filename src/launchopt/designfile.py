@@ -222,8 +222,8 @@ def _expect_case(sec: Section, allowed: set[str], named: set[str]) -> ExpectCase
         if name in ("status", "set"):
             continue
         if name not in allowed:
-            raise sec.error(name, f"cannot pin {shorten(name)!r}{suggestion(name, allowed)}; expected a design variable, "
-                                  f"a quantity or objective")
+            raise sec.error(name, f"cannot pin {shorten(name)!r}{suggestion(name, allowed)}; expected a design "
+                                  "variable, a quantity or objective")
         spec = sec.section(name) if isinstance(sec.data[name], dict) else None
         if spec is None:
             raise sec.error(name, "expected {value: ..., rtol: ... (or atol: ...), source: ...}")

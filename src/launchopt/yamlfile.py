@@ -321,7 +321,8 @@ class Section:
         except ExpressionError as err:
             raise self.error(key, str(err)) from None
         for name in sorted(expr.names - allowed):
-            raise self.error(key, f"unknown name {shorten(name)!r} in {shorten(expr.text)!r}{suggestion(name, allowed)}")
+            raise self.error(key, f"unknown name {shorten(name)!r} in {shorten(expr.text)!r}"
+                                  f"{suggestion(name, allowed)}")
         self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}: {_shown(self.key_path(key))}"
         return expr
 
