@@ -27,7 +27,7 @@ COUNT = 400
 #: Wall time one case may take in this process (s).
 CASE_LIMIT = 20.0
 
-#: Cases of this seed that hit open bugs of the numeric core (FUZZ_FINDINGS.md): not run, so
+#: Cases of this seed that hit open bugs of the numeric core (scripts/FUZZ_FINDINGS.md, 1): not run, so
 #: that the test stays fast; remove an entry when its bug is fixed.
 KNOWN = {
     278: "simulate runs without a time bound: pendulum_dumbbell with the initial spin Dw = 160000",
