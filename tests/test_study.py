@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -455,14 +456,17 @@ def test_store_paths_with_uri_characters_and_foreign_databases(problem, tmp_path
     assert "more than" in capsys.readouterr()[1]
 
 
-def test_dask_workers_with_several_threads(problem, tmp_path):
+def test_dask_workers_with_several_threads(problem, tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     grid = Grid([parse_axis("K=0:15:4"), parse_axis("target=20:60:3")])
     with distributed.LocalCluster(n_workers=1, threads_per_worker=3, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         rows = run_sweep(problem, grid, tmp_path / "t.sqlite", scheduler=cluster.scheduler_address,
                          progress=quiet(grid.size)).rows
+        code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(tmp_path / "c.sqlite"),
+                     "--scheduler", cluster.scheduler_address])  # the command line connects, then sweeps
     assert [r["status"] for r in rows] == ["optimal"] * grid.size
+    assert code == 0 and f"dask {cluster.scheduler_address}" in capsys.readouterr()[0]
 
 
 def test_ctrl_c_in_process_stops_between_cases(tmp_path):
@@ -529,3 +533,199 @@ def test_ctrl_c_is_left_alone_when_the_parent_ignores_it(tmp_path):
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert len(_stored(store)) == 6
+
+
+# -- scheduler addresses ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("address, pattern", [
+    ("garbage://x", r"--scheduler 'garbage://x': unknown scheme 'garbage'; expected tcp://HOST:PORT"),
+    ("", r"--scheduler '': empty"),
+    ("   ", r"--scheduler '   ': empty"),
+    ("tcp://127.0.0.1:99999", r"port '99999' is not a number from 1 to 65535"),
+    ("tcp://127.0.0.1:0", r"port '0' is not a number from 1 to 65535"),
+    ("127.0.0.1", r"--scheduler '127.0.0.1': expected HOST:PORT, got '127.0.0.1'"),
+    ("tcp://", r"no location after tcp://"),
+    ("tcp://:8786", r"expected HOST:PORT after tcp://"),
+    ("tcp://a b:1", r"contains spaces"),
+    ("tcp://a/b:1", r"'a/b' is not a host name"),
+    ("tcp://" + "h" * 100_000 + ":1", r"--scheduler 'tcp://h{70,}\.\.\.': "),
+])
+def test_malformed_scheduler_addresses_are_one_line_at_once(address, pattern, tmp_path, capsys):
+    store = tmp_path / "s.sqlite"
+    t0 = time.perf_counter()
+    code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(store), "--scheduler", address])
+    err = capsys.readouterr()[1]
+    assert code == 2 and err.count("\n") == 1 and re.search(pattern, err), err
+    assert len(err) < 300 and "Traceback" not in err
+    assert time.perf_counter() - t0 < 3 and not store.exists()  # before any work, without connecting
+
+
+def test_scheduler_address_forms():
+    from launchopt.study.runner import SchedulerError, check_scheduler_address
+
+    for good in ("tcp://127.0.0.1:8786", "localhost:8786", "tls://scheduler.example.org:8786", "ws://h:80",
+                 "wss://h-1.x:443", "tcp://[::1]:8786", "inproc://192.0.2.2/5932/1", " tcp://h:1 "):
+        assert check_scheduler_address(good) == good.strip()
+    for bad in ("garbage://x", "", "http://h:80", "tcp://h:port", "tcp://h:-1", "h:65536", None):
+        with pytest.raises(SchedulerError):
+            check_scheduler_address(bad)
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("command", ["sweep", "table"])
+@pytest.mark.parametrize("address", ["closed", "tcp://10.255.255.1:8786"])
+def test_unreachable_schedulers_end_in_exit_2_within_10_s(command, address, tmp_path, capsys):
+    """A closed port, and an unroutable address (where a proxy may answer in another protocol:
+    Dask then tried to allocate 3 EiB), are one line and exit 2 within 10 s, nothing stored."""
+    pytest.importorskip("distributed")
+    address = f"tcp://127.0.0.1:{_closed_port()}" if address == "closed" else address
+    store = tmp_path / "s.sqlite"
+    argv = ["--grid", "target=30,35"] if command == "sweep" else ["--range", "30:35:2"]
+    t0 = time.perf_counter()
+    code = main([command, str(MIN_PULSE), *argv, "--store", str(store), "--scheduler", address])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr()[1]
+    assert code == 2 and err.count("\n") == 1, err
+    assert re.search(rf"--scheduler '{re.escape(address)}': cannot connect \(", err), err
+    assert "Traceback" not in err and "MemoryError" not in err
+    assert elapsed <= 10 and not store.exists()
+
+
+def test_unreachable_scheduler_from_the_library(problem, tmp_path):
+    pytest.importorskip("distributed")
+    from launchopt.study.runner import SchedulerError
+
+    with pytest.raises(SchedulerError, match=r"^scheduler address 'tcp://127.0.0.1:\d+': cannot connect"):
+        run_sweep(problem, small_grid(), tmp_path / "l.sqlite", scheduler=f"tcp://127.0.0.1:{_closed_port()}")
+    with pytest.raises(ProblemError, match="unknown scheme"):
+        build_table(problem, [30, 35], tmp_path / "t.sqlite", scheduler="garbage://x")
+    assert not (tmp_path / "l.sqlite").exists() and not (tmp_path / "t.sqlite").exists()
+
+
+@pytest.fixture
+def fake_scheduler():
+    """A TCP server that is not a Dask scheduler: it answers in HTTP (as a proxy on an
+    unroutable address did) or, with ``silent``, accepts and never answers."""
+    import socket
+    import threading
+
+    servers = []
+
+    def start(silent: bool) -> str:
+        server = socket.socket()
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        servers.append(server)
+
+        def serve():
+            while True:
+                try:
+                    conn, _ = server.accept()
+                except OSError:
+                    return
+                if not silent:
+                    conn.sendall(b"HTTP/1.1 400 Bad Request\r\nconnection: close\r\ncontent-length: 0\r\n\r\n")
+                    conn.close()
+                else:
+                    servers.append(conn)  # held open, never answered
+
+        threading.Thread(target=serve, daemon=True).start()
+        return f"tcp://127.0.0.1:{server.getsockname()[1]}"
+
+    yield start
+    for s in servers:
+        s.close()
+
+
+@pytest.mark.parametrize("silent", [False, True])
+def test_a_server_that_is_not_a_scheduler_is_exit_2_within_10_s(silent, fake_scheduler, tmp_path, capsys):
+    pytest.importorskip("distributed")
+    address = fake_scheduler(silent)
+    t0 = time.perf_counter()
+    code = main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(tmp_path / "s.sqlite"),
+                 "--scheduler", address])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr()[1]
+    assert code == 2 and err.count("\n") == 1, err
+    expected = "no answer within 5 s" if silent else "the reply is not Dask's protocol"
+    assert f"--scheduler '{address}': cannot connect ({expected}" in err, err
+    assert elapsed <= 10 and (silent or elapsed < 3)
+
+
+# -- damaged stores -----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finished_stores(tmp_path_factory):
+    """A finished sweep store and a finished firing-table store (to be damaged by copies)."""
+    root = tmp_path_factory.mktemp("stores")
+    sweep, table = root / "sweep.sqlite", root / "table.sqlite"
+    assert main(["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(sweep), "--workers", "1"]) == 0
+    assert main(["table", str(MIN_PULSE), "--range", "30:35:2", "--store", str(table), "--workers", "1"]) == 0
+    return sweep, table
+
+
+def _commands(kind: str, store: Path, tmp_path: Path) -> list[list[str]]:
+    if kind == "sweep":
+        return [["sweep", str(MIN_PULSE), "--grid", "target=30,35", "--store", str(store), "--workers", "1",
+                 "--csv", str(tmp_path / "o.csv")]]
+    return [["table", str(MIN_PULSE), "--range", "30:35:2", "--store", str(store), "--workers", "1"],
+            ["aim", str(MIN_PULSE), "--range", "32", "--table", str(store)]]
+
+
+def _damaged_copy(source: Path, target: Path, damage: str, seed: int = 0) -> Path:
+    import random
+    import shutil
+
+    shutil.copy(source, target)
+    if damage == "cases dropped":
+        db = sqlite3.connect(str(target))
+        db.execute("DROP TABLE cases")
+        db.commit()
+        db.close()
+        return target
+    rng = random.Random(seed)
+    data = bytearray(target.read_bytes())
+    if damage == "pages after the first":  # the schema survives, the tables' pages are noise
+        data[4096:] = bytes(rng.randrange(256) for _ in range(len(data) - 4096))
+    else:  # a few random bytes at random places
+        for _ in range(8):
+            at = rng.randrange(len(data))
+            data[at:at + 16] = bytes(rng.randrange(256) for _ in range(16))
+    target.write_bytes(bytes(data))
+    return target
+
+
+@pytest.mark.parametrize("kind", ["sweep", "table"])
+@pytest.mark.parametrize("damage", ["cases dropped", "pages after the first"])
+def test_damaged_stores_are_one_line_exit_2_naming_the_file(kind, damage, finished_stores, tmp_path, capsys):
+    source = finished_stores[0] if kind == "sweep" else finished_stores[1]
+    store = _damaged_copy(source, tmp_path / "damaged.sqlite", damage)
+    for argv in _commands(kind, store, tmp_path):
+        code = main(argv)
+        err = capsys.readouterr()[1]
+        last = err.strip().splitlines()[-1]
+        assert code == 2 and "internal error" not in err and "Traceback" not in err, (argv, err)
+        assert re.match(rf"launchopt: error: --(store|table) {re.escape(str(store))}: ", last), last
+        assert "damaged" in last or "not a launchopt results store" in last, last
+        assert err.count("\n") <= 2  # the "sweeping ..." / "firing table ..." line, then the error
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_bytes_in_a_store_never_an_internal_error(seed, finished_stores, tmp_path, capsys):
+    for kind, source in zip(("sweep", "table"), finished_stores):
+        store = _damaged_copy(source, tmp_path / f"{kind}.sqlite", "random", seed)
+        for argv in _commands(kind, store, tmp_path):
+            code = main(argv)
+            err = capsys.readouterr()[1]
+            assert code in (0, 2, 3, 4) and "internal error" not in err and "Traceback" not in err, (argv, err)
+            if code == 2:
+                assert str(store) in err.strip().splitlines()[-1], err

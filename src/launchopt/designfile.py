@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 from .errors import ProblemError
 from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
+from .messages import shorten
 from .optimize.spec import QUANTITY_NAMES, Constraint, Design, PathConstraint, SolverOptions, Variable
 from .yamlfile import Section, describe, suggestion
 
@@ -97,8 +98,8 @@ def _path_constraint(sec: Section, text: str, lhs, op: str, rhs, histories: dict
         which = sorted(named)[0]
         side = "from below, as 'min_H >= <expression>'" if which.startswith("min_") else \
             "from above, as 'max_H <= <expression>'"
-        raise sec.error("subject_to", f"{text!r}: {which} can only be bounded {side} (the expression without "
-                                      "quantities)")
+        raise sec.error("subject_to", f"{shorten(text)!r}: {which} can only be bounded {side} (the expression "
+                                      "without quantities)")
     history = extremes[name]
     phases = histories[history] if over is None else over
     for phase in phases:
@@ -126,7 +127,7 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
     variables = []
     for name in v_sec.keys():
         if not name.isidentifier() or name in RESERVED_NAMES or name.startswith("__"):
-            raise v_sec.error(name, f"{name!r} cannot name a variable (a constant, a function or not a name)")
+            raise v_sec.error(name, f"{shorten(name)!r} cannot name a variable (a constant, a function or not a name)")
         if name in quantities and name != release_input:
             raise v_sec.error(name, f"{name!r} is a quantity of the throw, not something to choose")
         if name in explicit_params:
@@ -159,19 +160,21 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
         if isinstance(item, dict):
             item, over = _path_item(sec, item, histories)
         if not isinstance(item, str):
-            raise sec.error("subject_to", f"expected a comparison string, got {_short(item)}")
+            raise sec.error("subject_to", f"expected a comparison string, got {describe(item)}")
         text = _EXTREME.sub(lambda m: f"{m.group(1)}_{m.group(2)}" if m.group(2) in histories else m.group(0), item)
         try:
             lhs, op, rhs = parse_comparison(text)
         except ExpressionError as err:
             raise sec.error("subject_to", str(err)) from None
         for name in sorted((lhs.names | rhs.names) - allowed):
-            raise sec.error("subject_to", f"unknown name {name!r} in {item!r}{suggestion(name, allowed)}")
+            raise sec.error("subject_to", f"unknown name {shorten(name)!r} in {shorten(item)!r}"
+                                          f"{suggestion(name, allowed)}")
         path = _path_constraint(sec, item, lhs, op, rhs, histories, set(quantities), over)
         if path is not None:
             paths.append(path)
         elif over is not None:
-            raise sec.error("subject_to", f"{item!r}: 'over' belongs to a path constraint (a history >= or <= a bound)")
+            raise sec.error("subject_to", f"{shorten(item)!r}: 'over' belongs to a path constraint (a history >= or "
+                                          "<= a bound)")
         else:
             constraints.append(Constraint(item, lhs, op, rhs))
     sec.locations["design.objective"] = sec.locations.get(f"design.{senses[0]}", "design")
@@ -179,17 +182,12 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
     return Design(tuple(variables), senses[0], objective, tuple(constraints), tuple(paths))
 
 
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def _path_item(sec: Section, item: dict, histories: dict) -> tuple[str, tuple[str, ...]]:
     """``{path: "H >= E", over: PHASE or [PHASES]}`` -> ("min_H >= E", phases)."""
     unknown = sorted(set(item) - {"path", "over"})
     if unknown or not isinstance(item.get("path"), str):
         raise sec.error("subject_to", "a path constraint is {path: '<history> >= <bound>', over: <phase or "
-                                      f"list of phases>}}, got {_short(dict(item))}")
+                                      f"list of phases>}}, got {shorten(repr(dict(item)))}")
     try:
         lhs, op, rhs = parse_comparison(item["path"])
     except ExpressionError as err:
@@ -226,7 +224,7 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
         if key in sec:
             value = sec.raw(key)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "refinements" else 1):
-                raise sec.error(key, f"expected a positive whole number, got {value!r}")
+                raise sec.error(key, f"expected a positive whole number, got {describe(value)}")
             values[key] = value
     for key in ("tol", "verify_tol"):
         if key in sec:
@@ -242,7 +240,7 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
     if "jit" in sec:
         jit = sec.raw("jit")
         if not isinstance(jit, bool):
-            raise sec.error("jit", f"expected true or false, got {jit!r}")
+            raise sec.error("jit", f"expected true or false, got {describe(jit)}")
         values["jit"] = jit
     if transcription == "collocation" and "intervals" not in values:
         values["intervals"] = 40
@@ -291,8 +289,8 @@ def _expect_case(sec: Section, allowed: set[str], named: set[str]) -> ExpectCase
         if name in ("status", "set"):
             continue
         if name not in allowed:
-            raise sec.error(name, f"cannot pin {name!r}{suggestion(name, allowed)}; expected a design variable, "
-                                  f"a quantity or objective")
+            raise sec.error(name, f"cannot pin {shorten(name)!r}{suggestion(name, allowed)}; expected a design "
+                                  "variable, a quantity or objective")
         spec = sec.section(name) if isinstance(sec.data[name], dict) else None
         if spec is None:
             raise sec.error(name, "expected {value: ..., rtol: ... (or atol: ...), source: ...}")
@@ -384,4 +382,4 @@ def parse_range(text: str, what: str) -> tuple[float, ...]:
         if too_many:
             raise ProblemError(f"{what}: COUNT {too_many} is more than {MAX_CASES} values") from None
         raise ProblemError(f"{what}: expected START:STOP:COUNT (e.g. 0:15:20, COUNT >= 1) or a list "
-                           f"of numbers (e.g. 20,40,60), got {text!r}") from None
+                           f"of numbers (e.g. 20,40,60), got {shorten(text)!r}") from None

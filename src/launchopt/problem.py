@@ -35,12 +35,12 @@ from .errors import InvalidThrow, ProblemError
 from .expr import RESERVED_NAMES, Expression, ExpressionError, parse
 from .mechanics import RATE_PREFIX
 from .optimize.spec import Design, DesignProblem, SolverOptions
-from .simulate import IntegratorOptions, Trajectory, simulate, simulate_launch
+from .simulate import IntegratorOptions, Trajectory, simulate
 from .simulate.trajectory import Phase
 from .throw import CdTable, Drag, Model, OnEvent, Pulses, Release, ThrowDefinition, ThrowSpec, define
 from .throw.definition import quantity_names_of
 from .throw.spec import DIRECTIONS
-from .yamlfile import Section, load_yaml, suggestion
+from .yamlfile import Section, load_yaml, read_problem_text, suggestion
 
 #: Keys of ``flight.drag`` that hold values (expressions of the named parameters).
 DRAG_VALUES = ("K", "wind", "diameter", "area", "density", "viscosity")
@@ -373,12 +373,7 @@ def load(path: str | Path, overrides: Mapping[str, float | str] | None = None, l
     """Read and validate a problem file; ``overrides`` replace named parameters (``label``
     names them in messages)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
-    except UnicodeDecodeError as err:
-        raise ProblemError(f"{path}: not a text file (UTF-8): {err.reason} at byte {err.start}") from None
+    text = read_problem_text(path)  # only a regular file, of a bounded size
     problem = loads(text, filename=str(path), name=path.stem)
     problem = replace(problem, path=path)
     return problem.with_parameters(overrides, label) if overrides else problem

@@ -10,14 +10,63 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import stat
+from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
 
 from .errors import ProblemError
 from .expr import Expression, ExpressionError, parse
+from .messages import shorten
 
 __all__ = ["ProblemError", "Section", "describe", "load_yaml", "suggestion"]
+
+
+#: Largest problem file read, in bytes (the shipped ones have a few KB).
+MAX_FILE_BYTES = 1_000_000
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def read_problem_text(path: str | Path) -> str:
+    """The text of a problem file: only a regular file of at most :data:`MAX_FILE_BYTES`
+    bytes of UTF-8 is read.
+
+    The file is opened without blocking and checked before anything is read, so a named
+    pipe, a directory or a device such as ``/dev/zero`` is an error at once, never a wait
+    or an endless read.
+
+    Raises
+    ------
+    ProblemError
+        One line naming the file: it cannot be opened, is not a regular file, is too large,
+        or is not UTF-8 text.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except OSError as err:
+        raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+            raise ProblemError(f"{path}: is {kind}, not a problem file (only regular files are read)")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as err:
+        raise ProblemError(f"{path}: cannot read the problem file ({err.strerror or err})") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise ProblemError(f"{path}: the problem file is larger than {MAX_FILE_BYTES} bytes (the limit)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ProblemError(f"{path}: not a text file (UTF-8): {err.reason} at byte {err.start}") from None
 
 
 class _Map(dict):
@@ -35,7 +84,25 @@ class _List(list):
 
 
 class _Loader(yaml.SafeLoader):
-    pass
+    name: str
+    #: keys and item indices leading to the node being constructed (for messages)
+    trail: list
+
+    def where(self, node: yaml.Node) -> str:
+        """``file:line: dotted.key`` of ``node``."""
+        key = "".join(k if k.startswith("[") else f".{k}" for k in self.trail).lstrip(".")
+        return f"{self.name}:{node.start_mark.line + 1}: {key or 'the file'}"
+
+    def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
+        """PyYAML's, with its errors on values that do not fit their tag (``!!int abc``,
+        ``!!timestamp x``, ``!!bool maybe``, ``!!map [1]``) as one located line."""
+        try:
+            return super().construct_object(node, deep)
+        except (ProblemError, yaml.YAMLError, RecursionError):
+            raise
+        except (ValueError, TypeError, AttributeError, KeyError, IndexError, OverflowError):
+            tag = node.tag.rsplit(":", 1)[-1] if node.tag.startswith("tag:yaml.org,2002:") else node.tag
+            raise ProblemError(f"{self.where(node)}: not a valid {shorten(tag)!r} value") from None
 
 
 def _mapping(loader: _Loader, node: yaml.MappingNode) -> _Map:
@@ -46,32 +113,68 @@ def _mapping(loader: _Loader, node: yaml.MappingNode) -> _Map:
         key = loader.construct_object(key_node, deep=True)
         line = key_node.start_mark.line + 1
         if not isinstance(key, str):
-            raise ProblemError(f"{loader.name}:{line}: keys must be names, got {key!r}")
+            raise ProblemError(f"{loader.name}:{line}: keys must be names, got {shorten(repr(key))}")
         if key in out:
-            raise ProblemError(f"{loader.name}:{line}: {key}: duplicate key (first on line {out.lines[key]})")
+            raise ProblemError(f"{loader.name}:{line}: {shorten(key)}: duplicate key (first on line {out.lines[key]})")
+        loader.trail.append(shorten(key))
         out[key] = loader.construct_object(value_node, deep=True)
+        loader.trail.pop()
         out.lines[key] = line
     return out
 
 
 def _sequence(loader: _Loader, node: yaml.SequenceNode) -> _List:
-    out = _List(loader.construct_object(item, deep=True) for item in node.value)
+    out = _List()
+    for i, item in enumerate(node.value):
+        loader.trail.append(f"[{i}]")
+        out.append(loader.construct_object(item, deep=True))
+        loader.trail.pop()
     out.line, out.lines = node.start_mark.line + 1, [item.start_mark.line + 1 for item in node.value]
     return out
 
 
+#: Most significant digits of an integer in a problem file: a larger one is beyond the range
+#: of a float (about 1.8e308) anyway, and Python refuses to convert more than 4300 digits.
+MAX_INT_DIGITS = 309
+
+
+def _too_large(loader: _Loader, node: yaml.ScalarNode, what: str) -> ProblemError:
+    return ProblemError(f"{loader.where(node)}: the {what} {shorten(node.value, 40)!r} is too large "
+                        "(a float holds at most about 1.8e308)")
+
+
 def _number(construct):
     """YAML 1.1 reads ``30:40:2`` as a base-60 number (110402): keep such scalars as text (a
-    grid's START:STOP:COUNT; anywhere else it is then reported as not a number)."""
+    grid's START:STOP:COUNT; anywhere else it is then reported as not a number). Numbers
+    beyond a float's range are errors naming the key (an integer is never converted from
+    more than :data:`MAX_INT_DIGITS` digits)."""
 
     def build(loader: _Loader, node: yaml.ScalarNode):
-        return node.value if ":" in node.value else construct(loader, node)
+        if ":" in node.value:
+            return node.value
+        if construct is _FLOAT:
+            value = construct(loader, node)
+            if math.isinf(value) and "inf" not in node.value.lower():
+                raise _too_large(loader, node, "number")
+            return value
+        digits = node.value.lstrip("+-").replace("_", "")
+        base_prefix = digits[:2].lower() in ("0x", "0b", "0o")
+        digits = digits[2:] if base_prefix else digits
+        if len(digits.lstrip("0")) > MAX_INT_DIGITS:
+            raise _too_large(loader, node, "integer")
+        value = construct(loader, node)
+        if abs(value) > _FLOAT_MAX:
+            raise _too_large(loader, node, "integer")
+        return value
 
     return build
 
 
-_Loader.add_constructor("tag:yaml.org,2002:int", _number(yaml.constructor.SafeConstructor.construct_yaml_int))
-_Loader.add_constructor("tag:yaml.org,2002:float", _number(yaml.constructor.SafeConstructor.construct_yaml_float))
+_INT = yaml.constructor.SafeConstructor.construct_yaml_int
+_FLOAT = yaml.constructor.SafeConstructor.construct_yaml_float
+_FLOAT_MAX = 1.7976931348623157e308
+_Loader.add_constructor("tag:yaml.org,2002:int", _number(_INT))
+_Loader.add_constructor("tag:yaml.org,2002:float", _number(_FLOAT))
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
 
@@ -81,7 +184,7 @@ def load_yaml(text: str, filename: str) -> Any:
     loader = None
     try:
         loader = _Loader(text)
-        loader.name = filename
+        loader.name, loader.trail = filename, []
         return loader.get_single_data()
     except RecursionError:
         raise ProblemError(f"{filename}: the YAML is nested too deeply") from None
@@ -110,14 +213,19 @@ def describe(value: Any) -> str:
     if isinstance(value, bool):
         return f"the boolean {value}"
     if isinstance(value, (int, float)):
-        return f"the number {value}"
+        return f"the number {shorten(str(value))}"
     if isinstance(value, str):
-        return f"the string {value!r}"
+        return f"the string {shorten(value)!r}"
     if isinstance(value, dict):
         return "a mapping"
     if isinstance(value, list):
         return "a list"
     return type(value).__name__
+
+
+def _shown(key_path: str) -> str:
+    """A dotted key as messages show it: each long key cut (see :func:`shorten`)."""
+    return ".".join(shorten(part) for part in key_path.split("."))
 
 
 class Section:
@@ -155,8 +263,8 @@ class Section:
     def error(self, key: str | None, message: str) -> ProblemError:
         """A one-line error located at ``key`` (or at the section)."""
         if key is None:
-            return ProblemError(f"{self.filename}:{self.line}: {self.path or 'the file'}: {message}")
-        return ProblemError(f"{self.filename}:{self.line_of(key)}: {self.key_path(key)}: {message}")
+            return ProblemError(f"{self.filename}:{self.line}: {_shown(self.path) or 'the file'}: {message}")
+        return ProblemError(f"{self.filename}:{self.line_of(key)}: {_shown(self.key_path(key))}: {message}")
 
     def __contains__(self, key: str) -> bool:
         return key in self.data
@@ -183,7 +291,8 @@ class Section:
         if not isinstance(value, str):
             raise self.error(key, f"expected a string, got {describe(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}{suggestion(value, choices)}")
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {shorten(value)!r}"
+                                  f"{suggestion(value, choices)}")
         return value
 
     def section(self, key: str, required: bool = False) -> "Section | None":
@@ -211,8 +320,9 @@ class Section:
         except ExpressionError as err:
             raise self.error(key, str(err)) from None
         for name in sorted(expr.names - allowed):
-            raise self.error(key, f"unknown name {name!r} in {expr.text!r}{suggestion(name, allowed)}")
-        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}: {self.key_path(key)}"
+            raise self.error(key, f"unknown name {shorten(name)!r} in {shorten(expr.text)!r}"
+                                  f"{suggestion(name, allowed)}")
+        self.locations[self.key_path(key)] = f"{self.filename}:{self.line_of(key)}: {_shown(self.key_path(key))}"
         return expr
 
     def constant(self, key: str, env: dict[str, float], allowed: set[str] | None = None, default=None) -> float | None:
@@ -225,7 +335,7 @@ class Section:
         except ExpressionError as err:
             raise self.error(key, str(err)) from None
         if not math.isfinite(value):
-            raise self.error(key, f"{expr.text!r} is {value}; expected a finite number")
+            raise self.error(key, f"{shorten(expr.text)!r} is {value}; expected a finite number")
         return value
 
     def number(self, key: str, default: float | None = None, positive: bool = False) -> float | None:
@@ -257,5 +367,5 @@ class Section:
             if key not in self._seen:
                 hint = suggestion(key, known) or (f"; allowed keys: {', '.join(known)}" if known else "")
                 if not key.isprintable():
-                    raise self.error(None, f"unknown key {key!r}{hint}")
+                    raise self.error(None, f"unknown key {shorten(key)!r}{hint}")
                 raise self.error(key, f"unknown key{hint}")

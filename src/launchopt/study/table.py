@@ -24,13 +24,14 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..expr import parse
+from ..messages import shorten
 from ..optimize.solution import Solution
 from ..optimize.spec import QUANTITY_NAMES, Design
 from ..problem import Problem
 from ..yamlfile import ProblemError
 from .grid import Axis, Grid
 from .paths import along, carried_mesh, problem_ref, warm_solution
-from .runner import SweepResult, run_sweep, study_identity
+from .runner import SweepResult, run_sweep, scheduler_client, study_identity
 from .store import Store, read_store
 
 
@@ -154,12 +155,16 @@ class FiringTable:
         """Read a table written by :func:`build_table` (``launchopt table``)."""
         meta, rows = read_store(path, "--table")
         if meta.get("kind") != "table":
-            raise ProblemError(f"--table {path}: holds a {meta.get('kind')}, not a firing table")
-        parameter = json.loads(meta["parameters"])[0]
-        good = sorted((r for r in rows if r["status"] == "optimal"), key=lambda r: r["parameters"][parameter])
-        limits = json.loads(meta.get("limits", "{}"))
-        return cls(parameter, np.array([r["parameters"][parameter] for r in good]), tuple(good),
-                   {k: (math.nan if v is None else v) for k, v in limits.items() if k in ("min", "max")}, meta,
+            raise ProblemError(f"--table {path}: holds a {shorten(str(meta.get('kind')))}, not a firing table")
+        try:
+            parameter = json.loads(meta["parameters"])[0]
+            good = sorted((r for r in rows if r["status"] == "optimal"), key=lambda r: r["parameters"][parameter])
+            limits = json.loads(meta.get("limits", "{}"))
+            limits = {k: (math.nan if v is None else float(v)) for k, v in limits.items() if k in ("min", "max")}
+        except (KeyError, IndexError, ValueError, TypeError, AttributeError) as err:
+            raise ProblemError(f"--table {path}: a damaged firing table ({type(err).__name__}: "
+                               f"{shorten(str(err))})") from None
+        return cls(parameter, np.array([r["parameters"][parameter] for r in good]), tuple(good), limits, meta,
                    tuple(rows))
 
     def matches(self, problem: Problem, parameter: str) -> bool:
@@ -207,13 +212,14 @@ def build_table(problem: Problem, ranges: Sequence[float], store_path: str | Fil
     grid = Grid([Axis(parameter, tuple(float(r) for r in ranges))])
     store_path = FilePath(store_path) if store_path else default_table_path(problem, ranges, parameter)
     identity = study_identity("table", problem, grid)
-    with Store(store_path, identity) as store:
-        if "limits" not in store.meta():
-            store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
-                                                 for k, v in range_limits(problem, parameter,
-                                                                          max(abs(r) for r in ranges)).items()}))
-    result = run_sweep(problem, grid, store_path, workers=workers, scheduler=scheduler, progress=progress,
-                       kind="table")
+    with scheduler_client(scheduler) as client:  # connected before the limits are solved
+        with Store(store_path, identity) as store:
+            if "limits" not in store.meta():
+                store.set_meta("limits", json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+                                                     for k, v in range_limits(problem, parameter,
+                                                                              max(abs(r) for r in ranges)).items()}))
+        result = run_sweep(problem, grid, store_path, workers=workers, scheduler=client, progress=progress,
+                           kind="table")
     return result, FiringTable.load(store_path)
 
 
