@@ -32,6 +32,7 @@ import math
 import time
 from dataclasses import dataclass, replace
 
+import casadi as ca
 import numpy as np
 
 from ..codegen import mapped
@@ -62,8 +63,10 @@ SCAN_CANDIDATES = 3
 #: Half-width of the bracket around a scanned peak, in scan spacings.
 BRACKET = 3
 
-#: Designs sampled (and release-scanned) per IPOPT start on trebuchets with more variables.
+#: Designs sampled (and release-scanned) per IPOPT start on trebuchets with more variables,
+#: and at least.
 SAMPLES_PER_START = 16
+MIN_SAMPLES = 48
 
 #: Release scans at a converged design (multi-variable trebuchet problems), at most.
 RESCANS = 10
@@ -76,6 +79,10 @@ TRUST_STEPS = 20
 #: ... and only those whose scanned merit is within this fraction of the best one's (the scan's
 #: spacing resolves a peak's value far better than that; distinct peaks differ by more).
 SCAN_MARGIN = 0.01
+
+#: Backoffs of the path constraints after a verification finds one broken between mesh points,
+#: at most; each adds the dense check's shortfall (times BACKOFF_MARGIN) to the backoff.
+BACKOFFS, BACKOFF_MARGIN = 8, 1.05
 
 #: NLPs built in this process, by :func:`launchopt.optimize.nlp.nlp_key`.
 _NLPS: dict[str, DesignNLP] = {}
@@ -91,6 +98,7 @@ class _Verified:
     lhs: np.ndarray
     path_violation: float = 0.0
     message: str = ""
+    path_gaps: np.ndarray | None = None  # how far each path constraint falls short of its bound (>= 0)
 
 
 def design_nlp(problem: DesignProblem, options: SolverOptions | None = None, branch: Branch | None = None) -> DesignNLP:
@@ -137,7 +145,13 @@ class _Context:
         self.lb, self.ub = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
         self.setup_time = 0.0
         self.sign = 1.0 if problem.design.sense == "minimize" else -1.0
-        self.elastic_refinements = 0
+        self.elastic_backoffs = 0
+
+    def back_off(self, gaps: np.ndarray) -> None:
+        """Hold the path constraints further inside their bounds by their shortfalls."""
+        backoff = self.setting.backoff if self.setting.backoff.size == len(gaps) else np.zeros(len(gaps))
+        gaps = np.where(np.isfinite(gaps), gaps, 0.0)
+        self.setting = replace(self.setting, backoff=backoff + BACKOFF_MARGIN * gaps + 1e-9)
 
     def nlp(self, branch: Branch, options: SolverOptions | None = None) -> DesignNLP:
         t0 = time.perf_counter()
@@ -198,10 +212,25 @@ def _solve_design(problem: DesignProblem, warm: Solution | None, options: Solver
         return replace(sol, ipopt_time=ipopt_time + sol.ipopt_time)
     nlp, best = min(good, key=lambda nr: ctx.sign * nr[1].objective)
     verified = _verify(ctx, nlp, best, histories)
-    refinements = 0
-    while _needs_refinement(verified, options) and refinements < options.refinements and verified.trajectory:
+    refinements, backoffs = 0, 0
+    while _needs_refinement(verified, options) and verified.trajectory:
+        if verified.worst <= options.verify_tol:  # only a path constraint broken between mesh points
+            if backoffs == BACKOFFS:
+                break
+            backoffs += 1  # held further inside its bound at the mesh points, on the same mesh
+            ctx.back_off(verified.path_gaps)
+            run = _polish(ctx, nlp, best.w, f"backed off {backoffs}", None, best)
+            iterations += run.iterations
+            ipopt_time += run.solve_time
+            if not run.success:
+                break
+            best = run
+            verified = _verify(ctx, nlp, best, histories)
+            continue
+        if refinements == options.refinements:
+            break
         refinements += 1
-        options = options.refined(_refinement_factor(verified.worst, options, verified.path_violation))
+        options = options.refined(_refinement_factor(verified.worst, options))
         finer = ctx.nlp(best.branch, options)
         _, _, guess_runs = ctx.guess_run(best.z)
         run = _polish(ctx, finer, finer.initial_w(ctx.setting, best.z, best.durations, guess_runs),
@@ -232,19 +261,16 @@ def _previous_run(warm: Solution | None, nlp: DesignNLP) -> RawResult | None:
 
 
 def _needs_refinement(verified: _Verified, options: SolverOptions) -> bool:
-    """Whether the mesh must be finer: the quantities deviate from the re-simulation, or a path
-    constraint held at the mesh points is broken between them."""
+    """Whether the solve must go on: the quantities deviate from the re-simulation (a finer
+    mesh), or a path constraint held at the mesh points is broken between them (a backoff)."""
     return verified.worst > options.verify_tol or verified.path_violation > FEASIBILITY_TOL
 
 
-def _refinement_factor(worst: float, options: SolverOptions, path_violation: float = 0.0) -> int:
+def _refinement_factor(worst: float, options: SolverOptions) -> int:
     """How much finer the mesh must be: RK4's and collocation's errors fall as h**4 (degree 3:
-    h**(2d) at the mesh points), aimed at a third of the tolerance; a path constraint's excess
-    between mesh points falls as h**2; as a power of 2 in [2, 16]."""
+    h**(2d) at the mesh points), aimed at a third of the tolerance, as a power of 2 in [2, 16]."""
     order = 4 if options.transcription == "multiple_shooting" else 2 * options.degree
     need = (3 * worst / options.verify_tol) ** (1 / order) if math.isfinite(worst) else 2
-    if path_violation > FEASIBILITY_TOL:
-        need = max(need, (3 * path_violation / FEASIBILITY_TOL) ** 0.5 if math.isfinite(path_violation) else 2)
     return int(min(16, max(2, 2 ** math.ceil(math.log2(max(need, 1.0))))))
 
 
@@ -368,8 +394,9 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
     r = names.index(problem.release_variable) if problem.release_variable in names and scannable(problem) else None
     count = ctx.options.starts
     # a trebuchet with more to choose than the release: sample many designs, scan the release
-    # of each, and start IPOPT from the best `starts` of them
-    sampled = count * SAMPLES_PER_START if r is not None and len(names) > 1 and count > 1 else count
+    # of each, and start IPOPT from the best `starts` of them (and from the few that climbed)
+    explore = r is not None and len(names) > 1
+    sampled = max(count * SAMPLES_PER_START, MIN_SAMPLES) if explore else count
     points = [guess]
     if sampled > 1:
         finite = np.isfinite(ctx.lb) & np.isfinite(ctx.ub)
@@ -383,12 +410,20 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
             found = _scan_candidates(ctx, None, z, r, 1)
             if found:
                 ranked.append((found[0][1], k))
+        # the throw jumps where a start rule changes branch, and the best design often sits
+        # just beside such an edge: the best samples are also moved onto each edge, both sides
+        best = [points[k] for _, k in sorted(ranked)[:BOUNDARY_SAMPLES]]
+        for z in _boundary_points(ctx, best, r):
+            found = _scan_candidates(ctx, None, z, r, 1)
+            if found:
+                points.append(z)
+                ranked.append((found[0][1], len(points) - 1))
         order = [k for _, k in sorted(ranked)]
         keep = set(order[:count]) | {0}
-        # the best few climb the landscape of the best release first (compass search on the
+        # the best few climb the landscape of the best release first (Nelder-Mead on the
         # scanned optimum of the other variables): IPOPT alone follows the peak it starts on,
         # and the best design often lies on another peak, at a corner of the bounds
-        climbed = [_compass(ctx, points[k], r) for k in order[:EXPLORED]]
+        climbed = [_climb(ctx, points[k], r) for k in _distinct(ctx, points, order, EXPLORED)]
         points = [z for k, z in enumerate(points) if k in keep] + climbed
     for k, z in enumerate(points):
         label = "guess" if k == 0 else f"start {k + 1}"
@@ -412,43 +447,124 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
 #: Sampled designs (the best by their scanned release) that climb by compass search before IPOPT.
 EXPLORED = 3
 
-#: Compass search: first step (fraction of each variable's range), last step, evaluations at most.
-COMPASS_STEP, COMPASS_MIN_STEP, COMPASS_EVALUATIONS = 0.1, 1e-3, 150
+#: The climb (Nelder-Mead): first step (fraction of each variable's range), last size, scans at most.
+CLIMB_STEP, CLIMB_MIN_STEP, CLIMB_EVALUATIONS = 0.05, 2e-4, 120
 
 
-def _compass(ctx: _Context, z0: np.ndarray, r: int) -> np.ndarray:
-    """A compass search over the design variables other than the release ``r``, on the best
-    release the scan finds for each design (its rank: feasible before infeasible, then the
-    objective). Returns the best design found, with its scanned release."""
+#: Best samples moved onto each edge of the start rules' branches, and how far beside the edge
+#: (a fraction of the moved variable's range).
+BOUNDARY_SAMPLES, BOUNDARY_OFFSET = 8, 2e-3
+
+
+def _boundary_points(ctx: _Context, points: list[np.ndarray], r: int) -> list[np.ndarray]:
+    """The designs ``points`` moved onto every edge of the start rules' branches (where a
+    condition's margin is zero) along the variable that moves the margin most, then just
+    beside it on both sides (the release ``r`` is scanned, not moved)."""
+    problem = ctx.problem
+    definition = problem.definition
+    if definition.conditions.numel_out() == 0 or not points:
+        return []
+    P = definition.P
+    margins = definition.conditions(P)
+    fn = ca.Function("margins", [P], [margins, ca.jacobian(margins, P)[:, len(problem.named):]])
     lb, ub = ctx.lb, ctx.ub
-    span = np.where(np.isfinite(ub - lb), ub - lb, np.maximum(np.abs(z0), 1.0))
-    step = COMPASS_STEP * span
-    best = _scan_candidates(ctx, None, z0, r, 1)
-    if not best:
-        return z0
-    z, (value, rank) = np.asarray(z0, float).copy(), best[0]
-    z[r] = value
-    evaluations = 0
-    others = [i for i in range(len(z)) if i != r]
-    while evaluations < COMPASS_EVALUATIONS and np.max(step[others] / span[others]) > COMPASS_MIN_STEP:
-        improved = False
-        for i in others:
-            for sign in (1.0, -1.0):
-                trial = z.copy()
-                trial[i] = np.clip(trial[i] + sign * step[i], lb[i], ub[i])
-                if trial[i] == z[i]:
-                    continue
-                evaluations += 1
-                found = _scan_candidates(ctx, None, trial, r, 1)
-                if found and found[0][1] < rank:
-                    (value, rank), z = found[0], trial
-                    z[r] = value
-                    improved = True
+    span = np.where(np.isfinite(ub - lb), ub - lb, 1.0)
+    out = []
+    for z0 in points:
+        for i in range(margins.numel()):
+            z = np.asarray(z0, float).copy()
+            m, J = (np.asarray(a) for a in fn(problem.inputs(z)))
+            scaled = np.abs(J[i]) * span
+            scaled[r] = 0
+            if not np.any(scaled > 0):
+                continue
+            j = int(np.argmax(scaled))
+            for _ in range(30):  # Newton along z_j onto the edge
+                m, J = (np.asarray(a) for a in fn(problem.inputs(z)))
+                if J[i, j] == 0 or not np.isfinite(m[i, 0]):
                     break
-            if improved:
-                break
-        if not improved:
-            step = step / 2
+                z[j] = np.clip(z[j] - m[i, 0] / J[i, j], lb[j], ub[j])
+                if abs(m[i, 0]) <= 1e-12 * max(1.0, abs(J[i, j]) * span[j]):
+                    break
+            for side in (1.0, -1.0):
+                beside = z.copy()
+                beside[j] = np.clip(z[j] + side * np.sign(J[i, j]) * BOUNDARY_OFFSET * span[j], lb[j], ub[j])
+                out.append(beside)
+    return out
+
+
+#: Designs closer than this (a fraction of each variable's range, the largest) are one region.
+DISTINCT = 0.15
+
+
+def _distinct(ctx: _Context, points: list[np.ndarray], order: list[int], count: int) -> list[int]:
+    """The first ``count`` of ``order`` (indices into ``points``, best first) that lie in
+    distinct regions of the bounds, the guess's region always among them."""
+    span = np.where(np.isfinite(ctx.ub - ctx.lb), ctx.ub - ctx.lb, 1.0)
+    chosen: list[int] = []
+    for k in [0] + [k for k in order if k != 0]:  # points[0] is the guess
+        if all(np.max(np.abs(points[k] - points[j]) / span) > DISTINCT for j in chosen):
+            chosen.append(k)
+        if len(chosen) == count + 1:
+            break
+    return chosen
+
+
+def _climb(ctx: _Context, z0: np.ndarray, r: int) -> np.ndarray:
+    """A Nelder-Mead search over the design variables other than the release ``r``, on the
+    best release the scan finds for each design, ranked as the scan ranks (feasible before
+    infeasible, then the objective): it uses only comparisons, and follows ridges (a taut
+    sling's boundary) that a coordinate search stalls on. Returns the best design found, with
+    its scanned release."""
+    lb, ub = ctx.lb, ctx.ub
+    others = [i for i in range(len(z0)) if i != r]
+    span = np.where(np.isfinite(ub - lb), ub - lb, np.maximum(np.abs(z0), 1.0))[others]
+    low, high = lb[others], ub[others]
+    cache: dict[tuple, tuple] = {}
+
+    def rank(y: np.ndarray):
+        y = np.clip(y, low, high)
+        key = tuple(np.round(y, 12))
+        if key not in cache:
+            z = np.asarray(z0, float).copy()
+            z[others] = y
+            found = _scan_candidates(ctx, None, z, r, 1)
+            cache[key] = ((found[0][1], found[0][0]) if found else ((True, math.inf), z0[r]))
+        return cache[key][0]
+
+    start = np.clip(np.asarray(z0, float)[others], low, high)
+    simplex = [start] + [np.clip(start + CLIMB_STEP * span[i] * np.eye(len(others))[i] *
+                                 (1 if start[i] + CLIMB_STEP * span[i] <= high[i] else -1), low, high)
+                         for i in range(len(others))]
+    ranks = [rank(y) for y in simplex]
+    for _ in range(CLIMB_EVALUATIONS):
+        order = sorted(range(len(simplex)), key=lambda k: ranks[k])
+        simplex, ranks = [simplex[k] for k in order], [ranks[k] for k in order]
+        size = max(np.max(np.abs((y - simplex[0]) / span)) for y in simplex[1:])
+        if size < CLIMB_MIN_STEP or len(cache) >= CLIMB_EVALUATIONS:
+            break
+        centre = np.mean(simplex[:-1], axis=0)
+        reflected = centre + (centre - simplex[-1])
+        r_rank = rank(reflected)
+        if r_rank < ranks[0]:
+            expanded = centre + 2 * (centre - simplex[-1])
+            e_rank = rank(expanded)
+            simplex[-1], ranks[-1] = (expanded, e_rank) if e_rank < r_rank else (reflected, r_rank)
+        elif r_rank < ranks[-2]:
+            simplex[-1], ranks[-1] = reflected, r_rank
+        else:
+            inner = centre + 0.5 * (simplex[-1] - centre) if not r_rank < ranks[-1] else centre + 0.5 * (reflected - centre)
+            i_rank = rank(inner)
+            if i_rank < min(ranks[-1], r_rank):
+                simplex[-1], ranks[-1] = inner, i_rank
+            else:  # shrink towards the best
+                simplex = [simplex[0]] + [simplex[0] + 0.5 * (y - simplex[0]) for y in simplex[1:]]
+                ranks = [ranks[0]] + [rank(y) for y in simplex[1:]]
+    k = int(min(range(len(simplex)), key=lambda k: ranks[k]))
+    best = np.clip(simplex[k], low, high)
+    z = np.asarray(z0, float).copy()
+    z[others] = best
+    z[r] = cache[tuple(np.round(best, 12))][1]
     return z
 
 
@@ -483,7 +599,12 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
     if paths:
         bounds = np.asarray(mapped(nlp.path_bounds, n)(Q, Z, T)).reshape(-1, n)
         for i, con in enumerate(paths):
-            extreme = q.get(con.quantity, np.full(n, np.nan))
+            over = [q.get(f"{con.quantity}@{phase}") for phase in con.phases]
+            over = [v for v in over if v is not None]
+            if over:  # the extreme over the constraint's own phases
+                extreme = np.max(over, axis=0) if con.op == "<=" else np.min(over, axis=0)
+            else:
+                extreme = q.get(con.quantity, np.full(n, np.nan))
             gap = extreme - bounds[i] if con.op == ">=" else bounds[i] - extreme
             viol = viol + np.maximum(0, -np.nan_to_num(gap, nan=np.inf))
     lands = np.isfinite(q["flight_time"]) & np.isfinite(f)
@@ -518,23 +639,27 @@ def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = Tru
     qv = np.array([q[k] for k in nlp.quantity_names])
     f, g = nlp.criteria(qv, run.z, ctx.setting.theta)
     path_violation = 0.0
+    gaps = np.zeros(len(design.path_constraints))
     if design.path_constraints:
         bounds = np.asarray(nlp.path_bounds(qv, run.z, ctx.setting.theta)).ravel()
         for i, con in enumerate(design.path_constraints):
-            extreme = _phase_extreme(problem, traj, P, con)
+            extreme, magnitude = _phase_extreme(problem, traj, P, con)
             q[f"{con.quantity} over {'/'.join(con.phases)}"] = extreme
             gap = extreme - bounds[i] if con.op == ">=" else bounds[i] - extreme
-            path_violation = max(path_violation, -gap / max(1.0, abs(bounds[i])))
-    return _Verified(traj, q, deviation, worst, float(f), np.asarray(g).ravel(), path_violation)
+            gaps[i] = max(0.0, -gap) if math.isfinite(gap) else math.inf
+            # relative to the history's own size (a tension of a thousand newtons, a height)
+            path_violation = max(path_violation, -gap / max(1.0, abs(bounds[i]), magnitude))
+    return _Verified(traj, q, deviation, worst, float(f), np.asarray(g).ravel(), path_violation, path_gaps=gaps)
 
 
-def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> float:
-    """The extreme a path constraint bounds over its phases, refined between the samples."""
+def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[float, float]:
+    """The extreme a path constraint bounds over its phases, refined between the samples, and
+    the largest magnitude of the history there (its scale)."""
     from ..simulate.run import _refined_extreme, propagator
 
     definition = problem.definition
     sign = -1.0 if con.op == ">=" else 1.0
-    found = []
+    found, magnitude = [], 0.0
     for k, ph in enumerate(definition.phases):
         if ph.name not in con.phases or con.history not in ph.histories:
             continue
@@ -544,11 +669,12 @@ def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> float:
             continue
         fn = ph.histories[con.history]
         values = np.asarray(mapped(fn, X.shape[0])(X.T, P)).ravel()
+        magnitude = max(magnitude, float(np.max(np.abs(values))))
         prop = propagator(ph.ode, VERIFY_INTEGRATOR)
         found.append(_refined_extreme(prop, fn, P, phase.t, X, values, sign, prop.stiff(X[0], P)))
     if not found:
-        return math.nan
-    return min(found) if sign < 0 else max(found)
+        return math.nan, magnitude
+    return (min(found) if sign < 0 else max(found)), magnitude
 
 
 def _constraint_reports(ctx: _Context, lhs: np.ndarray, multipliers: np.ndarray, rhs: list[float]):
@@ -676,14 +802,10 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
                                                                        _rhs_values(ctx, nlp, best, best.quantities)))
     if elastic.success:
         verified = _verify(ctx, nlp, elastic)
-        depth = ctx.elastic_refinements
-        if verified.path_violation > FEASIBILITY_TOL and depth < nlp.options.refinements and verified.trajectory:
-            ctx.elastic_refinements = depth + 1
-            options = nlp.options.refined(_refinement_factor(0.0, nlp.options, verified.path_violation))
-            finer = ctx.nlp(elastic.branch, options)
-            _, _, guess_runs = ctx.guess_run(elastic.z)
-            w = finer.initial_w(ctx.setting, elastic.z, elastic.durations, guess_runs)
-            return _no_solution(ctx, finer, [replace(elastic, w=w)], starts, t0, iterations)
+        if verified.path_violation > FEASIBILITY_TOL and ctx.elastic_backoffs < BACKOFFS and verified.trajectory:
+            ctx.elastic_backoffs += 1  # a path constraint broken between mesh points: hold it further inside
+            ctx.back_off(verified.path_gaps)
+            return _no_solution(ctx, nlp, [elastic], starts, t0, iterations)
         q = verified.quantities or elastic.quantities
         rhs = _rhs_values(ctx, nlp, elastic, q)
         lhs = verified.lhs if verified.trajectory is not None else elastic.lhs

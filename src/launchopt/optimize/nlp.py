@@ -69,15 +69,22 @@ class ThrowGraph:
     taus: list[tuple[int, np.ndarray]]   # phase index and normalized times of each variable block
     paths: dict[int, ca.MX]               # phase index -> states along it
     free: list[int]                       # indices of the phases with a free duration
+    path_taus: dict[int, np.ndarray] = field(default_factory=dict)  # their normalized times
 
 
-def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch) -> ThrowGraph:
+#: How much finer the mesh of a phase is where a path constraint holds (a history held at the
+#: mesh points, checked densely: a sharp dip between them is the miss).
+PATH_DENSITY = 1
+
+
+def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
+               dense: frozenset = frozenset()) -> ThrowGraph:
     """The throw's phases transcribed with the free durations ``D`` (one per active phase
-    that ends at an event, in order)."""
+    that ends at an event, in order); the phases ``dense`` (indices) on a finer mesh."""
     phases = definition.phases
     free = [k for k, ph in enumerate(phases) if branch.active[k] and ph.end == "event"]
     starts, ends, times = [], [], []
-    events, directions, durations, defects, variables, taus, paths = [], [], [], [], [], [], {}
+    events, directions, durations, defects, variables, taus, paths, path_taus = [], [], [], [], [], [], {}, {}
     t = ca.MX(0)
     last_launch = len(phases) - 2
     for k, ph in enumerate(phases):
@@ -94,7 +101,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
         else:
             duration = D[free.index(k)]
         grading = LAUNCH_GRADING if k == last_launch else 1.0
-        res = tr.phase(f"{ph.name}", ph.ode, P, x0, duration, grading)
+        res = tr.phase(f"{ph.name}", ph.ode, P, x0, duration, grading, PATH_DENSITY if k in dense else 1)
         if ph.end == "event":
             events.append(ph.event(res.end, P))
             if ph.direction:
@@ -105,6 +112,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
         variables.extend(res.variables)
         taus.extend((k, tau) for tau in res.taus)
         paths[k] = res.path
+        path_taus[k] = res.path_taus
         ends.append(res.end)
         t = t + duration
         times.append(t)
@@ -112,7 +120,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
     quantities = {name: q[i] for i, name in enumerate(definition.point_quantity_names)}
     col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
     return ThrowGraph(quantities, col(events), col(directions), col(durations), col(defects), variables, taus,
-                      paths, free)
+                      paths, free, path_taus)
 
 
 @dataclass
@@ -145,11 +153,18 @@ class RawResult:
 
 @dataclass(frozen=True)
 class Setting:
-    """The numbers an NLP is solved at: the named parameters' values and the design
-    variables' scales (typical magnitudes)."""
+    """The numbers an NLP is solved at: the named parameters' values, the design variables'
+    scales (typical magnitudes) and a backoff of each path constraint (held that much inside
+    its bound at the mesh points, so that it also holds between them)."""
 
     theta: np.ndarray
     scales: np.ndarray
+    backoff: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def parameters(self, fscale: float, n_path: int) -> np.ndarray:
+        """The NLP's parameter vector."""
+        backoff = self.backoff if self.backoff.size == n_path else np.zeros(n_path)
+        return np.concatenate([self.theta, self.scales, [fscale], backoff])
 
 
 @dataclass
@@ -187,13 +202,16 @@ class DesignNLP:
         theta = ca.MX.sym("theta", len(self.named))
         scales = ca.MX.sym("scales", nz)
         fscale = ca.MX.sym("fscale")
+        backoff = ca.MX.sym("backoff", len(design.path_constraints))
         z = zhat * scales
         P = ca.vertcat(theta, z)
         free = [k for k, ph in enumerate(definition.phases) if branch.active[k] and ph.end == "event"]
         self.free = free
         D = ca.MX.sym("D", len(free))
         tr = transcription(options)
-        graph = transcribe(definition, tr, P, D, branch)
+        dense = frozenset(k for c in design.path_constraints for k, ph in enumerate(definition.phases)
+                          if ph.name in c.phases)
+        graph = transcribe(definition, tr, P, D, branch, dense)
         self.graph = graph
         self.quantity_names = definition.point_quantity_names
         qvec = ca.vertcat(*[graph.quantities[n] for n in self.quantity_names])
@@ -224,7 +242,7 @@ class DesignNLP:
         g_user = col([_mx(c.lhs.to_sx(direct)) - _mx(c.rhs.to_sx(direct)) for c in design.constraints])
         path, owners = [], []
         for j, con in enumerate(design.path_constraints):  # every known state of the phases within the bound
-            bound = _mx(con.bound.to_sx(direct))
+            bound = _mx(con.bound.to_sx(direct)) + (backoff[j] if con.op == ">=" else -backoff[j])
             for k in definition.history_phases(con.history):
                 if definition.phases[k].name not in con.phases or not branch.active[k]:
                     continue
@@ -255,7 +273,7 @@ class DesignNLP:
         self.nw = w.numel()
         self.nD = len(free)
         self.internal_sizes = [v.numel() for v in graph.variables]
-        pvec = ca.vertcat(theta, scales, fscale)
+        pvec = ca.vertcat(theta, scales, fscale, backoff)
         nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
         ipopt = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
@@ -344,7 +362,7 @@ class DesignNLP:
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
         lbx, ubx = self._bounds(setting, lbz, ubz)
         w0 = np.clip(w0, lbx, ubx)
-        args = dict(x0=w0, p=np.concatenate([setting.theta, setting.scales, [fscale]]), lbx=lbx, ubx=ubx,
+        args = dict(x0=w0, p=setting.parameters(fscale, len(self.design.path_constraints)), lbx=lbx, ubx=ubx,
                     lbg=self.lbg, ubg=self.ubg)
         solver = self.solver
         if warm is not None and warm.lam_g is not None and warm.lam_g.size == self.lbg.size:
@@ -431,8 +449,8 @@ class DesignNLP:
         lbg = np.concatenate([self.lbg[:end], self.lbg_user, np.zeros(self.n_path)])
         ubg = np.concatenate([self.ubg[:end], self.ubg_user, np.full(self.n_path, np.inf)])
         t0 = time.perf_counter()
-        res = solver(x0=np.clip(np.append(w0, s0), lbx, ubx), p=np.concatenate([setting.theta, setting.scales, [1.0]]),
-                     lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        res = solver(x0=np.clip(np.append(w0, s0), lbx, ubx),
+                     p=setting.parameters(1.0, len(self.design.path_constraints)), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         w = np.asarray(res["x"]).ravel()[: self.nw]
         q, f, lhs = self.evaluate(setting, w)

@@ -28,7 +28,11 @@ from ..simulate.run import run_phases, validate
 from .spec import DesignProblem
 
 #: RK4 step of the scanned flights (time units): the scan ranks candidates, IPOPT polishes.
-FLIGHT_STEP = 0.01
+FLIGHT_STEP = 0.03
+
+#: Levels of a release event scanned at most (an event release is smooth in its level, unlike
+#: the whip peaks of a release time, which need the full ``scan`` samples).
+EVENT_LEVELS = 240
 
 #: Integration of the launch for the scan.
 SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-10, atol=1e-10)
@@ -101,7 +105,7 @@ def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sa
     if ph.end == "time":
         times, X, values, dense = _time_candidates(prop, P, x0, t0, lo, hi, samples)
     else:
-        times, X, values, dense = _event_candidates(prop, ph, P, index, x0, t0, lo, hi, samples)
+        times, X, values, dense = _event_candidates(prop, ph, P, index, x0, t0, lo, hi, min(samples, EVENT_LEVELS))
     n = len(values)
     if n == 0:
         raise SimulationError("no candidate release in the bounds")
@@ -209,12 +213,14 @@ def _event_candidates(prop, ph, P, index: int, x0, t0: float, lo: float, hi: flo
             hit &= np.all(guard >= 0, axis=0)[1:]
         hit &= np.isnan(found_t)[None, :]
         rows = np.where(hit.any(axis=0), hit.argmax(axis=0), -1)
-        for j in np.nonzero(rows >= 0)[0]:
-            k = rows[j]
-            ga, gb = G[k, j], G[k + 1, j]
-            s = ga / (ga - gb) if np.isfinite(ga) and ga != gb else 1.0
-            found_t[j] = T[k] + s * (T[k + 1] - T[k])
-            found_x[:, j] = _hermite(prop, P, X[k], X[k + 1], T[k + 1] - T[k], s)
+        js = np.nonzero(rows >= 0)[0]
+        if js.size:
+            k = rows[js]
+            ga, gb = G[k, js], G[k + 1, js]
+            ok = np.isfinite(ga) & (ga != gb)
+            s = np.where(ok, ga / np.where(ok, ga - gb, 1.0), 1.0)
+            found_t[js] = T[k] + s * (T[k + 1] - T[k])
+            found_x[:, js] = _hermite(ph, P, X[k].T, X[k + 1].T, T[k + 1] - T[k], s)
         g_prev = G[-1]
         x, t = X[-1], T[-1]
         dense_t.append(T[1:])
@@ -240,16 +246,18 @@ def _level_structure(ph, index: int) -> tuple[float | None, bool]:
     return _LEVELS[key][1:]
 
 
-def _hermite(prop, P, xa, xb, dt: float, s: float) -> np.ndarray:
-    """Cubic Hermite interpolation of the state at the fraction s of a step."""
-    fa, fb = prop.rate(xa, P), prop.rate(xb, P)
+def _hermite(ph, P, xa: np.ndarray, xb: np.ndarray, dt, s) -> np.ndarray:
+    """Cubic Hermite interpolation of states (columns) at the fractions s of their steps."""
+    fa = np.asarray(mapped(ph.ode, xa.shape[1])(xa, P))
+    fb = np.asarray(mapped(ph.ode, xb.shape[1])(xb, P))
     h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
     return h00 * xa + h10 * dt * fa + h01 * xb + h11 * dt * fb
 
 
 def _launch_extremes(definition, P, pre, ph, release: int, times, dense) -> dict[str, np.ndarray]:
     """The extremes of the launch phases' histories up to each candidate's release (on the
-    release phase's dense run ``dense``)."""
+    release phase's dense run ``dense``): ``min_H`` / ``max_H`` over every phase that defines
+    H, and ``min_H@PHASE`` / ``max_H@PHASE`` over each."""
     out: dict[str, np.ndarray] = {}
     n = len(times)
     if n == 0:
@@ -261,18 +269,21 @@ def _launch_extremes(definition, P, pre, ph, release: int, times, dense) -> dict
         if history == "height":
             continue
         sign = 1.0 if prefix == "max" else -1.0
-        fixed = []
+        overall = np.full(n, -np.inf)
         for k in definition.history_phases(history):
-            if k < release and definition.phases[k].takes_place(P):
+            phase = definition.phases[k]
+            if k < release and phase.takes_place(P):
                 Xk = pre[k][1]
-                values = mapped(definition.phases[k].histories[history], Xk.shape[0])(Xk.T, P)
-                fixed.append(float(np.max(sign * np.asarray(values).ravel())))
-        best = max(fixed) if fixed else -np.inf
-        if release in definition.history_phases(history):
-            H = sign * np.asarray(mapped(ph.histories[history], X.shape[0])(X.T, P)).ravel()
-            running = np.maximum.accumulate(H)
-            best = np.maximum(best, running[np.clip(upto - 1, 0, len(H) - 1)])
-        out[name] = sign * np.broadcast_to(best, (n,)).astype(float)
+                values = mapped(phase.histories[history], Xk.shape[0])(Xk.T, P)
+                best = np.full(n, float(np.max(sign * np.asarray(values).ravel())))
+            elif k == release:
+                H = sign * np.asarray(mapped(ph.histories[history], X.shape[0])(X.T, P)).ravel()
+                best = np.maximum.accumulate(H)[np.clip(upto - 1, 0, len(H) - 1)]
+            else:
+                continue
+            out[f"{name}@{phase.name}"] = sign * best
+            overall = np.maximum(overall, best)
+        out[name] = sign * overall
     return out
 
 

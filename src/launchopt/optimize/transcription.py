@@ -43,6 +43,8 @@ class PhaseResult:
         ... and the normalized times of their columns (for guesses).
     defects
         Equality constraints ``== 0`` (MX column).
+    path_taus
+        The normalized times of the columns of ``path``.
     """
 
     end: ca.MX
@@ -50,17 +52,22 @@ class PhaseResult:
     variables: list[ca.MX] = field(default_factory=list)
     taus: list[np.ndarray] = field(default_factory=list)
     defects: ca.MX = field(default_factory=lambda: ca.MX(0, 1))
+    path_taus: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class Transcription(Protocol):
     def phase(self, name: str, f: ca.Function, P: ca.MX, x0: ca.MX, D: ca.MX,
-              grading: float = 1.0) -> PhaseResult: ...
+              grading: float = 1.0, density: int = 1) -> PhaseResult: ...
 
 
 def graded(n: int, grading: float) -> np.ndarray:
     """``n + 1`` normalized times ``1 - (1 - k/n)**grading``: uniform for 1, finer towards the
     phase's end for > 1 (a sling whips just before release)."""
     return 1.0 - (1.0 - np.linspace(0.0, 1.0, n + 1)) ** grading
+
+
+#: ODEs up to this many instructions are inlined into the RK4 step of the transcription.
+INLINE_INSTRUCTIONS = 200
 
 
 def _shooting_nodes(name: str, nx: int, n: int) -> tuple[list[ca.MX], list[np.ndarray]]:
@@ -78,11 +85,15 @@ class RKShooting:
         self.per_interval = max(1, -(-options.steps // options.intervals))
         self._steps: dict[str, ca.Function] = {}
 
-    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
-        if f.name() not in self._steps:
-            self._steps[f.name()] = rk4_step(f, f.name()).mapaccum(self.per_interval)
-        run = self._steps[f.name()]
-        n, nx, s = self.intervals, x0.numel(), self.per_interval
+    def phase(self, name, f, P, x0, D, grading: float = 1.0, density: int = 1) -> PhaseResult:
+        key = (f.name(), density)
+        if key not in self._steps:
+            # a large ODE (a constrained phase) is called, not inlined, by the step: its derivative
+            # code is generated once
+            inline = f.n_instructions() < INLINE_INSTRUCTIONS
+            self._steps[key] = rk4_step(f, f.name(), inline).mapaccum(self.per_interval * density)
+        run = self._steps[key]
+        n, nx, s = self.intervals, x0.numel(), self.per_interval * density
         tau = graded(n * s, grading)
         variables, taus = _shooting_nodes(name, nx, n)
         if taus:
@@ -96,7 +107,8 @@ class RKShooting:
             end = X[:, -1]
             if k + 1 < n:
                 defects.append(variables[0][:, k] - end)
-        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1))
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1),
+                           tau)
 
 
 class CvodesShooting:
@@ -107,8 +119,9 @@ class CvodesShooting:
         self.rtol, self.atol = rtol, atol
         self._integrators: dict[str, ca.Function] = {}
 
-    def _integrator(self, f: ca.Function) -> ca.Function:
-        if f.name() not in self._integrators:
+    def _integrator(self, f: ca.Function, density: int = 1) -> ca.Function:
+        key = (f.name(), density)
+        if key not in self._integrators:
             x = ca.SX.sym("x", f.size1_in(0))
             P = ca.SX.sym("P", f.size1_in(1))
             D = ca.SX.sym("D")
@@ -116,13 +129,13 @@ class CvodesShooting:
             opts = dict(abstol=self.atol, reltol=self.rtol, max_num_steps=100_000, linear_multistep_method="adams",
                         nonlinear_solver_iteration="functional", disable_internal_warnings=True,
                         show_eval_warnings=False)
-            self._integrators[f.name()] = ca.integrator(f"{f.name()}_cvodes", "cvodes", dae, 0.0,
-                                                        1.0 / self.intervals, opts)
-        return self._integrators[f.name()]
+            self._integrators[key] = ca.integrator(f"{f.name()}_cvodes_{density}", "cvodes", dae, 0.0,
+                                                   1.0 / (self.intervals * density), opts)
+        return self._integrators[key]
 
-    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
-        integ = self._integrator(f)
-        n, nx = self.intervals, x0.numel()
+    def phase(self, name, f, P, x0, D, grading: float = 1.0, density: int = 1) -> PhaseResult:
+        integ = self._integrator(f, density)
+        n, nx = self.intervals * density, x0.numel()
         tau = graded(n, grading)
         variables, taus = _shooting_nodes(name, nx, n)
         if taus:
@@ -134,7 +147,8 @@ class CvodesShooting:
             path.append(end)
             if k + 1 < n:
                 defects.append(variables[0][:, k] - end)
-        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1))
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1),
+                           tau)
 
 
 class Collocation:
@@ -157,8 +171,8 @@ class Collocation:
                 self.C[r, j] = deriv(tau[j])
         self.tau = tau
 
-    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
-        n, d, nx = self.intervals, self.degree, x0.numel()
+    def phase(self, name, f, P, x0, D, grading: float = 1.0, density: int = 1) -> PhaseResult:
+        n, d, nx = self.intervals * density, self.degree, x0.numel()
         mesh = graded(n, grading)
         points = ca.MX.sym(f"{name}_colloc", nx, n * d)
         starts = ca.MX.sym(f"{name}_starts", nx, n - 1) if n > 1 else None
@@ -182,7 +196,8 @@ class Collocation:
         if starts is not None:
             variables.append(starts)
             taus.append(mesh[1:-1])
-        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects))
+        path_taus = np.concatenate([[0.0], np.column_stack([col_taus.reshape(n, d), mesh[1:]]).ravel()])
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects), path_taus)
 
 
 def transcription(options: SolverOptions) -> Transcription:

@@ -27,8 +27,8 @@ BLOCK = 256
 #: RK4 steps of one compiled call.
 STEPS = 32
 
-#: Regula-falsi iterations that locate an event inside its step.
-LOCATE_ITERATIONS = 40
+#: Newton steps that locate an event inside its step (on the cubic Hermite interpolant).
+LOCATE_ITERATIONS = 8
 
 _FUNCTIONS: dict[tuple, ca.Function] = {}
 
@@ -48,7 +48,7 @@ def _block_functions(ph: PhaseDefinition, history: str | None):
         step = rk4_step(ph.ode, f"{ph.name}_batch")
         x, P, h, g0 = ca.SX.sym("x", nx), ca.SX.sym("P", npar), ca.SX.sym("h"), ca.SX.sym("g0")
         found, k = ca.SX(0), ca.SX(STEPS)
-        xa, ga, gb = x, g0, g0
+        xa, xb, ga, gb = x, x, g0, g0
         value = ph.histories[history](x, P) if history is not None else ca.SX(0)
         hmax, hmin = value, value
         xk, gk = x, g0
@@ -62,7 +62,7 @@ def _block_functions(ph: PhaseDefinition, history: str | None):
             else:
                 cross = ca.logic_or(ca.logic_and(gk > 0, g_next <= 0), ca.logic_and(gk < 0, g_next >= 0))
             first = ca.logic_and(cross, found == 0)
-            xa = ca.if_else(first, xk, xa)
+            xa, xb = ca.if_else(first, xk, xa), ca.if_else(first, x_next, xb)
             ga, gb = ca.if_else(first, gk, ga), ca.if_else(first, g_next, gb)
             k = ca.if_else(first, s, k)
             if history is not None:  # the extremes up to (not beyond) the first crossing
@@ -72,14 +72,38 @@ def _block_functions(ph: PhaseDefinition, history: str | None):
             found = ca.logic_or(found, cross)
             xk, gk = x_next, g_next
         steps = ca.Function(f"batch_{ph.name}_steps", [x, P, h, g0],
-                            [xk, gk, found, k, xa, ga, gb, hmax, hmin])
-        after = step(x, P, h)
-        partial = ca.Function(f"batch_{ph.name}_partial", [x, P, h], [after, ph.event(after, P)])
+                            [xk, gk, found, k, xa, xb, ga, gb, hmax, hmin])
         event = ca.Function(f"batch_{ph.name}_event", [x, P], [ph.event(x, P)])
         # one column compiled to C (cached on disk by its code), mapped over a block
-        fns = tuple(compiled_function(f).map(BLOCK) for f in (steps, event, partial))
+        fns = tuple(compiled_function(f).map(BLOCK) for f in (steps, event, _hermite_locate(ph)))
         _FUNCTIONS[key] = (ph.ode, fns)
     return _FUNCTIONS[key][1]
+
+
+def _hermite_locate(ph: PhaseDefinition) -> ca.Function:
+    """``(xa, xb, P, h) -> (tau, x(tau))``: the crossing of the event inside a step from ``xa``
+    to ``xb``, on the cubic Hermite interpolants of the state and of the event (their rates
+    from the ODE), by Newton steps from the secant; the state there by the same interpolant
+    (RK4's continuous extension is of that order)."""
+    nx, npar = ph.nx, ph.ode.size1_in(1)
+    xa, xb, P, h = ca.SX.sym("xa", nx), ca.SX.sym("xb", nx), ca.SX.sym("P", npar), ca.SX.sym("h")
+    fa, fb = ph.ode(xa, P), ph.ode(xb, P)
+    ga, gb = ph.event(xa, P), ph.event(xb, P)
+    da, db = h * ph.event_rate(xa, P), h * ph.event_rate(xb, P)
+
+    def cubic(s, y0, y1, d0, d1):
+        return (2 * s**3 - 3 * s**2 + 1) * y0 + (s**3 - 2 * s**2 + s) * d0 + (-2 * s**3 + 3 * s**2) * y1 \
+            + (s**3 - s**2) * d1
+
+    def slope(s, y0, y1, d0, d1):
+        return (6 * s**2 - 6 * s) * y0 + (3 * s**2 - 4 * s + 1) * d0 + (-6 * s**2 + 6 * s) * y1 + (3 * s**2 - 2 * s) * d1
+
+    s = ca.fmin(ca.fmax(ga / ca.if_else(ga != gb, ga - gb, 1), 0), 1)
+    for _ in range(LOCATE_ITERATIONS):
+        ds = slope(s, ga, gb, da, db)
+        s = ca.fmin(ca.fmax(s - cubic(s, ga, gb, da, db) / ca.if_else(ds != 0, ds, 1), 0), 1)
+    x = cubic(s, xa, xb, h * fa, h * fb)
+    return ca.Function(f"batch_{ph.name}_locate", [xa, xb, P, h], [s * h, x])
 
 
 def _pad(A: np.ndarray, n: int) -> np.ndarray:
@@ -103,7 +127,7 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
     out = {"time": np.full(N, np.nan), "end": np.full_like(X0, np.nan)}
     if history is not None:
         out["max"], out["min"] = np.full(N, -np.inf), np.full(N, np.inf)
-    steps, event, partial = _block_functions(ph, history)
+    steps, event, locate = _block_functions(ph, history)
     brackets = []  # (columns, states before, event before, event after, time before): located at the end
     for b in range(0, N, BLOCK):
         cols = slice(b, min(b + BLOCK, N))
@@ -118,15 +142,15 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
         t = 0.0
         while not done.all() and t < max_time:
             res = [np.asarray(r) for r in steps(x, Pb, h, g[None, :])]
-            x_last, g_last, found, k, xa, ga, gb = res[0], res[1].ravel(), res[2].ravel() > 0, res[3].ravel(), \
-                res[4], res[5].ravel(), res[6].ravel()
+            x_last, g_last, found, k, xa, xb = res[0], res[1].ravel(), res[2].ravel() > 0, res[3].ravel(), \
+                res[4], res[5]
             live = ~done
-            hmax = np.where(live, np.maximum(hmax, res[7].ravel()), hmax)
-            hmin = np.where(live, np.minimum(hmin, res[8].ravel()), hmin)
+            hmax = np.where(live, np.maximum(hmax, res[8].ravel()), hmax)
+            hmin = np.where(live, np.minimum(hmin, res[9].ravel()), hmin)
             crossed = found & live
             if crossed.any():
                 idx = np.nonzero(crossed)[0]
-                brackets.append((b + idx, xa[:, idx], ga[idx], gb[idx], t + k[idx] * h, idx, b))
+                brackets.append((b + idx, xa[:, idx], xb[:, idx], t + k[idx] * h))
                 done[idx] = True
             x, g = x_last, g_last
             t += STEPS * h
@@ -135,11 +159,10 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
             out["max"][cols], out["min"][cols] = hmax[:n], hmin[:n]
     if brackets:
         idx = np.concatenate([c[0] for c in brackets])
-        xa = np.hstack([c[1] for c in brackets])
-        ga, gb = np.concatenate([c[2] for c in brackets]), np.concatenate([c[3] for c in brackets])
+        xa, xb = np.hstack([c[1] for c in brackets]), np.hstack([c[2] for c in brackets])
         Pi = P if P.shape[1] == 1 else P[:, idx]
-        tau, xe = _locate(partial, xa, Pi, ga, gb, h, ph.direction)
-        out["time"][idx] = np.concatenate([c[4] for c in brackets]) + tau
+        tau, xe = _blocked(locate, xa, xb, Pi, h)
+        out["time"][idx] = np.concatenate([c[3] for c in brackets]) + tau
         out["end"][:, idx] = xe
         if history is not None:
             at_end = np.asarray(mapped(ph.histories[history], len(idx))(xe, Pi)).ravel()
@@ -172,42 +195,18 @@ def _compiled_landing(ph: PhaseDefinition):
     return _LANDINGS[id(ph.exact_landing)][1]
 
 
-def _locate(partial, xa: np.ndarray, P: np.ndarray, ga: np.ndarray, gb: np.ndarray, h: float, d: int):
-    """Regula falsi (Illinois) for the fraction of a step at which the event crosses zero."""
+def _blocked(fn, xa: np.ndarray, xb: np.ndarray, P: np.ndarray, h: float):
+    """A BLOCK-mapped Function over any number of columns (padded block by block)."""
     n = xa.shape[1]
-    a, b = np.zeros(n), np.full(n, h)
-    fa, fb = ga.copy(), gb.copy()
-    tau = np.full(n, h)
-    for _ in range(LOCATE_ITERATIONS):
-        secant = np.isfinite(fa) & np.isfinite(fb) & (fa != fb)
-        denom = np.where(secant, fa - fb, 1.0)
-        new = np.where(secant, a + (b - a) * np.where(secant, fa, 0.0) / denom, 0.5 * (a + b))
-        new = np.clip(new, a, b)
-        converged = np.abs(new - tau) <= 1e-14 * max(1.0, h)
-        tau = new
-        _, g = _call_partial(partial, xa, P, tau)
-        before = g > 0 if d < 0 else (g < 0 if d > 0 else np.sign(g) == np.sign(fa))
-        # Illinois: halve the value of the end point that stays
-        fb = np.where(before, fb * 0.5, g)
-        fa = np.where(before, g, fa * 0.5)
-        a, b = np.where(before, tau, a), np.where(before, b, tau)
-        if np.all(converged | (b - a <= 1e-14 * max(1.0, h))):
-            break
-    x_end, _ = _call_partial(partial, xa, P, b)
-    return b, x_end
-
-
-def _call_partial(partial, xa, P, tau):
-    n = xa.shape[1]
-    outs = [[], []]
+    taus, xs = [], []
     for s in range(0, n, BLOCK):
         cols = slice(s, min(s + BLOCK, n))
         m = cols.stop - cols.start
         Pb = P if P.shape[1] == 1 else _pad(P[:, cols], BLOCK)
-        x, g = partial(_pad(xa[:, cols], BLOCK), Pb, _pad(tau[None, cols], BLOCK))
-        outs[0].append(np.asarray(x)[:, :m])
-        outs[1].append(np.asarray(g).ravel()[:m])
-    return np.hstack(outs[0]), np.concatenate(outs[1])
+        tau, x = fn(_pad(xa[:, cols], BLOCK), _pad(xb[:, cols], BLOCK), Pb, h)
+        taus.append(np.asarray(tau).ravel()[:m])
+        xs.append(np.asarray(x)[:, :m])
+    return np.concatenate(taus), np.hstack(xs)
 
 
 def steps_for(duration: float, h: float) -> int:

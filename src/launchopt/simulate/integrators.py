@@ -79,11 +79,14 @@ class IntegratorOptions:
         return min(self.output_step, 1e-3) if self.method == "cvodes" else self.step
 
 
-def rk4_step(f: ca.Function, name: str) -> ca.Function:
-    """One classical RK4 step ``x(h) = step(x, P, h)`` of ``x' = f(x, P)``, in SX."""
-    x = ca.SX.sym("x", f.size1_in(0))
-    P = ca.SX.sym("P", f.size1_in(1))
-    h = ca.SX.sym("h")
+def rk4_step(f: ca.Function, name: str, inline: bool = True) -> ca.Function:
+    """One classical RK4 step ``x(h) = step(x, P, h)`` of ``x' = f(x, P)``: in SX with the
+    ODE inlined, or (``inline=False``) in MX calling ``f``, so that the derivatives of a
+    large ODE are generated once, not for each of the four stages."""
+    sym = ca.SX.sym if inline else ca.MX.sym
+    x = sym("x", f.size1_in(0))
+    P = sym("P", f.size1_in(1))
+    h = sym("h")
     k1 = f(x, P)
     k2 = f(x + h / 2 * k1, P)
     k3 = f(x + h / 2 * k2, P)

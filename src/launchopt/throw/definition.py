@@ -257,7 +257,7 @@ class ThrowDefinition:
             sx = value.to_sx(env)
             if margins:
                 for m in value.condition_margins(env):
-                    if ca.depends_on(m, self.P):
+                    if ca.depends_on(m, self.P) and not any(ca.is_equal(m, k, 50) for k in self._margins):
                         self._margins.append(m)
         except ExpressionError as err:
             raise InvalidThrow(f"{what}: {err}") from None
@@ -387,7 +387,8 @@ class ThrowDefinition:
             active = None
             if lp.when is not None:  # positive where the phase takes place
                 margin = self._margin(lp.when, f"condition of phase {lp.name}")
-                self._margins.append(margin)
+                if not any(ca.is_equal(margin, k, 50) for k in self._margins):
+                    self._margins.append(margin)
                 active = ca.Function(f"{lp.name}_active", [self.P], [margin])
             phase = self._phase(lp.name, mech, pvec, ca.vertcat(mech.qdot, dyn.qdd), forces,
                                 {"payload_height": r_pay[1]}, ca.vertcat(dyn.residuals, dyn.rates),
