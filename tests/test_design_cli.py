@@ -120,7 +120,8 @@ def test_check_shipped_problems_passes(capsys):
     assert code == 0, out
     assert "MISS" not in out
     for name in ("dumbbell_min_pulse", "dumbbell_min_pulse_paper", "vehicle_trebuchet_release", "floating_arm_release",
-                 "vehicle_trebuchet_design", "vehicle_trebuchet_counterweight"):
+                 "vehicle_trebuchet_design", "vehicle_trebuchet_counterweight", "pytrebuchet_hcw_design",
+                 "pytrebuchet_hcw_design_taut"):
         assert name in out
 
 

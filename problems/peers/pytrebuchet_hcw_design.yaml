@@ -25,3 +25,12 @@ design:
     l3: {lower: 1, upper: 10, guess: 6.833}
     release_angle: {lower: 25*pi/180, upper: 60*pi/180, guess: 45*pi/180}
   maximize: range
+expect:   # an independent global search (our own script beside pytrebuchet's physics, scipy DOP853
+          # at 1e-10..1e-13): a grid over (f, l3, angle), Nelder-Mead from the 6 best local maxima;
+          # best 161.3919852097 at f 0.5864140969, l3 5.3907235691, 38.9024831 deg, a smooth peak
+          # just above the jump at f = h / L = 0.58534. pytrebuchet's own L-BFGS-B stops at the
+          # second peak, 161.0833 (f 0.6437), the range there flat along l3 (hence its rtol)
+  range: {value: 161.3919852097, rtol: 2e-9, source: "independent global search, DOP853 1e-12/1e-13 agree"}
+  f: {value: 0.5864140969, rtol: 1e-6, source: "independent global search"}
+  l3: {value: 5.3907235691, rtol: 1e-5, source: "independent global search (flat: 1e-5 in l3 moves the range 1e-10)"}
+  release_angle: {value: 0.678989, rtol: 1e-5, source: "independent global search, 38.9024831 degrees"}

@@ -26,3 +26,12 @@ design:
   maximize: range
   subject_to:
     - {path: sling_tension >= 0, over: sling}
+expect:   # the independent global search of pytrebuchet_hcw_design.yaml with the physical tension
+          # >= 0 (Nelder-Mead with a penalty, then SLSQP on the tension, DOP853 1e-11/1e-12):
+          # 150.83557 at f 0.677765, l3 5.6071, 41.19 deg, the constraint active in the whip
+          # (t = 1.358 s, release 1.530 s); the optimum is flat along the constraint (+-1e-5 m).
+          # pytrebuchet's SLSQP on its own criterion stops at 150.4580 (f 0.67816, l3 5.52567)
+  range: {value: 150.83557, rtol: 2e-7, source: "independent search: 150.8355632 (Nelder-Mead) and 150.8355698 (SLSQP)"}
+  f: {value: 0.677765, rtol: 1e-5, source: "independent search: 0.6777641 and 0.6777648"}
+  l3: {value: 5.6071, rtol: 1e-4, source: "independent search: 5.606932 and 5.607172"}
+  release_angle: {value: 0.71890, rtol: 2e-4, source: "independent search: 41.1853 and 41.1909 degrees"}

@@ -25,8 +25,8 @@ import casadi as ca
 CFLAGS = ("-O1", "-shared", "-fPIC")
 
 #: Larger generated code is interpreted: gcc's time grows faster than the code (measured here:
-#: 0.5 MB in 1 s, 1.6 MB in 3-9 s, 6.9 MB in 116 s), more than a study would win back.
-MAX_SOURCE_BYTES = 2_500_000
+#: 0.5 MB in 1 s, 1.6 MB in 3-9 s, 3.1 MB in 12 s, 6.9 MB in 116 s), more than a study would win back.
+MAX_SOURCE_BYTES = 3_500_000
 
 
 def cache_dir() -> Path:

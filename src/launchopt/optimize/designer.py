@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -40,7 +40,7 @@ from ..errors import InvalidThrow, SimulationError
 from ..simulate import IntegratorOptions, Trajectory
 from ..simulate.run import run_phases, simulate, validate
 from .nlp import Branch, DesignNLP, RawResult, Setting, branch_at, nlp_key
-from .scan import halton, local_optima, release_scan, scannable
+from .scan import EVENT_LEVELS, halton, local_optima, release_grid, scan_at, scan_launch, scannable
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
 
@@ -99,17 +99,20 @@ class _Verified:
     path_violation: float = 0.0
     message: str = ""
     path_gaps: np.ndarray | None = None  # how far each path constraint falls short of its bound (>= 0)
+    extreme_phase: dict[int, int] = field(default_factory=dict)  # path constraint -> phase of its extreme
+    interior: dict[int, bool] = field(default_factory=dict)  # ... and whether it lies inside the phase
 
 
-def design_nlp(problem: DesignProblem, options: SolverOptions | None = None, branch: Branch | None = None) -> DesignNLP:
-    """The problem's NLP for these options and branch (default: the guess's), built once per
-    process and kept by everything it depends on."""
+def design_nlp(problem: DesignProblem, options: SolverOptions | None = None, branch: Branch | None = None,
+               dips: tuple[tuple[int, int], ...] = ()) -> DesignNLP:
+    """The problem's NLP for these options, branch (default: the guess's) and dips held
+    exactly, built once per process and kept by everything it depends on."""
     options = options or problem.options
     if branch is None:
         branch = branch_at(problem.definition, problem.inputs(problem.guess))
-    key = nlp_key(problem, options, branch)
+    key = nlp_key(problem, options, branch, dips)
     if key not in _NLPS:
-        _NLPS[key] = DesignNLP(problem, options, branch, name=f"launchopt_{_c_name(problem.name)}")
+        _NLPS[key] = DesignNLP(problem, options, branch, name=f"launchopt_{_c_name(problem.name)}", dips=dips)
     return _NLPS[key]
 
 
@@ -153,9 +156,9 @@ class _Context:
         gaps = np.where(np.isfinite(gaps), gaps, 0.0)
         self.setting = replace(self.setting, backoff=backoff + BACKOFF_MARGIN * gaps + 1e-9)
 
-    def nlp(self, branch: Branch, options: SolverOptions | None = None) -> DesignNLP:
+    def nlp(self, branch: Branch, options: SolverOptions | None = None, dips: tuple = ()) -> DesignNLP:
         t0 = time.perf_counter()
-        nlp = design_nlp(self.problem, options or self.options, branch)
+        nlp = design_nlp(self.problem, options or self.options, branch, dips)
         self.setup_time += time.perf_counter() - t0
         return nlp
 
@@ -215,6 +218,19 @@ def _solve_design(problem: DesignProblem, warm: Solution | None, options: Solver
     refinements, backoffs = 0, 0
     while _needs_refinement(verified, options) and verified.trajectory:
         if verified.worst <= options.verify_tol:  # only a path constraint broken between mesh points
+            dips = _dips(ctx, nlp, verified)
+            if dips:  # held exactly at its extreme, on a phase split there
+                exact = ctx.nlp(best.branch, options, nlp.dips + dips)
+                _, durations, guess_runs = ctx.guess_run(best.z)
+                if durations is not None:
+                    run = _polish(ctx, exact, exact.initial_w(ctx.setting, best.z, best.durations, guess_runs),
+                                  f"{best.start}, dip held")
+                    iterations += run.iterations
+                    ipopt_time += run.solve_time
+                    if run.success:
+                        nlp, best = exact, run
+                        verified = _verify(ctx, nlp, best, histories)
+                        continue
             if backoffs == BACKOFFS:
                 break
             backoffs += 1  # held further inside its bound at the mesh points, on the same mesh
@@ -245,6 +261,21 @@ def _solve_design(problem: DesignProblem, warm: Solution | None, options: Solver
         verified = _verify(ctx, nlp, best, histories)
     sol = _report(ctx, nlp, best, verified, time.perf_counter() - t0, iterations, len(runs) + refinements, options)
     return replace(sol, ipopt_time=ipopt_time)
+
+
+def _dips(ctx: _Context, nlp: DesignNLP, verified: _Verified) -> tuple[tuple[int, int], ...]:
+    """The path constraints broken between mesh points at an extreme inside a phase (not at
+    its ends) that the NLP does not hold exactly yet: (constraint, phase) pairs, one per phase."""
+    held = {k for _, k in nlp.dips}
+    out = []
+    for j, con in enumerate(ctx.problem.design.path_constraints):
+        if verified.path_gaps is None or not verified.path_gaps[j] > 0:
+            continue
+        k = verified.extreme_phase.get(j)
+        if k is not None and k not in held and verified.interior.get(j, False):
+            out.append((j, k))
+            held.add(k)
+    return tuple(out)
 
 
 def _previous_run(warm: Solution | None, nlp: DesignNLP) -> RawResult | None:
@@ -350,10 +381,13 @@ def _rescan(ctx: _Context, nlp: DesignNLP, run: RawResult) -> RawResult:
     finds none (IPOPT alone follows the peak it started on)."""
     problem = ctx.problem
     r = problem.design.names.index(problem.release_variable)
-    spacing = (ctx.ub[r] - ctx.lb[r]) / ctx.options.scan
+    spacing = _scan_spacing(ctx, r)
     for _ in range(RESCANS):
         found = _scan_candidates(ctx, nlp, run.z, r, 1)
         if not found or abs(found[0][0] - run.z[r]) <= BRACKET * spacing:
+            return run
+        infeasible, merit = found[0][1]
+        if infeasible or merit >= ctx.sign * run.objective:  # no higher peak (only lower feasible ones)
             return run
         value = found[0][0]
         z = run.z.copy()
@@ -419,16 +453,21 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
                 points.append(z)
                 ranked.append((found[0][1], len(points) - 1))
         order = [k for _, k in sorted(ranked)]
-        keep = set(order[:count]) | {0}
         # the best few climb the landscape of the best release first (Nelder-Mead on the
         # scanned optimum of the other variables): IPOPT alone follows the peak it starts on,
-        # and the best design often lies on another peak, at a corner of the bounds
-        climbed = [_climb(ctx, points[k], r) for k in _distinct(ctx, points, order, EXPLORED)]
-        points = [z for k, z in enumerate(points) if k in keep] + climbed
+        # and the best design often lies on another peak, at a corner of the bounds. IPOPT
+        # then polishes the guess and the best few distinct tops the climbs reached.
+        climbed = [_climb(ctx, points[k], r) for k in _distinct(ctx, points, order, max(EXPLORED, count))]
+        span = np.where(np.isfinite(ctx.ub - ctx.lb), ctx.ub - ctx.lb, 1.0)
+        tops = []
+        for z, _ in sorted(climbed, key=lambda zr: zr[1]):
+            if all(np.max(np.abs(z - y) / span) > SAME_TOP for y in tops):
+                tops.append(z)
+        points = [guess] + tops[:max(count, POLISHED)]
     for k, z in enumerate(points):
-        label = "guess" if k == 0 else f"start {k + 1}"
+        label = "guess" if k == 0 else f"climbed {k}" if explore else f"start {k + 1}"
         if r is not None:
-            spacing = (ctx.ub[r] - ctx.lb[r]) / ctx.options.scan
+            spacing = _scan_spacing(ctx, r)
             for value, _ in _scan_candidates(ctx, None, z, r, SCAN_CANDIDATES if k == 0 else 1):
                 zc = z.copy()
                 zc[r] = value
@@ -444,8 +483,10 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
     return out
 
 
-#: Sampled designs (the best by their scanned release) that climb by compass search before IPOPT.
-EXPLORED = 3
+#: Sampled designs (the best by their scanned release) that climb by Nelder-Mead before IPOPT,
+#: besides the guess; the distinct tops they reach that IPOPT polishes (at least); tops closer
+#: than SAME_TOP (a fraction of each variable's range) are one.
+EXPLORED, POLISHED, SAME_TOP = 3, 2, 1e-2
 
 #: The climb (Nelder-Mead): first step (fraction of each variable's range), last size, scans at most.
 CLIMB_STEP, CLIMB_MIN_STEP, CLIMB_EVALUATIONS = 0.05, 2e-4, 120
@@ -510,12 +551,12 @@ def _distinct(ctx: _Context, points: list[np.ndarray], order: list[int], count: 
     return chosen
 
 
-def _climb(ctx: _Context, z0: np.ndarray, r: int) -> np.ndarray:
+def _climb(ctx: _Context, z0: np.ndarray, r: int) -> tuple[np.ndarray, tuple]:
     """A Nelder-Mead search over the design variables other than the release ``r``, on the
     best release the scan finds for each design, ranked as the scan ranks (feasible before
     infeasible, then the objective): it uses only comparisons, and follows ridges (a taut
     sling's boundary) that a coordinate search stalls on. Returns the best design found, with
-    its scanned release."""
+    its scanned release, and its rank."""
     lb, ub = ctx.lb, ctx.ub
     others = [i for i in range(len(z0)) if i != r]
     span = np.where(np.isfinite(ub - lb), ub - lb, np.maximum(np.abs(z0), 1.0))[others]
@@ -565,26 +606,78 @@ def _climb(ctx: _Context, z0: np.ndarray, r: int) -> np.ndarray:
     z = np.asarray(z0, float).copy()
     z[others] = best
     z[r] = cache[tuple(np.round(best, 12))][1]
-    return z
+    return z, ranks[k]
 
 
 def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int):
-    """The best local optima of the release scan at the design ``z``: (value, rank) pairs."""
+    """The best local optima of the release scan at the design ``z``: (value, rank) pairs.
+
+    A first scan over the bounds finds the peaks; a second, finer one around each of the
+    best ``count`` reads its top to a tenth of the first's spacing (a climb compares designs
+    by these tops)."""
     problem = ctx.problem
     lo, hi = ctx.lb[r], ctx.ub[r]
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return []
+    lo = max(lo, 1e-9) if problem.release_variable == "t_release" else lo
+    event = problem.definition.phases[-2].end != "time"
+    samples = min(ctx.options.scan, EVENT_LEVELS) if event else ctx.options.scan
     try:
-        scan = release_scan(problem, z, max(lo, 1e-9) if problem.release_variable == "t_release" else lo, hi,
-                            ctx.options.scan)
+        launch = scan_launch(problem, z, lo, hi, samples)
+        values = release_grid(launch, lo, hi, samples)
+        scan = scan_at(launch, values)
     except (SimulationError, InvalidThrow):
         return []
     if nlp is None:
-        P = problem.inputs(z)
-        nlp = ctx.nlp(branch_at(problem.definition, P))
-    n = len(scan.values)
-    if n == 0:
+        nlp = ctx.nlp(branch_at(problem.definition, problem.inputs(z)))
+    merit, feasible = _scan_merit(ctx, nlp, z, r, scan)
+    picks = local_optima(merit, count)
+    if not picks:
         return []
+    found = [(float(scan.values[k]), (not feasible[k], float(merit[k]))) for k in picks]
+    if event and len(scan.values) > 1:  # the top of each peak, between the first scan's levels
+        spacing = (hi - lo) / (samples - 1)
+        tops = np.concatenate([np.linspace(v - spacing, v + spacing, 2 * PEAK_LEVELS + 1) for v, _ in found])
+        tops = tops[(tops >= lo) & (tops <= hi)]
+        try:
+            fine = scan_at(launch, tops)
+        except SimulationError:
+            fine = None
+        if fine is not None:
+            fmerit, ffeasible = _scan_merit(ctx, nlp, z, r, fine)
+            for i, (v, rank) in enumerate(found):
+                near = np.nonzero(np.abs(fine.values - v) <= spacing * (1 + 1e-9))[0]
+                near = near[np.isfinite(fmerit[near])]
+                if near.size:
+                    k = near[np.argmin(fmerit[near])]
+                    candidate = (not ffeasible[k], float(fmerit[k]))
+                    if candidate <= rank:
+                        found[i] = (float(fine.values[k]), candidate)
+    best = min(rank for _, rank in found)
+    found = [(v, rank) for v, rank in found
+             if rank[0] == best[0] and rank[1] - best[1] <= SCAN_MARGIN * max(abs(best[1]), 1e-12)]
+    # the rank of a pick: feasible ones by objective, before infeasible ones by violation
+    return sorted(found, key=lambda vr: vr[1])
+
+
+#: Levels either side of a scanned peak, within one first-scan spacing, of the second scan.
+PEAK_LEVELS = 5
+
+
+def _scan_spacing(ctx: _Context, r: int) -> float:
+    """How finely the scan resolves the release ``r``: its samples' spacing (a release time),
+    or that of the second scan around a peak (an event's level)."""
+    width = ctx.ub[r] - ctx.lb[r]
+    if ctx.problem.definition.phases[-2].end == "time":
+        return width / ctx.options.scan
+    return width / (min(ctx.options.scan, EVENT_LEVELS) - 1) / PEAK_LEVELS
+
+
+def _scan_merit(ctx: _Context, nlp: DesignNLP, z, r: int, scan) -> tuple[np.ndarray, np.ndarray]:
+    """The merit of every scanned release (smaller is better: the signed objective where the
+    design is feasible, the violation elsewhere, inf where it does not land) and feasibility."""
+    problem = ctx.problem
+    n = len(scan.values)
     q = scan.quantities
     Q = np.vstack([q[name] for name in nlp.quantity_names])
     Z = np.repeat(np.asarray(z, float)[:, None], n, axis=1)
@@ -615,12 +708,7 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
             merit = np.where(feasible, -margin, np.inf)  # the objective ignores the release
     else:
         merit = np.where(lands, viol, np.inf)
-    picks = local_optima(merit, count)
-    if picks:
-        best = merit[picks[0]]
-        picks = [k for k in picks if merit[k] - best <= SCAN_MARGIN * max(abs(best), 1e-12)]
-    # the rank of a pick: feasible ones by objective, before infeasible ones by violation
-    return [(float(scan.values[k]), (not feasible[k], float(merit[k]))) for k in picks]
+    return merit, feasible
 
 
 def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = True) -> _Verified:
@@ -640,21 +728,24 @@ def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = Tru
     f, g = nlp.criteria(qv, run.z, ctx.setting.theta)
     path_violation = 0.0
     gaps = np.zeros(len(design.path_constraints))
+    phases, interior = {}, {}
     if design.path_constraints:
         bounds = np.asarray(nlp.path_bounds(qv, run.z, ctx.setting.theta)).ravel()
         for i, con in enumerate(design.path_constraints):
-            extreme, magnitude = _phase_extreme(problem, traj, P, con)
+            extreme, magnitude, phases[i], interior[i] = _phase_extreme(problem, traj, P, con)
             q[f"{con.quantity} over {'/'.join(con.phases)}"] = extreme
             gap = extreme - bounds[i] if con.op == ">=" else bounds[i] - extreme
             gaps[i] = max(0.0, -gap) if math.isfinite(gap) else math.inf
             # relative to the history's own size (a tension of a thousand newtons, a height)
             path_violation = max(path_violation, -gap / max(1.0, abs(bounds[i]), magnitude))
-    return _Verified(traj, q, deviation, worst, float(f), np.asarray(g).ravel(), path_violation, path_gaps=gaps)
+    return _Verified(traj, q, deviation, worst, float(f), np.asarray(g).ravel(), path_violation, path_gaps=gaps,
+                     extreme_phase=phases, interior=interior)
 
 
-def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[float, float]:
-    """The extreme a path constraint bounds over its phases, refined between the samples, and
-    the largest magnitude of the history there (its scale)."""
+def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[float, float, int | None, bool]:
+    """The extreme a path constraint bounds over its phases, refined between the samples; the
+    largest magnitude of the history there (its scale); the phase of the extreme and whether
+    it lies inside that phase (not at its first or last sample)."""
     from ..simulate.run import _refined_extreme, propagator
 
     definition = problem.definition
@@ -671,10 +762,13 @@ def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[fl
         values = np.asarray(mapped(fn, X.shape[0])(X.T, P)).ravel()
         magnitude = max(magnitude, float(np.max(np.abs(values))))
         prop = propagator(ph.ode, VERIFY_INTEGRATOR)
-        found.append(_refined_extreme(prop, fn, P, phase.t, X, values, sign, prop.stiff(X[0], P)))
+        at = int(np.argmax(sign * values))
+        extreme = _refined_extreme(prop, fn, P, phase.t, X, values, sign, prop.stiff(X[0], P))
+        found.append((sign * extreme, extreme, k, 0 < at < len(values) - 1))
     if not found:
-        return math.nan, magnitude
-    return (min(found) if sign < 0 else max(found)), magnitude
+        return math.nan, magnitude, None, False
+    _, extreme, k, inside = max(found)
+    return extreme, magnitude, k, inside
 
 
 def _constraint_reports(ctx: _Context, lhs: np.ndarray, multipliers: np.ndarray, rhs: list[float]):
@@ -733,9 +827,10 @@ def _report(ctx: _Context, nlp: DesignNLP, best: RawResult, verified: _Verified,
     q = verified.quantities or best.quantities
     rhs = _rhs_values(ctx, nlp, best, q)
     lhs = verified.lhs if verified.trajectory is not None else best.lhs
-    constraints = _constraint_reports(ctx, lhs, best.multipliers, rhs) + _path_reports(ctx, nlp, best, q)
-    worst_violation = max((c.violation / max(1.0, abs(c.rhs)) for c in constraints if math.isfinite(c.lhs)),
-                          default=0.0)
+    point = _constraint_reports(ctx, lhs, best.multipliers, rhs)
+    constraints = point + _path_reports(ctx, nlp, best, q)
+    # a path constraint's violation is relative to its history's size (the verification's)
+    worst_violation = max((c.violation / max(1.0, abs(c.rhs)) for c in point if math.isfinite(c.lhs)), default=0.0)
     worst_violation = max(worst_violation, verified.path_violation)
     if verified.trajectory is None:
         status, message = "failed", f"IPOPT converged but the design could not be verified ({verified.message})"

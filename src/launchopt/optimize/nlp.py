@@ -29,10 +29,13 @@ import numpy as np
 from ..throw import ThrowDefinition
 from ..codegen import compiled_function, nlp_solver
 from .spec import Design, DesignProblem, SolverOptions
-from .transcription import Transcription, graded, transcription
+from .transcription import Transcription, split_phase, transcription
 
 #: Bounds of a free phase duration.
 MIN_DURATION, MAX_DURATION = 1e-6, 1e4
+
+#: A split of a phase (a path constraint's dip) stays this far (normalized time) from its ends.
+MIN_SPLIT = 1e-3
 
 #: Grading of the mesh of the phase that ends at the release, towards its end
 #: (1 - (1 - k/n)**1.5): the sling whips just before release; on M1 and M2 this cuts RK4's
@@ -66,25 +69,22 @@ class ThrowGraph:
     durations: ca.MX                      # durations left to time-ended phases (>= 0)
     defects: ca.MX
     variables: list[ca.MX]
-    taus: list[tuple[int, np.ndarray]]   # phase index and normalized times of each variable block
+    taus: list[tuple[int, np.ndarray, str]]  # phase index, normalized times, segment of each variable block
     paths: dict[int, ca.MX]               # phase index -> states along it
     free: list[int]                       # indices of the phases with a free duration
-    path_taus: dict[int, np.ndarray] = field(default_factory=dict)  # their normalized times
-
-
-#: How much finer the mesh of a phase is where a path constraint holds (a history held at the
-#: mesh points, checked densely: a sharp dip between them is the miss).
-PATH_DENSITY = 1
+    split_states: dict[int, ca.MX] = field(default_factory=dict)  # split phase index -> state at the split
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
-               dense: frozenset = frozenset()) -> ThrowGraph:
+               splits: dict[int, ca.MX] | None = None) -> ThrowGraph:
     """The throw's phases transcribed with the free durations ``D`` (one per active phase
-    that ends at an event, in order); the phases ``dense`` (indices) on a finer mesh."""
+    that ends at an event, in order); the phases in ``splits`` (index -> normalized time, an
+    NLP variable) as two segments split there."""
+    splits = splits or {}
     phases = definition.phases
     free = [k for k, ph in enumerate(phases) if branch.active[k] and ph.end == "event"]
     starts, ends, times = [], [], []
-    events, directions, durations, defects, variables, taus, paths, path_taus = [], [], [], [], [], [], {}, {}
+    events, directions, durations, defects, variables, taus, paths, split_states = [], [], [], [], [], [], {}, {}
     t = ca.MX(0)
     last_launch = len(phases) - 2
     for k, ph in enumerate(phases):
@@ -101,7 +101,10 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
         else:
             duration = D[free.index(k)]
         grading = LAUNCH_GRADING if k == last_launch else 1.0
-        res = tr.phase(f"{ph.name}", ph.ode, P, x0, duration, grading, PATH_DENSITY if k in dense else 1)
+        if k in splits:
+            res, split_states[k] = split_phase(tr, ph.name, ph.ode, P, x0, duration, splits[k], grading)
+        else:
+            res = tr.phase(ph.name, ph.ode, P, x0, duration, grading)
         if ph.end == "event":
             events.append(ph.event(res.end, P))
             if ph.direction:
@@ -110,9 +113,8 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
                 directions.append(ph.guard(res.end, P))
         defects.append(res.defects)
         variables.extend(res.variables)
-        taus.extend((k, tau) for tau in res.taus)
+        taus.extend((k, tau, segment) for tau, segment in zip(res.taus, res.segments))
         paths[k] = res.path
-        path_taus[k] = res.path_taus
         ends.append(res.end)
         t = t + duration
         times.append(t)
@@ -120,7 +122,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
     quantities = {name: q[i] for i, name in enumerate(definition.point_quantity_names)}
     col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
     return ThrowGraph(quantities, col(events), col(directions), col(durations), col(defects), variables, taus,
-                      paths, free, path_taus)
+                      paths, free, split_states)
 
 
 @dataclass
@@ -189,9 +191,16 @@ class DesignNLP:
         The start rules' branch the NLP stays in.
     name
         Name of the solver (and of its compiled library).
+    dips
+        Path constraints held exactly at their extreme: (constraint index, phase index) pairs,
+        one per phase. The phase is split at a normalized time ``sigma`` (an NLP variable) where
+        the history is stationary (its rate == 0), and the bound is held there as well as at
+        the mesh points: a sharp dip between mesh points (a sling's tension in the whip) is
+        then held exactly rather than by a backoff.
     """
 
-    def __init__(self, problem: DesignProblem, options: SolverOptions, branch: Branch, name: str = "design"):
+    def __init__(self, problem: DesignProblem, options: SolverOptions, branch: Branch, name: str = "design",
+                 dips: tuple[tuple[int, int], ...] = ()):
         t0 = time.perf_counter()
         definition, design = problem.definition, problem.design
         self.definition, self.design, self.options, self.branch = definition, design, options, branch
@@ -208,11 +217,13 @@ class DesignNLP:
         free = [k for k, ph in enumerate(definition.phases) if branch.active[k] and ph.end == "event"]
         self.free = free
         D = ca.MX.sym("D", len(free))
+        self.dips = tuple(dips)
+        S = ca.MX.sym("sigma", len(self.dips))
         tr = transcription(options)
-        dense = frozenset(k for c in design.path_constraints for k, ph in enumerate(definition.phases)
-                          if ph.name in c.phases)
-        graph = transcribe(definition, tr, P, D, branch, dense)
+        graph = transcribe(definition, tr, P, D, branch, {k: S[i] for i, (_, k) in enumerate(self.dips)})
         self.graph = graph
+        stationary = [_history_rate(definition.phases[k], design.path_constraints[j].history)(graph.split_states[k], P)
+                      for j, k in self.dips]
         self.quantity_names = definition.point_quantity_names
         qvec = ca.vertcat(*[graph.quantities[n] for n in self.quantity_names])
 
@@ -256,12 +267,13 @@ class DesignNLP:
         region = col([margins[i] * s for i, s in enumerate(branch.signs)]) if branch.signs else ca.MX(0, 1)
 
         internal = col([ca.vec(v) for v in graph.variables])
-        w = ca.vertcat(zhat, D, internal)
-        parts = [graph.defects, graph.events, graph.directions, graph.durations, region, g_user, path]
-        lower = [np.zeros(graph.defects.numel()), np.zeros(graph.events.numel()),
+        w = ca.vertcat(zhat, D, S, internal)
+        defects = ca.vertcat(graph.defects, *stationary)  # the split of a dip where its history is stationary
+        parts = [defects, graph.events, graph.directions, graph.durations, region, g_user, path]
+        lower = [np.zeros(defects.numel()), np.zeros(graph.events.numel()),
                  np.zeros(graph.directions.numel()), np.zeros(graph.durations.numel()),
                  np.zeros(region.numel()), np.array(self.lbg_user), np.zeros(path.numel())]
-        upper = [np.zeros(graph.defects.numel()), np.zeros(graph.events.numel()),
+        upper = [np.zeros(defects.numel()), np.zeros(graph.events.numel()),
                  np.full(graph.directions.numel(), np.inf), np.full(graph.durations.numel(), np.inf),
                  np.full(region.numel(), np.inf), np.array(self.ubg_user), np.full(path.numel(), np.inf)]
         offsets = np.cumsum([0] + [g.numel() for g in parts])
@@ -272,6 +284,7 @@ class DesignNLP:
         self.lbg, self.ubg = np.concatenate(lower), np.concatenate(upper)
         self.nw = w.numel()
         self.nD = len(free)
+        self.nS = len(self.dips)
         self.internal_sizes = [v.numel() for v in graph.variables]
         pvec = ca.vertcat(theta, scales, fscale, backoff)
         nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
@@ -322,13 +335,18 @@ class DesignNLP:
     # -- guesses -------------------------------------------------------------------------
 
     def initial_w(self, setting: Setting, z: np.ndarray, durations: np.ndarray, runs=None) -> np.ndarray:
-        """A full variable vector: design, free durations, and transcription variables read
-        off a simulation of the same throw (``runs``: each phase's time grid and states; None:
-        every node at zero)."""
+        """A full variable vector: design, free durations, splits and transcription variables
+        read off a simulation of the same throw (``runs``: each phase's time grid and states;
+        None: every node at zero, every split at the phase's middle)."""
         zhat = np.asarray(z, float) / setting.scales
-        parts = [zhat, np.asarray(durations, float)]
-        for var, (k, taus) in zip(self.graph.variables, self.graph.taus):
+        P = np.concatenate([setting.theta, np.asarray(z, float)])
+        splits = {k: self._split_guess(j, k, runs, P) for j, k in self.dips}
+        parts = [zhat, np.asarray(durations, float), np.array([splits[k] for _, k in self.dips])]
+        for var, (k, taus, segment) in zip(self.graph.variables, self.graph.taus):
             nx = self.definition.phases[k].nx
+            if segment:
+                sigma = splits[k]
+                taus = sigma * taus if segment == "a" else sigma + (1 - sigma) * taus
             if runs is not None and len(runs[k][0]) > 1:
                 t, X = runs[k]
                 s = (t - t[0]) / (t[-1] - t[0])
@@ -340,6 +358,18 @@ class DesignNLP:
             parts.append(block.ravel(order="F"))
         return np.concatenate([np.asarray(p, float).ravel() for p in parts])
 
+    def _split_guess(self, j: int, k: int, runs, P: np.ndarray) -> float:
+        """Where the history of path constraint ``j`` has its extreme in phase ``k`` of a
+        simulation (normalized time), kept inside the split's bounds."""
+        if runs is None or len(runs[k][0]) < 3:
+            return 0.5
+        con = self.design.path_constraints[j]
+        t, X = runs[k]
+        fn = self.definition.phases[k].histories[con.history]
+        values = np.asarray(fn.map(X.shape[0])(X.T, P)).ravel()
+        i = int(np.argmin(values) if con.op == ">=" else np.argmax(values))
+        return float(np.clip((t[i] - t[0]) / (t[-1] - t[0]), MIN_SPLIT, 1 - MIN_SPLIT))
+
     # -- solving -------------------------------------------------------------------------
 
     def evaluate(self, setting: Setting, w: np.ndarray) -> tuple[dict[str, float], float, np.ndarray]:
@@ -349,9 +379,11 @@ class DesignNLP:
         return q, float(f), np.asarray(g).ravel()
 
     def _bounds(self, setting: Setting, lbz, ubz) -> tuple[np.ndarray, np.ndarray]:
-        n_internal = self.nw - self.nz - self.nD
-        lbx = np.concatenate([lbz / setting.scales, np.full(self.nD, MIN_DURATION), np.full(n_internal, -np.inf)])
-        ubx = np.concatenate([ubz / setting.scales, np.full(self.nD, MAX_DURATION), np.full(n_internal, np.inf)])
+        n_internal = self.nw - self.nz - self.nD - self.nS
+        lbx = np.concatenate([lbz / setting.scales, np.full(self.nD, MIN_DURATION), np.full(self.nS, MIN_SPLIT),
+                              np.full(n_internal, -np.inf)])
+        ubx = np.concatenate([ubz / setting.scales, np.full(self.nD, MAX_DURATION), np.full(self.nS, 1 - MIN_SPLIT),
+                              np.full(n_internal, np.inf)])
         return lbx, ubx
 
     def solve(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
@@ -459,15 +491,29 @@ class DesignNLP:
                          float(res["f"]), time.perf_counter() - t0, "elastic", branch=self.branch)
 
 
+_RATES: dict[tuple[int, str], ca.Function] = {}
+
+
+def _history_rate(phase, history: str) -> ca.Function:
+    """d/dt of a phase's history along its ODE, a Function of (state, inputs)."""
+    key = (id(phase.ode), history)
+    if key not in _RATES:
+        fn = phase.histories[history]
+        x, P = ca.SX.sym("x", phase.nx), ca.SX.sym("P", fn.size1_in(1))
+        rate = ca.jtimes(fn(x, P), x, phase.ode(x, P))
+        _RATES[key] = (ca.Function(f"{history}_rate", [x, P], [rate]), phase.ode)
+    return _RATES[key][0]
+
+
 def _mx(value) -> ca.MX:
     """An expression as MX (a constant expression comes back from ``to_sx`` as SX)."""
     return value if isinstance(value, ca.MX) else ca.MX(ca.DM(ca.evalf(value)))
 
 
-def nlp_key(problem: DesignProblem, options: SolverOptions, branch: Branch) -> str:
+def nlp_key(problem: DesignProblem, options: SolverOptions, branch: Branch, dips: tuple = ()) -> str:
     """Everything an NLP depends on: the throw's structure, the design block, the named
-    parameters' names, the solver options and the branch."""
-    return repr((problem.definition.spec.key(), problem.design.key(), problem.named, options, branch))
+    parameters' names, the solver options, the branch and the dips held exactly."""
+    return repr((problem.definition.spec.key(), problem.design.key(), problem.named, options, branch, tuple(dips)))
 
 
 def design_key(design: Design) -> str:

@@ -28,11 +28,11 @@ from ..simulate.run import run_phases, validate
 from .spec import DesignProblem
 
 #: RK4 step of the scanned flights (time units): the scan ranks candidates, IPOPT polishes.
-FLIGHT_STEP = 0.03
+FLIGHT_STEP = 0.05
 
 #: Levels of a release event scanned at most (an event release is smooth in its level, unlike
 #: the whip peaks of a release time, which need the full ``scan`` samples).
-EVENT_LEVELS = 240
+EVENT_LEVELS = 48
 
 #: Integration of the launch for the scan.
 SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-10, atol=1e-10)
@@ -80,9 +80,26 @@ def scannable(problem: DesignProblem) -> bool:
     return True
 
 
-def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, samples: int) -> Scan:
-    """Quantities of the throw for ``samples`` releases with the release variable in
-    ``[lo, hi]`` and the other design variables at ``z``."""
+@dataclass
+class Launch:
+    """The launch of one design, run once, up to the latest candidate release: what every
+    set of candidate releases is read off (:func:`scan_at`)."""
+
+    problem: DesignProblem
+    P: np.ndarray              # the inputs, the release variable at its upper bound
+    index: int                 # the release variable's entry of P
+    release: int               # the phase that ends at the release
+    pre: list                  # (times, states) of each phase before it
+    t0: float                  # the release phase's start time ...
+    x0: np.ndarray             # ... and state
+    dense: tuple               # (times, states) of the release phase, densely sampled
+    needed: frozenset          # the path quantities the design uses
+
+
+def scan_launch(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, samples: int) -> Launch:
+    """The launch of the design ``z`` run far enough for every release with the release
+    variable in ``[lo, hi]`` (a time, or the level of the release event: ``samples`` levels
+    must all be crossed, or the phase's time limit reached)."""
     definition = problem.definition
     names = problem.design.names
     r = names.index(problem.release_variable)
@@ -103,12 +120,54 @@ def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sa
         raise SimulationError(f"the release phase {ph.name!r} does not take place")
     prop = propagator(ph.ode, SCAN_INTEGRATOR)
     if ph.end == "time":
-        times, X, values, dense = _time_candidates(prop, P, x0, t0, lo, hi, samples)
+        # one run up to hi, sampled so that [max(lo, t0), hi] holds `samples` points
+        first = max(lo, t0)
+        if hi > first:
+            n = max(samples, int(math.ceil(samples * (hi - t0) / max(hi - first, 1e-12))))
+            dense = (t0 + np.linspace(0.0, hi - t0, n + 1), prop.grid(x0, P, hi - t0, n))
+        else:
+            dense = (np.array([t0]), x0[None, :])
     else:
-        times, X, values, dense = _event_candidates(prop, ph, P, index, x0, t0, lo, hi, min(samples, EVENT_LEVELS))
+        dense = _event_run(prop, ph, P, index, x0, t0, np.linspace(lo, hi, samples))
+    return Launch(problem, P, index, release, pre, t0, x0, dense, _needed(problem))
+
+
+def _needed(problem: DesignProblem) -> frozenset:
+    """The path quantities (``min_H``, ``min_H@PHASE``...) that the design block uses."""
+    design = problem.design
+    names = set(problem.definition.path_quantity_names)
+    used = set(design.quantities_used(tuple(names)))
+    for con in design.path_constraints:
+        used.add(con.quantity)
+        used.update(f"{con.quantity}@{phase}" for phase in con.phases)
+    return frozenset(used)
+
+
+def release_grid(launch: Launch, lo: float, hi: float, samples: int) -> np.ndarray:
+    """The candidate releases of a first scan: the launch's samples in [lo, hi] for a release
+    time, ``samples`` levels for an event."""
+    ph = launch.problem.definition.phases[launch.release]
+    if ph.end == "time":
+        T = launch.dense[0]
+        return T[(T >= max(lo, launch.t0) - 1e-12) & (T > launch.t0)]
+    return np.linspace(lo, hi, samples)
+
+
+def scan_at(launch: Launch, values: np.ndarray) -> Scan:
+    """Quantities of the throw for the candidate releases ``values`` of the release variable
+    (times, or levels of the release event) along the launch."""
+    problem, P, index = launch.problem, launch.P, launch.index
+    definition = problem.definition
+    ph = definition.phases[launch.release]
+    values = np.asarray(values, float)
+    if ph.end == "time":
+        times, X, values = _at_times(ph, P, launch.dense, values)
+    else:
+        times, X, values = _crossings(ph, P, index, launch.dense, values)
     n = len(values)
     if n == 0:
         raise SimulationError("no candidate release in the bounds")
+    pre = launch.pre
     flight = definition.phases[-1]
     if _flight_depends(definition, index):  # each candidate its own inputs
         Pc = np.repeat(P[:, None], n, axis=1)
@@ -118,7 +177,7 @@ def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sa
     F0 = np.asarray(mapped(flight.start, n)(X, Pc))
     fly = to_event(flight, F0, Pc, FLIGHT_STEP, SCAN_INTEGRATOR.max_flight_time, history="height")
     starts = [np.repeat(np.asarray(X_k[0])[:, None], n, axis=1) for _, X_k in pre] + \
-        [np.repeat(x0[:, None], n, axis=1), F0]
+        [np.repeat(launch.x0[:, None], n, axis=1), F0]
     ends = [np.repeat(np.asarray(X_k[-1])[:, None], n, axis=1) for _, X_k in pre] + [X, fly["end"]]
     pre_times = [np.full(n, float(t_k[-1])) for t_k, _ in pre]
     all_times = pre_times + [times, times + fly["time"]]
@@ -128,9 +187,17 @@ def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sa
     for name in quantities:
         quantities[name] = np.where(landed, quantities[name], np.nan)
     quantities["max_height"] = np.where(landed, fly["max"], np.nan)
-    quantities.update(_launch_extremes(definition, P, pre, ph, release, times, dense))
-    durations = np.vstack([np.full(n, float(t_k[-1] - t_k[0])) for t_k, _ in pre] + [times - t0, fly["time"]])
+    quantities.update(_launch_extremes(launch, times))
+    durations = np.vstack([np.full(n, float(t_k[-1] - t_k[0])) for t_k, _ in pre] + [times - launch.t0, fly["time"]])
     return Scan(values, quantities, durations)
+
+
+def release_scan(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, samples: int) -> Scan:
+    """Quantities of the throw for ``samples`` releases with the release variable in
+    ``[lo, hi]`` and the other design variables at ``z``."""
+    samples = samples if problem.definition.phases[-2].end == "time" else min(samples, EVENT_LEVELS)
+    launch = scan_launch(problem, z, lo, hi, samples)
+    return scan_at(launch, release_grid(launch, lo, hi, samples))
 
 
 _DEPENDS: dict[tuple[int, int], bool] = {}
@@ -154,79 +221,85 @@ def _flight_depends(definition, index: int) -> bool:
     return _DEPENDS[key]
 
 
-def _time_candidates(prop, P, x0, t0: float, lo: float, hi: float, samples: int):
-    """Release times on a grid over [lo, hi] (after the phase's start), and the states there."""
-    first = max(lo, t0)
-    if not hi > first:
-        return np.zeros(0), np.zeros((len(x0), 0)), np.zeros(0), (np.array([t0]), x0[None, :])
-    # one launch run up to hi, sampled so that [first, hi] holds `samples` points
-    n = max(samples, int(math.ceil(samples * (hi - t0) / max(hi - first, 1e-12))))
-    X = prop.grid(x0, P, hi - t0, n)
-    times = t0 + np.linspace(0.0, hi - t0, n + 1)
-    keep = (times >= first - 1e-12) & (times > t0)
-    return times[keep], X[keep].T, times[keep], (times, X)
+def _at_times(ph, P, dense, times: np.ndarray):
+    """The states at release ``times`` inside the launch's run (cubic Hermite between its
+    samples; a time on a sample is that sample)."""
+    T, X = dense
+    keep = (times > T[0]) & (times <= T[-1] + 1e-12)
+    times = times[keep]
+    k = np.clip(np.searchsorted(T, times, side="left") - 1, 0, max(len(T) - 2, 0))
+    if len(T) < 2 or times.size == 0:
+        return np.zeros(0), np.zeros((X.shape[1], 0)), np.zeros(0)
+    dt = T[k + 1] - T[k]
+    s = np.clip((times - T[k]) / dt, 0.0, 1.0)
+    states = _hermite(ph, P, X[k].T, X[k + 1].T, dt, s)
+    return times, states, times
 
 
-def _event_candidates(prop, ph, P, index: int, x0, t0: float, lo: float, hi: float, samples: int):
-    """Levels of the release event on a grid over [lo, hi], the first crossing of each along
-    one dense run of the phase, and the states there (cubic Hermite between the samples)."""
-    levels = np.linspace(lo, hi, samples)
+def _event_run(prop, ph, P, index: int, x0, t0: float, levels: np.ndarray):
+    """The release phase run densely, window by window, until every level of its event has
+    been crossed (or the phase's time limit): (times, states)."""
     step = min(SCAN_INTEGRATOR.launch_step, 1e-3)
     window, limit = 1.0, SCAN_INTEGRATOR.max_phase_time
-    Pl = np.repeat(P[:, None], samples, axis=1)
-    Pl[index] = levels
-    found_t = np.full(samples, np.nan)
-    found_x = np.full((len(x0), samples), np.nan)
-    x, t = x0, t0
-    g_prev = None
-    d = ph.direction
-    slope, guard_fixed = _level_structure(ph, index)
-    dense_t, dense_x = [np.array([t0])], [x0[None, :]]
-    while np.isnan(found_t).any() and t - t0 < limit:
+    T, X = np.array([t0]), x0[None, :]
+    while T[-1] - t0 < limit:
         n = max(2, int(round(window / step)))
-        X = prop.grid(x, P, window, n)
-        if not np.all(np.isfinite(X)):
+        Xw = prop.grid(X[-1], P, window, n)
+        if not np.all(np.isfinite(Xw)):
             break
-        T = t + np.linspace(0.0, window, n + 1)
-        # the event of every level at every sample: (samples x levels)
-        if slope is not None:  # g(x, level) = g(x, 0) + slope * level: one evaluation per sample
-            P0 = P.copy()
-            P0[index] = 0.0
-            G = np.asarray(mapped(ph.event, X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
+        T = np.concatenate([T, T[-1] + np.linspace(0.0, window, n + 1)[1:]])
+        X = np.vstack([X, Xw[1:]])
+        if len(_crossings(ph, P, index, (T, X), levels, states=False)[2]) == len(levels):
+            break
+    return T, X
+
+
+def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True):
+    """The first crossing of the release event at each of its ``levels`` along the launch's
+    run (in the event's direction, where its guard holds): (times, states, levels) of the
+    levels crossed (linear in the event between samples, cubic Hermite in the state)."""
+    T, X = dense
+    m = len(levels)
+    if len(T) < 2 or m == 0:
+        return np.zeros(0), np.zeros((X.shape[1], 0)), np.zeros(0)
+    slope, guard_fixed = _level_structure(ph, index)
+    if slope is not None:  # g(x, level) = g(x, 0) + slope * level: one evaluation per sample
+        P0 = P.copy()
+        P0[index] = 0.0
+        G = np.asarray(mapped(ph.event, X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
+    else:
+        Pl = np.repeat(P[:, None], m, axis=1)
+        Pl[index] = levels
+        G = np.asarray(mapped(ph.event, X.shape[0] * m)(np.repeat(X.T, m, axis=1), np.tile(Pl, (1, X.shape[0]))))
+        G = G.reshape(X.shape[0], m)
+    d = ph.direction
+    guard = None
+    if ph.guard is not None:  # crossings where the guard fails do not count
+        if guard_fixed:
+            guard = np.asarray(mapped(ph.guard, X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
         else:
-            Xr = np.repeat(X.T, samples, axis=1)
-            Pr = np.tile(Pl, (1, X.shape[0]))
-            G = np.asarray(mapped(ph.event, Xr.shape[1])(Xr, Pr)).reshape(X.shape[0], samples)
-        if g_prev is not None:
-            G = np.vstack([g_prev, G[1:]])
-        elif d:
-            G[0] = np.where(G[0] * d < 0, G[0], -d * np.inf)  # an event that holds at once: past
-        a, b = G[:-1], G[1:]
-        hit = ((a > 0) & (b <= 0)) if d < 0 else ((a < 0) & (b >= 0)) if d > 0 else (np.sign(a) != np.sign(b))
-        if ph.guard is not None:  # crossings where the guard fails do not count
-            if guard_fixed:
-                guard = np.asarray(mapped(ph.guard, X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
-            else:
-                Xr = np.repeat(X.T, samples, axis=1)
-                Pr = np.tile(Pl, (1, X.shape[0]))
-                guard = np.asarray(mapped(ph.guard, Xr.shape[1])(Xr, Pr)).reshape(-1, X.shape[0], samples)
-            hit &= np.all(guard >= 0, axis=0)[1:]
-        hit &= np.isnan(found_t)[None, :]
-        rows = np.where(hit.any(axis=0), hit.argmax(axis=0), -1)
-        js = np.nonzero(rows >= 0)[0]
-        if js.size:
-            k = rows[js]
-            ga, gb = G[k, js], G[k + 1, js]
-            ok = np.isfinite(ga) & (ga != gb)
-            s = np.where(ok, ga / np.where(ok, ga - gb, 1.0), 1.0)
-            found_t[js] = T[k] + s * (T[k + 1] - T[k])
-            found_x[:, js] = _hermite(ph, P, X[k].T, X[k + 1].T, T[k + 1] - T[k], s)
-        g_prev = G[-1]
-        x, t = X[-1], T[-1]
-        dense_t.append(T[1:])
-        dense_x.append(X[1:])
-    keep = np.isfinite(found_t)
-    return found_t[keep], found_x[:, keep], levels[keep], (np.concatenate(dense_t), np.vstack(dense_x))
+            Pl = np.repeat(P[:, None], m, axis=1)
+            Pl[index] = levels
+            guard = np.asarray(mapped(ph.guard, X.shape[0] * m)(np.repeat(X.T, m, axis=1),
+                                                                 np.tile(Pl, (1, X.shape[0]))))
+            guard = guard.reshape(-1, X.shape[0], m)
+    if d:  # an event that holds at once (its guard strictly, as the simulator has it): past
+        at_once = (G[0] * d >= 0) & (np.all(guard[:, 0] > 0, axis=0) if guard is not None else True)
+        G[0] = np.where(at_once, -d * np.inf, np.where(G[0] * d < 0, G[0], d * np.inf))
+    a, b = G[:-1], G[1:]
+    hit = ((a > 0) & (b <= 0)) if d < 0 else ((a < 0) & (b >= 0)) if d > 0 else (np.sign(a) != np.sign(b))
+    if guard is not None:
+        hit &= np.all(guard >= 0, axis=0)[1:]
+    rows = np.where(hit.any(axis=0), hit.argmax(axis=0), -1)
+    js = np.nonzero(rows >= 0)[0]
+    if js.size == 0 or not states:
+        return np.zeros(js.size), np.zeros((X.shape[1], 0)), levels[js]
+    k = rows[js]
+    ga, gb = G[k, js], G[k + 1, js]
+    ok = np.isfinite(ga) & (ga != gb)
+    s = np.where(ok, ga / np.where(ok, ga - gb, 1.0), 1.0)
+    times = T[k] + s * (T[k + 1] - T[k])
+    return times, _hermite(ph, P, X[k].T, X[k + 1].T, T[k + 1] - T[k], s), levels[js]
 
 
 _LEVELS: dict[tuple[int, int], tuple] = {}
@@ -254,23 +327,27 @@ def _hermite(ph, P, xa: np.ndarray, xb: np.ndarray, dt, s) -> np.ndarray:
     return h00 * xa + h10 * dt * fa + h01 * xb + h11 * dt * fb
 
 
-def _launch_extremes(definition, P, pre, ph, release: int, times, dense) -> dict[str, np.ndarray]:
+def _launch_extremes(launch: Launch, times: np.ndarray) -> dict[str, np.ndarray]:
     """The extremes of the launch phases' histories up to each candidate's release (on the
-    release phase's dense run ``dense``): ``min_H`` / ``max_H`` over every phase that defines
-    H, and ``min_H@PHASE`` / ``max_H@PHASE`` over each."""
+    release phase's dense run) that the design uses: ``min_H`` / ``max_H`` over every phase
+    that defines H, and ``min_H@PHASE`` / ``max_H@PHASE`` over each."""
+    definition, P, pre, release = launch.problem.definition, launch.P, launch.pre, launch.release
+    ph = definition.phases[release]
     out: dict[str, np.ndarray] = {}
     n = len(times)
     if n == 0:
         return out
-    T, X = dense
+    T, X = launch.dense
     upto = np.searchsorted(T, times, side="right")  # samples at or before each release
     for name in definition.path_quantity_names:
         prefix, history = name.split("_", 1)
-        if history == "height":
+        phases = definition.history_phases(history)
+        wanted = [name in launch.needed] + [f"{name}@{definition.phases[k].name}" in launch.needed for k in phases]
+        if history == "height" or not any(wanted):
             continue
         sign = 1.0 if prefix == "max" else -1.0
         overall = np.full(n, -np.inf)
-        for k in definition.history_phases(history):
+        for k in phases:
             phase = definition.phases[k]
             if k < release and phase.takes_place(P):
                 Xk = pre[k][1]

@@ -43,8 +43,9 @@ class PhaseResult:
         ... and the normalized times of their columns (for guesses).
     defects
         Equality constraints ``== 0`` (MX column).
-    path_taus
-        The normalized times of the columns of ``path``.
+    segments
+        For each block of ``variables``: ``""``, or ``"a"`` / ``"b"`` when the phase is split
+        (its taus are then those of the segment before / after the split).
     """
 
     end: ca.MX
@@ -52,12 +53,12 @@ class PhaseResult:
     variables: list[ca.MX] = field(default_factory=list)
     taus: list[np.ndarray] = field(default_factory=list)
     defects: ca.MX = field(default_factory=lambda: ca.MX(0, 1))
-    path_taus: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    segments: list[str] = field(default_factory=list)
 
 
 class Transcription(Protocol):
     def phase(self, name: str, f: ca.Function, P: ca.MX, x0: ca.MX, D: ca.MX,
-              grading: float = 1.0, density: int = 1) -> PhaseResult: ...
+              grading: float = 1.0) -> PhaseResult: ...
 
 
 def graded(n: int, grading: float) -> np.ndarray:
@@ -85,15 +86,15 @@ class RKShooting:
         self.per_interval = max(1, -(-options.steps // options.intervals))
         self._steps: dict[str, ca.Function] = {}
 
-    def phase(self, name, f, P, x0, D, grading: float = 1.0, density: int = 1) -> PhaseResult:
-        key = (f.name(), density)
+    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
+        key = f.name()
         if key not in self._steps:
             # a large ODE (a constrained phase) is called, not inlined, by the step: its derivative
             # code is generated once
             inline = f.n_instructions() < INLINE_INSTRUCTIONS
-            self._steps[key] = rk4_step(f, f.name(), inline).mapaccum(self.per_interval * density)
+            self._steps[key] = rk4_step(f, f.name(), inline).mapaccum(self.per_interval)
         run = self._steps[key]
-        n, nx, s = self.intervals, x0.numel(), self.per_interval * density
+        n, nx, s = self.intervals, x0.numel(), self.per_interval
         tau = graded(n * s, grading)
         variables, taus = _shooting_nodes(name, nx, n)
         if taus:
@@ -108,7 +109,7 @@ class RKShooting:
             if k + 1 < n:
                 defects.append(variables[0][:, k] - end)
         return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1),
-                           tau)
+                           [""] * len(variables))
 
 
 class CvodesShooting:
@@ -119,8 +120,8 @@ class CvodesShooting:
         self.rtol, self.atol = rtol, atol
         self._integrators: dict[str, ca.Function] = {}
 
-    def _integrator(self, f: ca.Function, density: int = 1) -> ca.Function:
-        key = (f.name(), density)
+    def _integrator(self, f: ca.Function) -> ca.Function:
+        key = f.name()
         if key not in self._integrators:
             x = ca.SX.sym("x", f.size1_in(0))
             P = ca.SX.sym("P", f.size1_in(1))
@@ -129,13 +130,13 @@ class CvodesShooting:
             opts = dict(abstol=self.atol, reltol=self.rtol, max_num_steps=100_000, linear_multistep_method="adams",
                         nonlinear_solver_iteration="functional", disable_internal_warnings=True,
                         show_eval_warnings=False)
-            self._integrators[key] = ca.integrator(f"{f.name()}_cvodes_{density}", "cvodes", dae, 0.0,
-                                                   1.0 / (self.intervals * density), opts)
+            self._integrators[key] = ca.integrator(f"{f.name()}_cvodes", "cvodes", dae, 0.0, 1.0 / self.intervals,
+                                                   opts)
         return self._integrators[key]
 
-    def phase(self, name, f, P, x0, D, grading: float = 1.0, density: int = 1) -> PhaseResult:
-        integ = self._integrator(f, density)
-        n, nx = self.intervals * density, x0.numel()
+    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
+        integ = self._integrator(f)
+        n, nx = self.intervals, x0.numel()
         tau = graded(n, grading)
         variables, taus = _shooting_nodes(name, nx, n)
         if taus:
@@ -148,7 +149,7 @@ class CvodesShooting:
             if k + 1 < n:
                 defects.append(variables[0][:, k] - end)
         return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects) if defects else ca.MX(0, 1),
-                           tau)
+                           [""] * len(variables))
 
 
 class Collocation:
@@ -171,8 +172,8 @@ class Collocation:
                 self.C[r, j] = deriv(tau[j])
         self.tau = tau
 
-    def phase(self, name, f, P, x0, D, grading: float = 1.0, density: int = 1) -> PhaseResult:
-        n, d, nx = self.intervals * density, self.degree, x0.numel()
+    def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
+        n, d, nx = self.intervals, self.degree, x0.numel()
         mesh = graded(n, grading)
         points = ca.MX.sym(f"{name}_colloc", nx, n * d)
         starts = ca.MX.sym(f"{name}_starts", nx, n - 1) if n > 1 else None
@@ -196,8 +197,20 @@ class Collocation:
         if starts is not None:
             variables.append(starts)
             taus.append(mesh[1:-1])
-        path_taus = np.concatenate([[0.0], np.column_stack([col_taus.reshape(n, d), mesh[1:]]).ravel()])
-        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects), path_taus)
+        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects), [""] * len(variables))
+
+
+def split_phase(tr: Transcription, name: str, f: ca.Function, P: ca.MX, x0: ca.MX, D: ca.MX, sigma: ca.MX,
+                grading: float = 1.0) -> tuple[PhaseResult, ca.MX]:
+    """A phase transcribed as two segments, split at the normalized time ``sigma`` (an NLP
+    variable), each on the transcription's full mesh: returns the phase and its state at the
+    split. A path constraint's sharp extreme is held there exactly (see
+    :class:`launchopt.optimize.nlp.DesignNLP`), not only at mesh points that straddle it."""
+    a = tr.phase(f"{name}_a", f, P, x0, D * sigma)
+    b = tr.phase(f"{name}_b", f, P, a.end, D * (1 - sigma), grading)
+    whole = PhaseResult(b.end, ca.horzcat(a.path, b.path[:, 1:]), a.variables + b.variables, a.taus + b.taus,
+                        ca.vertcat(a.defects, b.defects), ["a"] * len(a.variables) + ["b"] * len(b.variables))
+    return whole, a.end
 
 
 def transcription(options: SolverOptions) -> Transcription:

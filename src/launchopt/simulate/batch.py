@@ -21,8 +21,10 @@ from ..codegen import compiled_function, mapped
 from ..throw import PhaseDefinition
 from .integrators import rk4_step
 
-#: Columns of one compiled block (a call pads the last block).
+#: Columns of one compiled block (a call pads the last block), at most; fewer columns run in
+#: the smallest of BLOCKS that holds them (a scan's few candidates do not pay for 256).
 BLOCK = 256
+BLOCKS = (16, 64, BLOCK)
 
 #: RK4 steps of one compiled call.
 STEPS = 32
@@ -74,10 +76,16 @@ def _block_functions(ph: PhaseDefinition, history: str | None):
         steps = ca.Function(f"batch_{ph.name}_steps", [x, P, h, g0],
                             [xk, gk, found, k, xa, xb, ga, gb, hmax, hmin])
         event = ca.Function(f"batch_{ph.name}_event", [x, P], [ph.event(x, P)])
-        # one column compiled to C (cached on disk by its code), mapped over a block
-        fns = tuple(compiled_function(f).map(BLOCK) for f in (steps, event, _hermite_locate(ph)))
+        # one column compiled to C (cached on disk by its code), mapped over each block size
+        single = [compiled_function(f) for f in (steps, event, _hermite_locate(ph))]
+        fns = {size: tuple(f.map(size) for f in single) for size in BLOCKS}
         _FUNCTIONS[key] = (ph.ode, fns)
     return _FUNCTIONS[key][1]
+
+
+def _block_size(n: int) -> int:
+    """The smallest block that holds ``n`` columns (BLOCK beyond)."""
+    return next((size for size in BLOCKS if size >= n), BLOCK)
 
 
 def _hermite_locate(ph: PhaseDefinition) -> ca.Function:
@@ -127,18 +135,20 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
     out = {"time": np.full(N, np.nan), "end": np.full_like(X0, np.nan)}
     if history is not None:
         out["max"], out["min"] = np.full(N, -np.inf), np.full(N, np.inf)
-    steps, event, locate = _block_functions(ph, history)
+    functions = _block_functions(ph, history)
+    size = _block_size(N)
+    steps, event, _ = functions[size]
     brackets = []  # (columns, states before, event before, event after, time before): located at the end
-    for b in range(0, N, BLOCK):
-        cols = slice(b, min(b + BLOCK, N))
+    for b in range(0, N, size):
+        cols = slice(b, min(b + size, N))
         n = cols.stop - cols.start
-        x, Pb = _pad(X0[:, cols], BLOCK), (P if P.shape[1] == 1 else _pad(P[:, cols], BLOCK))
+        x, Pb = _pad(X0[:, cols], size), (P if P.shape[1] == 1 else _pad(P[:, cols], size))
         g = np.asarray(event(x, Pb)).ravel()
         if ph.direction:  # an event that already holds at the start is not a crossing yet
             g = np.where(g * ph.direction < 0, g, -ph.direction * np.inf)
-        done = np.zeros(BLOCK, bool)
+        done = np.zeros(size, bool)
         done[n:] = True
-        hmax, hmin = np.full(BLOCK, -np.inf), np.full(BLOCK, np.inf)
+        hmax, hmin = np.full(size, -np.inf), np.full(size, np.inf)
         t = 0.0
         while not done.all() and t < max_time:
             res = [np.asarray(r) for r in steps(x, Pb, h, g[None, :])]
@@ -161,7 +171,7 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
         idx = np.concatenate([c[0] for c in brackets])
         xa, xb = np.hstack([c[1] for c in brackets]), np.hstack([c[2] for c in brackets])
         Pi = P if P.shape[1] == 1 else P[:, idx]
-        tau, xe = _blocked(locate, xa, xb, Pi, h)
+        tau, xe = _blocked(functions, xa, xb, Pi, h)
         out["time"][idx] = np.concatenate([c[3] for c in brackets]) + tau
         out["end"][:, idx] = xe
         if history is not None:
@@ -195,15 +205,17 @@ def _compiled_landing(ph: PhaseDefinition):
     return _LANDINGS[id(ph.exact_landing)][1]
 
 
-def _blocked(fn, xa: np.ndarray, xb: np.ndarray, P: np.ndarray, h: float):
-    """A BLOCK-mapped Function over any number of columns (padded block by block)."""
+def _blocked(functions: dict, xa: np.ndarray, xb: np.ndarray, P: np.ndarray, h: float):
+    """The block-mapped event location over any number of columns (padded block by block)."""
     n = xa.shape[1]
+    size = _block_size(n)
+    fn = functions[size][2]
     taus, xs = [], []
-    for s in range(0, n, BLOCK):
-        cols = slice(s, min(s + BLOCK, n))
+    for s in range(0, n, size):
+        cols = slice(s, min(s + size, n))
         m = cols.stop - cols.start
-        Pb = P if P.shape[1] == 1 else _pad(P[:, cols], BLOCK)
-        tau, x = fn(_pad(xa[:, cols], BLOCK), _pad(xb[:, cols], BLOCK), Pb, h)
+        Pb = P if P.shape[1] == 1 else _pad(P[:, cols], size)
+        tau, x = fn(_pad(xa[:, cols], size), _pad(xb[:, cols], size), Pb, h)
         taus.append(np.asarray(tau).ravel()[:m])
         xs.append(np.asarray(x)[:, :m])
     return np.concatenate(taus), np.hstack(xs)

@@ -161,9 +161,13 @@ def _crossing(g: np.ndarray, direction: int) -> int | None:
     return int(found[0]) if found.size else None
 
 
-def _guarded(ph: PhaseDefinition, x, P) -> bool:
-    """Whether the phase's event guard holds at the state ``x`` (no guard: always)."""
-    return ph.guard is None or bool(np.all(np.asarray(ph.guard(x, P)).ravel() >= 0))
+def _guarded(ph: PhaseDefinition, x, P, strict: bool = False) -> bool:
+    """Whether the phase's event guard holds at the state ``x`` (no guard: always); ``strict``:
+    with every margin above zero."""
+    if ph.guard is None:
+        return True
+    margins = np.asarray(ph.guard(x, P)).ravel()
+    return bool(np.all(margins > 0) if strict else np.all(margins >= 0))
 
 
 def _before(g: float, ga: float) -> bool:
@@ -207,7 +211,7 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
               spacing: float, hint: float | None, stiff: bool) -> tuple[np.ndarray, np.ndarray]:
     """Integrate a phase from ``x0`` at ``t0`` to the first crossing of its event.
 
-    A launch phase whose event already holds at its start ends at once; the flight must
+    A launch phase whose event already holds at its start (its guard strictly) ends at once; the flight must
     first rise above the ground it lands on (a body launched from the ground height counts
     as above it when it rises).
     """
@@ -217,7 +221,10 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
     flight = ph.is_flight
     if not math.isfinite(g0):
         raise SimulationError(f"the {ph.event_name} event of phase {ph.name!r} is not a number at its start")
-    if not flight and (g0 * d > 0 or g0 == 0) and _guarded(ph, x0, P):  # e.g. a normal force already negative
+    # an event that already holds at the start ends the phase at once (a normal force already
+    # negative), where its guard holds strictly: a velocity angle at rest, or of a projectile
+    # just off the ground (vy = 0), has not fallen through anything
+    if not flight and (g0 * d > 0 or g0 == 0) and _guarded(ph, x0, P, strict=True):
         return np.array([t0]), x0[None, :]
     if flight and g0 == 0 and rate0 * d >= 0:
         raise SimulationError(f"starts on the ground (height {_ground(ph, x0, P):.6g}) without rising: "

@@ -1,0 +1,299 @@
+"""Throws as phases: the hinged-counterweight trebuchet of the peer tools (ground contact by a
+Lagrange multiplier, release by a condition, sling tension, Cd(Re) drag), wind, events.
+
+Reference values of the peers come from running their own code here to convergence
+(pytrebuchet v1.0.0 with solve_ivp at rtol = atol = 1e-12 and its event located to 1e-12;
+Virtual Trebuchet's simulator.js physics in a tight adaptive integration), beside the figures
+they publish at their own tolerances. launchopt's numbers are compared with both: to ~1e-9
+with the converged ones, to the digits their tolerances support with the published ones.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import G, PEERS, TIGHT, run_cli
+
+import launchopt
+from launchopt import Drag, Throw, models, simulate
+
+PYTREBUCHET = PEERS / "pytrebuchet_hcw.yaml"
+VIRTUAL = PEERS / "virtual_trebuchet.yaml"
+
+#: pytrebuchet's tests/test_simulation.py case, its own code run to convergence.
+PYTREBUCHET_CONVERGED = dict(lift_off=0.67515381242656, release=1.6497695249937, landing=6.002542911071,
+                             range=65.81143602100, release_speed=25.44804447858803)
+#: ... and as it publishes them (solve_ivp, rtol 1e-5, atol 1e-6).
+PYTREBUCHET_PUBLISHED = dict(lift_off=0.67515055, release=1.64976696, landing=6.00256730, range=65.8126262)
+
+#: Virtual Trebuchet's default machine, its physics run to convergence: release angle (degrees)
+#: -> (distance, release time, landing time).
+VIRTUAL_CONVERGED = {35: (92.7703889166, 0.70663975118186, 5.0960322603928),
+                     45: (86.2524274880, 0.69386594634525, 5.7309522076680),
+                     55: (73.1015255874, 0.68032441595252, 6.1789954605542)}
+#: ... and the distance of its saved default link (its coarse RK5/RK4 integration).
+VIRTUAL_PUBLISHED = 86.2409882590288
+
+
+@pytest.fixture(scope="module")
+def pytrebuchet():
+    return launchopt.load(PYTREBUCHET).simulate()
+
+
+def test_pytrebuchet_case_matches_its_converged_run(pytrebuchet):
+    traj = pytrebuchet
+    assert set(traj.events) == {"lift_off", "release", "landing"}
+    for name in ("lift_off", "release", "landing"):
+        assert traj.events[name] == pytest.approx(PYTREBUCHET_CONVERGED[name], rel=1e-9, abs=1e-10)
+    assert traj.range == pytest.approx(PYTREBUCHET_CONVERGED["range"], rel=1e-9)
+    assert traj.release.speed == pytest.approx(PYTREBUCHET_CONVERGED["release_speed"], rel=1e-9)
+    assert traj.release.angle == pytest.approx(math.pi / 4, abs=1e-10)
+
+
+def test_pytrebuchet_published_figures_to_the_digits_its_tolerance_supports(pytrebuchet):
+    # rtol 1e-5 / atol 1e-6 on a 6 s integration: about five digits are meaningful
+    traj = pytrebuchet
+    for name in ("lift_off", "release", "landing"):
+        assert traj.events[name] == pytest.approx(PYTREBUCHET_PUBLISHED[name], rel=2e-5)
+    assert traj.range == pytest.approx(PYTREBUCHET_PUBLISHED["range"], rel=3e-5)
+    assert abs(traj.range - PYTREBUCHET_PUBLISHED["range"]) > 1e-4  # theirs is not converged
+
+
+@pytest.mark.parametrize("degrees", [35, 45, 55])
+def test_virtual_trebuchet_matches_its_converged_physics(degrees):
+    problem = launchopt.load(VIRTUAL).with_parameters({"release_angle": math.radians(degrees)})
+    traj = problem.simulate()
+    distance, release, landing = VIRTUAL_CONVERGED[degrees]
+    assert traj.range == pytest.approx(distance, rel=1e-8)
+    assert traj.events["release"] == pytest.approx(release, rel=1e-8)
+    assert traj.events["landing"] == pytest.approx(landing, rel=1e-8)
+    if degrees == 45:  # its saved figure, to about four digits (coarse steps and event location)
+        assert traj.range == pytest.approx(VIRTUAL_PUBLISHED, rel=3e-4)
+
+
+def _finite_difference_acceleration(phase, point: str) -> tuple[np.ndarray, np.ndarray]:
+    """Interior times and the second central difference of a point's path."""
+    t, r = phase.t, phase.points[point]
+    k = np.arange(1, len(t) - 1)
+    h1, h2 = t[k] - t[k - 1], t[k + 1] - t[k]
+    a = 2 * (h1[:, None] * r[k + 1] - (h1 + h2)[:, None] * r[k] + h2[:, None] * r[k - 1]) / \
+        (h1 * h2 * (h1 + h2))[:, None]
+    return k, a
+
+
+def test_normal_force_and_tension_balance_the_projectile(pytrebuchet):
+    """Newton's law on the projectile, from its path alone: m a = m g + N y_hat - T e, with
+    e the unit vector from the arm's tip to the projectile; N and T are the phase's outputs
+    (the multiplier of the ground contact and the sling's tension)."""
+    m2 = 4.0
+    for name in ("ground", "sling"):
+        phase = pytrebuchet.phase(name)
+        k, a = _finite_difference_acceleration(phase, "projectile")
+        keep = (phase.t[k] - phase.t[0] > 0.02) & (phase.t[-1] - phase.t[k] > 0.02)
+        k, a = k[keep], a[keep]
+        e = phase.points["projectile"][k] - phase.points["long_end"][k]
+        e /= np.linalg.norm(e, axis=1)[:, None]
+        T = phase.forces["sling_tension"][k]
+        N = phase.forces["normal_force"][k] if name == "ground" else 0.0
+        force = np.column_stack([-T * e[:, 0], -m2 * G + N - T * e[:, 1]])
+        scale = np.max(np.abs(force))
+        assert np.max(np.abs(m2 * a - force)) < 1e-3 * scale, name
+
+
+def test_ground_phase_starts_with_the_projectile_weight_and_ends_at_lift_off(pytrebuchet):
+    ground = pytrebuchet.phase("ground")
+    # at rest, the sling flat on the ground: it pulls horizontally, the ground carries the weight
+    assert ground.forces["normal_force"][0] == pytest.approx(4.0 * G, rel=1e-12)
+    assert ground.forces["normal_force"][-1] == pytest.approx(0.0, abs=1e-8)
+    assert np.all(ground.forces["normal_force"][:-1] > 0)
+    assert np.max(np.abs(ground.points["projectile"][:, 1])) < 1e-9  # held on y = 0
+    # the sling's least tension on the ground: pytrebuchet reports 45.8473814131 N
+    assert np.min(ground.forces["sling_tension"]) == pytest.approx(45.8473814131, rel=1e-6)
+
+
+def test_energy_is_conserved_through_the_constrained_phases(pytrebuchet):
+    """The frictionless ground does no work (its force is normal to the motion): the
+    mechanical energy of the machine stays constant over the ground and sling phases."""
+    e0 = pytrebuchet.phase("ground").energy[0]
+    for name in ("ground", "sling"):
+        energy = pytrebuchet.phase(name).energy
+        assert np.max(np.abs(energy - e0)) < 1e-8 * max(1.0, np.max(np.abs(pytrebuchet.phase(name).kinetic)))
+
+
+def test_machine_declared_in_a_file_throws_as_the_builtin(pytrebuchet):
+    traj = launchopt.load(PEERS / "pytrebuchet_hcw_custom.yaml").simulate()
+    for name in ("lift_off", "release", "landing"):
+        assert traj.events[name] == pytest.approx(pytrebuchet.events[name], rel=1e-10)
+    assert traj.range == pytest.approx(pytrebuchet.range, rel=1e-10)
+    np.testing.assert_allclose(traj.phase("ground").forces["normal_force"][:50],
+                               pytrebuchet.phase("ground").forces["normal_force"][:50], rtol=1e-8, atol=1e-8)
+
+
+def test_release_at_the_event_time_is_the_same_throw(pytrebuchet, tmp_path):
+    text = PYTREBUCHET.read_text() + f"launch: {{release: {{time: {pytrebuchet.events['release']!r}}}}}\n"
+    path = tmp_path / "by_time.yaml"
+    path.write_text(text)
+    traj = launchopt.load(path).simulate()
+    assert traj.range == pytest.approx(pytrebuchet.range, rel=1e-9)
+    assert traj.release.angle == pytest.approx(math.pi / 4, abs=1e-9)
+
+
+def test_release_angle_never_reached_names_the_event_and_phase(capsys):
+    code, out, err = run_cli(capsys, "simulate", PYTREBUCHET, "--set", "release_angle=95*pi/180")
+    assert code == 4
+    assert "release" in err and "sling" in err
+    assert "Traceback" not in err
+
+
+def test_initial_state_off_the_ground_contact_is_bad_input(tmp_path, capsys):
+    text = (PEERS / "pytrebuchet_hcw_custom.yaml").read_text().replace(
+        "initial: {u: asin(h/l2) - pi/2, v: pi/2 - asin(h/l2), w: asin(h/l2)}",
+        "initial: {u: asin(h/l2) - pi/2 + 0.1, v: pi/2 - asin(h/l2), w: asin(h/l2)}")
+    path = tmp_path / "off.yaml"
+    path.write_text(text)
+    code, _, err = run_cli(capsys, "simulate", path)
+    assert code == 2
+    assert "normal_force" in err and "Traceback" not in err
+
+
+def test_contact_on_an_unknown_point_is_bad_input(tmp_path, capsys):
+    text = (PEERS / "pytrebuchet_hcw_custom.yaml").read_text().replace(
+        "contacts: {normal_force: {point: projectile, curve: y}}",
+        "contacts: {normal_force: {point: stone, curve: y}}")
+    path = tmp_path / "unknown.yaml"
+    path.write_text(text)
+    code, _, err = run_cli(capsys, "simulate", path)
+    assert code == 2
+    assert "stone" in err and "Traceback" not in err
+
+
+def _linear_drag_landing(x0, y0, vx0, vy0, K, m, wind):
+    """The closed form of a point under F = -K (v - w) and gravity, landing where y = y0 on
+    the way down (bisection on the closed form, independent of launchopt)."""
+    tau = m / K
+
+    def y(t):
+        return y0 + (vy0 + G * tau) * tau * (1 - math.exp(-t / tau)) - G * tau * t
+
+    lo, hi = 1e-6, 1.0
+    while y(hi) > y0:
+        lo, hi = hi, 2 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if y(mid) > y0 else (lo, mid)
+    t = 0.5 * (lo + hi)
+    return t, x0 + wind * t + (vx0 - wind) * tau * (1 - math.exp(-t / tau))
+
+
+@pytest.mark.parametrize("wind", [-6.0, 0.0, 4.0])
+def test_wind_shifts_a_linear_drag_flight_as_the_closed_form(wind):
+    m, K, V0, angle = 50.0, 5.0, 24.0, 1.2
+    throw = Throw(models.get("point_mass"), {"m": m},
+                  {"DX": V0 * math.cos(angle), "DY": V0 * math.sin(angle)}, drag=Drag(K=K, wind=wind))
+    traj = simulate(throw, TIGHT)
+    t, x = _linear_drag_landing(0.0, 0.0, V0 * math.cos(angle), V0 * math.sin(angle), K, m, wind)
+    assert traj.flight_time == pytest.approx(t, rel=1e-9)
+    assert traj.range == pytest.approx(x, rel=1e-9)
+
+
+def test_wind_enters_quadratic_drag_relative_to_the_air(tmp_path):
+    """With a constant Cd a tail wind carries the projectile further and a head wind less far,
+    and the launch does not feel the air. (With pytrebuchet's Clift-Grace-Weber Cd a 5 m/s
+    tail wind shortens the throw: the slower relative flow falls below the drag crisis, Re
+    about 6e5 for this 0.35 m sphere, and Cd rises from about 0.1 to about 0.5.)"""
+    text = PYTREBUCHET.read_text().replace("Cd: clift_grace_weber(Re)", "Cd: 0.47")
+    path = tmp_path / "constant_cd.yaml"
+    path.write_text(text)
+    problem = launchopt.load(path)
+    calm, tail, head = (problem.with_parameters({"wind": w}).simulate() for w in (0.0, 5.0, -5.0))
+    assert tail.events["release"] == calm.events["release"] == head.events["release"]
+    assert head.range < calm.range < tail.range
+    cgw = launchopt.load(PYTREBUCHET)
+    assert cgw.with_parameters({"wind": 5.0}).simulate().range < cgw.simulate().range  # the drag crisis
+
+
+def test_payload_below_the_ground_in_the_launch_is_a_warning(tmp_path, capsys):
+    # the machine of the issue: pytrebuchet's trebuchet from rest without its ground phase
+    text = (PEERS / "pytrebuchet_hcw_custom.yaml").read_text()
+    start = text.index("    phases:")
+    end = text.index("    release: angle")
+    path = tmp_path / "no_ground.yaml"
+    path.write_text(text[:start] + text[end:])
+    code, out, _ = run_cli(capsys, "simulate", path)
+    assert code == 0
+    assert "below the ground" in out
+
+
+def test_simulate_json_has_events_and_force_histories(tmp_path, capsys):
+    path = tmp_path / "hcw.json"
+    code, _, _ = run_cli(capsys, "simulate", PYTREBUCHET, "--json", path)
+    assert code == 0
+    data = json.loads(path.read_text())
+    assert set(data["events"]) == {"lift_off", "release", "landing"}
+    phases = {p["name"]: p for p in data["phases"]}
+    assert set(phases["ground"]["forces"]) == {"normal_force", "sling_tension"}
+    assert set(phases["sling"]["forces"]) == {"sling_tension"}
+    for p in phases.values():
+        for values in p["forces"].values():
+            assert len(values) == len(p["t"])
+
+
+# -- the design problems of pytrebuchet's optimizer -----------------------------------------
+
+DESIGN = PEERS / "pytrebuchet_hcw_design.yaml"
+TAUT = PEERS / "pytrebuchet_hcw_design_taut.yaml"
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    """Each design file solved once through the command line, with its --json."""
+    out = {}
+    for path in (DESIGN, TAUT):
+        target = tmp_path_factory.mktemp("design") / f"{path.stem}.json"
+        code = launchopt.cli.main(["solve", str(path), "--json", str(target)])
+        out[path.stem] = (code, json.loads(target.read_text()))
+    return out
+
+
+@pytest.mark.parametrize("path", [DESIGN, TAUT], ids=["free", "taut"])
+def test_design_files_reach_their_global_optima(path, solved):
+    """The expect blocks hold the independent global search's optima (a grid over the three
+    variables and Nelder-Mead polishes beside pytrebuchet's physics), not launchopt's own."""
+    from launchopt.checking import found_value
+
+    code, data = solved[path.stem]
+    assert code == 0 and data["status"] == "optimal"
+    solution = launchopt.optimize.Solution.from_dict(data)
+    (case,) = launchopt.load(path).expect
+    for name, expected in case.values.items():
+        assert expected.holds(found_value(solution, name)), (name, found_value(solution, name), expected.value)
+
+
+def test_solve_json_reports_lift_off_and_the_least_sling_tension(solved):
+    for stem in ("pytrebuchet_hcw_design", "pytrebuchet_hcw_design_taut"):
+        q = solved[stem][1]["quantities"]
+        assert 0 < q["lift_off_time"] < q["release_time"]
+        assert math.isfinite(q["min_sling_tension"])
+    # the free optimum would need a sling that pushes; the taut one just stays taut
+    assert solved["pytrebuchet_hcw_design"][1]["quantities"]["min_sling_tension"] < -100
+    assert solved["pytrebuchet_hcw_design_taut"][1]["quantities"]["min_sling_tension"] > -1e-3
+
+
+def test_taut_optimum_keeps_the_sling_taut_in_a_dense_independent_simulation(solved):
+    """Re-simulated at 0.1 ms output (ten times the verification's grid) with RK4 at a fixed
+    1e-5 step, an integrator the solve never used: the tension stays >= 0 to within 1e-7 of
+    its size through the sling phase, and its dip is sharp and in the whip before release."""
+    from launchopt import IntegratorOptions
+
+    data = solved["pytrebuchet_hcw_design_taut"][1]
+    traj = launchopt.load(TAUT).simulate(data["variables"], IntegratorOptions(method="rk", step=1e-5,
+                                                                                output_step=1e-4))
+    sling = traj.phase("sling")
+    tension = sling.forces["sling_tension"]
+    assert np.min(tension) > -1e-7 * np.max(np.abs(tension))
+    k = int(np.argmin(tension))
+    assert 0 < k < len(tension) - 1 and sling.t[-1] - sling.t[k] < 0.5
+    assert traj.range == pytest.approx(data["quantities"]["range"], rel=1e-8)
