@@ -242,8 +242,10 @@ class Problem:
                     raise self._error(f"flight.drag.{key}", f"must not be negative, got {value:g}")
         if isinstance(self.drag.Cd, Expression) and not self.drag.Cd.names & {"Re", "speed"}:
             self._evaluate(self.drag.Cd, env, "flight.drag.Cd")
-        if self.ground is not None:
-            self._evaluate(self.ground, env, "flight.ground")
+        if self.ground is not None:  # a terrain at the range's origin
+            distance = ThrowDefinition.TERRAIN_DISTANCE
+            self._evaluate(self.ground, {**env, distance: 0.0} if distance in self.ground.names else env,
+                           "flight.ground")
         elif isinstance(self.model.ground, Expression):  # a custom mechanism's rule
             self._evaluate(self.model.ground, env, "model.custom.ground")
 
@@ -656,7 +658,11 @@ def _flight(top: Section, params, allowed: set[str]) -> tuple[Drag, Expression |
     except ValueError as err:
         raise d_sec.error(None, str(err)) from None
     d_sec.finish()
-    ground = sec.expression("ground", allowed)
+    distance = ThrowDefinition.TERRAIN_DISTANCE  # a terrain: the ground as an expression of the distance x
+    ground = sec.expression("ground", allowed | {distance})
+    if ground is not None and distance in ground.names and distance in allowed:
+        raise sec.error("ground", f"{distance!r} in the ground is the horizontal distance; the file also has a "
+                                  f"parameter or design variable {distance!r}: rename that one")
     sec.finish()
     return drag, ground
 

@@ -129,18 +129,47 @@ def _num(value: float, digits: int = 4) -> str:
     return f"{0.0 if abs(value) < 1e-12 else value:.{digits}g}"
 
 
-def _draw_ground(ax: Axes, traj: Trajectory, shade: bool = True) -> None:
-    ax.axhline(traj.ground, color=GROUND, lw=1.5, zorder=1, label=f"ground (landing height y = {_num(traj.ground)})")
+def draw_terrain(ax: Axes, terrain: np.ndarray | None, ground: float, shade: bool = True,
+                 label: str | None = None) -> None:
+    """The ground: a level line at ``ground``, or the terrain's profile (x, height) samples,
+    shaded below."""
+    if terrain is None:
+        ax.axhline(ground, color=GROUND, lw=1.5, zorder=1,
+                   label=label or f"ground (landing height y = {_num(ground)})")
+        if shade:
+            ax.axhspan(ground - 1e6, ground, color=GROUND, alpha=0.12, lw=0, zorder=0)
+        return
+    x, y = terrain[:, 0], terrain[:, 1]
+    ax.plot(x, y, color=GROUND, lw=1.5, zorder=1, label=label or "ground (terrain: the landing surface)")
     if shade:
-        ax.axhspan(traj.ground - 1e6, traj.ground, color=GROUND, alpha=0.12, lw=0, zorder=0)
+        ax.fill_between(x, y, np.full_like(y, float(np.min(y)) - 1e6), color=GROUND, alpha=0.12, lw=0, zorder=0)
+
+
+def _draw_ground(ax: Axes, traj: Trajectory, shade: bool = True) -> None:
+    draw_terrain(ax, traj.terrain, traj.ground, shade)
+
+
+def _low(traj: Trajectory) -> float:
+    """The lowest ground height drawn (the level ground, or the terrain's lowest sample)."""
+    return float(traj.ground) if traj.terrain is None else min(float(traj.ground), float(traj.terrain[:, 1].min()))
+
+
+def _terrain_points(traj: Trajectory, points: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """The terrain's samples within the x extent of ``points`` (so that a roof is in view)."""
+    if traj.terrain is None:
+        return []
+    lo, hi = _extent(points)
+    inside = (traj.terrain[:, 0] >= lo[0]) & (traj.terrain[:, 0] <= hi[0])
+    return [traj.terrain[inside]] if inside.any() else []
 
 
 def _draw_range(ax: Axes, traj: Trajectory, depth: float) -> None:
     """Dimension line from the origin of range to the landing point, just below the ground."""
-    y = traj.ground - depth
+    base = _low(traj)
+    y = base - depth
     x0, x1 = traj.origin, traj.landing.x
-    ax.plot([x0, x0], [traj.ground, y], color="0.35", lw=0.7)
-    ax.plot([x1, x1], [traj.ground, y], color="0.35", lw=0.7)
+    ax.plot([x0, x0], [traj.ground_at(x0), y], color="0.35", lw=0.7)
+    ax.plot([x1, x1], [traj.landing.y, y], color="0.35", lw=0.7)
     ax.annotate("", (x1, y), (x0, y), arrowprops=dict(arrowstyle="<|-|>", color="0.25", lw=0.9, shrinkA=0, shrinkB=0))
     ax.text(0.5 * (x0 + x1), y, f" range {traj.range:.4g} ", ha="center", va="center", fontsize=8,
             bbox=dict(boxstyle="square,pad=0.1", fc="white", ec="none"))
@@ -307,7 +336,8 @@ def _draw_machine(ax: Axes, traj: Trajectory, info: _Info, snapshots: int, scale
 def _trebuchet_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     """Two panels: the whole throw above, the machine's launch phase zoomed below."""
     launch, flight = traj.phases[0], traj.flight
-    lo, hi = _extent([*flight.points.values(), *launch.points.values(), [[traj.origin, traj.ground]]])
+    drawn = [*flight.points.values(), *launch.points.values(), [[traj.origin, traj.ground]]]
+    lo, hi = _extent(drawn + _terrain_points(traj, drawn))
     span = hi - lo
     padx, pady = 0.02 * span[0], 0.06 * span[1]
     width, machine_h = 11.0, 6.0
@@ -328,7 +358,7 @@ def _trebuchet_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     top.add_patch(Rectangle(box[:2], box[2] - box[0], box[3] - box[1], fill=False, ec="0.3", lw=0.8, zorder=8,
                             label="launch phase, enlarged below"))
     top.set_xlim(lo[0] - padx, hi[0] + padx)
-    top.set_ylim(traj.ground - 3.2 * pady, hi[1] + pady)
+    top.set_ylim(_low(traj) - 3.2 * pady, hi[1] + pady)
     _finish_xy(top)
     top.legend(loc="best", fontsize=8, framealpha=0.9)
     fig.suptitle(f"{info.title}: released at t = {traj.release.t:.4g}, {_drag_text(traj)}\n{_stats(traj)}",
@@ -351,7 +381,8 @@ def _trebuchet_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
 
 def _body_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     flight = traj.flight
-    lo, hi = _extent([*flight.points.values(), [[traj.origin, traj.ground]]])
+    drawn = [*flight.points.values(), [[traj.origin, traj.ground]]]
+    lo, hi = _extent(drawn + _terrain_points(traj, drawn))
     span = hi - lo
     pad = 0.05 * span.max()
     width = 10.0
@@ -361,7 +392,7 @@ def _body_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     _draw_body(ax, traj, info, snapshots)
     _draw_range(ax, traj, 0.9 * pad)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(traj.ground - 1.7 * pad, hi[1] + 1.5 * pad)
+    ax.set_ylim(_low(traj) - 1.7 * pad, hi[1] + 1.5 * pad)
     _finish_xy(ax)
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=4, fontsize=8, frameon=False)
     fig.suptitle(f"{info.title}: {_drag_text(traj)};  {_parameter_text(traj, per_line=99)}\n{_stats(traj)}",

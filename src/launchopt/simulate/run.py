@@ -476,6 +476,13 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
             warnings.append(f"the payload passes below the ground during the launch (down to {low:.6g}, "
                             f"ground {ground:.6g})")
     p = np.asarray(definition.parameters(P)).ravel()
+    origin = float(definition.origin(starts[0], P))
+    terrain = None
+    if definition.terrain_varies:
+        xs = np.concatenate([[origin, landing.x]] + [pts[:, 0] for rec in records for pts in rec.points.values()])
+        lo, hi = float(np.min(xs)), float(np.max(xs))
+        pad = 0.15 * max(hi - lo, 1e-9)
+        terrain = terrain_profile(definition, P, origin, lo - pad, hi + pad)
     return Trajectory(
         model=model.name,
         kind=model.kind,
@@ -488,7 +495,7 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
         departure=departure,
         landing=landing,
         ground=ground,
-        origin=float(definition.origin(starts[0], P)),
+        origin=origin,
         range=values["range"],
         flight_time=values["flight_time"],
         revolutions=values["revolutions"],
@@ -498,7 +505,43 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
         events={ph.event_name: t for ph, t in zip(phases, times)},
         values=values,
         warnings=tuple(warnings),
+        terrain=terrain,
     )
+
+
+#: Samples of a terrain profile, and the bisections that place each of its jumps.
+TERRAIN_SAMPLES, TERRAIN_BISECTIONS = 801, 48
+
+
+def terrain_profile(definition: ThrowDefinition, P, origin: float, lo: float, hi: float) -> np.ndarray:
+    """Samples (world x, height) of the ground from ``lo`` to ``hi``, the range's origin at
+    ``origin``; a jump (a step) gets two samples either side of it, placed by bisection, so
+    that a wall is drawn vertical."""
+    def height(x: np.ndarray) -> np.ndarray:
+        return np.asarray(mapped(definition.terrain, x.size)(x[None, :] - origin, P)).ravel()
+
+    x = np.linspace(lo, hi, TERRAIN_SAMPLES)
+    y = height(x)
+    # a jump: the change over one interval far larger than over its neighbours (a slope or a
+    # kink changes by about as much over each)
+    dy = np.abs(np.diff(y))
+    around = np.maximum(np.concatenate([[0.0], dy[:-1]]), np.concatenate([dy[1:], [0.0]]))
+    jumps = np.nonzero(dy > 4 * around + 1e-9 * max(1.0, float(np.max(np.abs(y)))))[0]
+    extra_x, extra_y = [], []
+    for k in jumps:
+        a, b = x[k], x[k + 1]
+        ya = y[k]
+        for _ in range(TERRAIN_BISECTIONS):
+            m = 0.5 * (a + b)
+            if abs(float(height(np.array([m]))[0]) - ya) <= 0.5 * dy[k]:
+                a = m
+            else:
+                b = m
+        extra_x += [a, b]
+        extra_y += list(height(np.array([a, b])))
+    xs, ys = np.concatenate([x, extra_x]), np.concatenate([y, extra_y])
+    order = np.argsort(xs, kind="stable")
+    return np.column_stack([xs[order], ys[order]])
 
 
 def simulate_launch(throw: Throw, options: IntegratorOptions | None = None) -> tuple[Phase, ...]:

@@ -167,7 +167,10 @@ class Trajectory:
     landing
         State at the first descending crossing of the ground height.
     ground, origin
-        Landing height and the x that range is measured from.
+        Landing height (under the range's origin) and the x that range is measured from.
+    terrain
+        Where the ground is not level: samples (x, height) of it, shape (N, 2), over the
+        throw's extent (jumps of a step kept sharp); None on level ground.
     range, flight_time, revolutions
         Landing x minus origin; landing time minus flight start; |w(T) - w(0)| / 2 pi
         (0 for a point-mass payload).
@@ -207,6 +210,19 @@ class Trajectory:
     events: Mapping[str, float] = field(default_factory=dict)
     values: Mapping[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    terrain: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.terrain is not None:
+            object.__setattr__(self, "terrain", np.asarray(self.terrain, dtype=float).reshape(-1, 2))
+            self.terrain.flags.writeable = False
+
+    def ground_at(self, x) -> np.ndarray | float:
+        """The ground height at ``x`` (world x): the terrain's samples interpolated, or the
+        level ground."""
+        if self.terrain is None:
+            return np.full_like(np.asarray(x, dtype=float), self.ground) if np.ndim(x) else float(self.ground)
+        return np.interp(x, self.terrain[:, 0], self.terrain[:, 1])
 
     @property
     def flight(self) -> Phase:
@@ -254,6 +270,7 @@ class Trajectory:
         d["events"] = {k: float(v) for k, v in self.events.items()}
         d["quantities"] = {k: _num(v) for k, v in self.values.items()}
         d["warnings"] = list(self.warnings)
+        d["terrain"] = self.terrain.tolist() if self.terrain is not None else None
         if arrays:
             d["phases"] = [ph.to_dict() for ph in self.phases]
         return d
@@ -283,6 +300,7 @@ class Trajectory:
             events=dict(d.get("events", {})),
             values={k: (math.nan if v is None else float(v)) for k, v in d.get("quantities", {}).items()},
             warnings=tuple(d.get("warnings", ())),
+            terrain=np.asarray(d["terrain"], dtype=float) if d.get("terrain") is not None else None,
         )
 
     def save(self, path: str | Path) -> None:

@@ -506,13 +506,13 @@ class ThrowDefinition:
             body = ca.vertcat(rc, vc)
         forces = drag_forces(self.spec.drag, mech.velocities, [pt.mass for pt in mech.points], self._drag_value)
         dyn = mech.dynamics(forces)
-        self._ground = self._ground_height(x0)
-        landing = body[1] - self._ground
+        landing = body[1] - self._terrain_under(body[0], x0)
         end = dict(kind="event", g=landing, direction=-1, name="landing")
         phase = self._phase("flight", mech, pvec, ca.vertcat(mech.qdot, dyn.qdd), {}, {"height": body[1]},
                             ca.SX(0, 1), body, end, start, rename=rename)
         drag = self.spec.drag
-        if model.kind == "trebuchet" and not drag.physical and drag.law in ("none", "linear"):
+        if model.kind == "trebuchet" and not drag.physical and drag.law in ("none", "linear") and \
+                not self.terrain_varies:  # the closed-form landing's Newton assumes level ground
             phase.exact, phase.apex = self._linear_flight(pvec[0], self._pvalues["g"])
             phase.exact_landing = self._exact_landing(phase, self._pvalues["g"])
         return phase
@@ -570,6 +570,44 @@ class ThrowDefinition:
         apex = ca.if_else(k * up / g < 1e-8, up / g, ca.log1p(k * up / g) / ca.fmax(k, 1e-300))
         return exact, ca.Function("flight_apex", [x0, self.P], [apex])
 
+    #: The name of the horizontal distance in a ground expression (see :meth:`_terrain_under`).
+    TERRAIN_DISTANCE = "x"
+
+    def _terrain_under(self, x_body: ca.SX, x0: ca.SX) -> ca.SX:
+        """The ground height under the flying body at ``x_body``; sets :attr:`terrain`
+        (``(d, P) -> height``), :attr:`terrain_varies` and the height under the range's
+        origin (:attr:`ground`).
+
+        A ground expression may name ``x``: the horizontal distance measured as the range is
+        (from the range's origin, positive in the throw direction), so that a roof whose edge
+        lies at range X0 is ``H*step(x - X0)`` and a slope is ``s*x``. The landing is then
+        the first descending crossing of that terrain.
+        """
+        d = ca.SX.sym(self.TERRAIN_DISTANCE)
+        value = self.spec.ground if self.spec.ground is not None else self.model.ground
+        height = None
+        if isinstance(value, Expression) and self.TERRAIN_DISTANCE in value.names:
+            height = self._value(value, {**self.env, self.TERRAIN_DISTANCE: d}, "ground", margins=False)
+        self.terrain_varies = height is not None and bool(ca.depends_on(height, d))
+        if not self.terrain_varies:  # level ground: as it always was
+            self._ground = self._ground_height(x0)
+            self.terrain = ca.Function("terrain", [d, self.P], [self._ground])
+            return self._ground
+        origin = self._launch_point(x0)[0] if self.model.range_from == "launch" else ca.SX(0)
+        self._ground = ca.substitute(height, d, ca.SX(0))
+        self.terrain = ca.Function("terrain", [d, self.P], [height])
+        return ca.substitute(height, d, x_body - origin)
+
+    def _launch_point(self, x0: ca.SX) -> ca.SX:
+        """The payload's (trebuchet) or the centre of mass's (body) position at the first
+        state ``x0``, as an expression of the inputs."""
+        mech = self.model.mechanism
+        if self.model.kind == "trebuchet":
+            point = mech.points[mech.point(self.model.payload)].position
+        else:
+            point = sum(pt.mass * pt.position for pt in mech.points) / mech.total_mass
+        return ca.substitute(ca.substitute(point, mech.p, self._pvec), mech.state, x0)
+
     def _ground_height(self, x0: ca.SX) -> ca.SX:
         """The landing height, an expression of the inputs and of the first state ``x0``: the
         throw's, else the model's rule, else the launch height of the payload (trebuchet) or
@@ -578,12 +616,7 @@ class ThrowDefinition:
             return self._value(self.spec.ground, self.env, "ground")
         if self.model.ground is not None:
             return self._value(self.model.ground, self.env, "ground")
-        mech = self.model.mechanism
-        if self.model.kind == "trebuchet":
-            height = mech.points[mech.point(self.model.payload)].position[1]
-        else:
-            height = (sum(pt.mass * pt.position for pt in mech.points) / mech.total_mass)[1]
-        return ca.substitute(ca.substitute(height, mech.p, self._pvec), mech.state, x0)
+        return self._launch_point(x0)[1]
 
     # -- quantities ----------------------------------------------------------------------
 
