@@ -325,9 +325,11 @@ def _run(args) -> int:
         return _solve(args)
     if args.command == "check":
         return _check(args)
-    if args.command in ("sweep", "table", "aim"):
+    if args.command in ("sweep", "table", "aim", "battery"):
         from . import studycli
 
+        if args.command == "battery":
+            return studycli.run_battery_command(args, _output_path, parse_sets, STATUS_EXIT)
         if args.command == "sweep":
             return studycli.run_sweep_command(args, _output_path, parse_sets)
         if args.command == "table":

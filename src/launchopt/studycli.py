@@ -7,9 +7,13 @@ Their contract for scripts::
     launchopt table FILE --range START:STOP:COUNT [--set ...] [--store PATH] [--csv PATH] [--plot PATH]
                          [--workers N] [--scheduler ADDRESS]
     launchopt aim FILE --range R [--set ...] [--table PATH] [--json PATH] [--plot PATH]
+    launchopt battery FILE (--targets X1,X2,... | --area START:STOP --containers N) [--launchers P1,P2,...]
+                      [--param NAME] [--set ...] [--json PATH] [--plot PATH] [--store PATH] [--workers N]
+                      [--scheduler ADDRESS]
 
-``sweep`` and ``table`` exit 0 once every case is stored (whatever the cases' statuses; the
-store and the CSV have them), 4 when a worker died (re-run to resume); ``aim`` exits like
+``battery`` exits 0 when every impact point is reached, 3 when some are out of reach, 4 when
+a solve failed or a worker died; ``sweep`` and ``table`` exit 0 once every case is stored
+(whatever the cases' statuses; the store and the CSV have them), 4 when a worker died (re-run to resume); ``aim`` exits like
 ``solve``: 0 optimal, 3 out of reach, 4 failed.
 """
 
@@ -55,6 +59,18 @@ def add_parsers(sub, output_path: Callable) -> None:
     aim.add_argument("--table", metavar="PATH", help="firing table store (default: the one 'launchopt table' wrote)")
     aim.add_argument("--json", metavar="PATH", help="write status, variables, quantities as JSON (like solve)")
     aim.add_argument("--plot", metavar="PATH", help="picture of the throw (PNG)")
+    battery = sub.add_parser("battery", help="several launchers covering a fire area: each impact point by its "
+                                             "cheapest launcher")
+    battery.add_argument("file", help="problem file (YAML) with a 'range == NAME' constraint")
+    battery.add_argument("--targets", metavar="X1,X2,...", help="impact points along x")
+    battery.add_argument("--area", metavar="START:STOP", help="the fire area, covered by --containers impacts")
+    battery.add_argument("--containers", type=int, metavar="N", help="impacts spread evenly over --area")
+    battery.add_argument("--launchers", metavar="P1,P2,...", default="0", help="launcher positions (default 0)")
+    battery.add_argument("--param", metavar="NAME", help="the range parameter (default: from 'range == NAME')")
+    _common(battery)
+    battery.add_argument("--store", metavar="PATH", help="SQLite store of the solves (default out/batteries/...)")
+    battery.add_argument("--json", metavar="PATH", help="write the battery and its shots as JSON")
+    battery.add_argument("--plot", metavar="PATH", help="picture of the scene: launchers, trajectories, impacts")
 
 
 def _common(parser) -> None:
@@ -276,3 +292,108 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
         print(f"  wrote {path}")
     return status_exit[sol.status]
 
+
+
+def _battery_points(args) -> tuple[tuple[float, ...], tuple[float, float] | None]:
+    """The impact points of ``--targets``, or of ``--area`` with ``--containers``."""
+    from .study.battery import parse_area, parse_targets, spread
+
+    if (args.targets is None) == (args.area is None):
+        raise ProblemError("battery: give either --targets X1,X2,... or --area START:STOP with --containers N")
+    if args.targets is not None:
+        if args.containers is not None:
+            raise ProblemError("--containers: goes with --area, not with --targets")
+        return parse_targets(args.targets), None
+    if args.containers is None:
+        raise ProblemError(f"--area {shorten(args.area)}: needs --containers N (how many impacts cover it)")
+    area = parse_area(args.area)
+    return spread(*area, args.containers), area
+
+
+def run_battery_command(args, output_path: Callable, parse_sets: Callable, status_exit: dict) -> int:
+    """``launchopt battery``."""
+    from .study.battery import check_level_ground, parse_launchers, shot_trajectories, solve_battery
+    from .study.table import range_parameter
+
+    targets, area = _battery_points(args)
+    launchers = parse_launchers(args.launchers)
+    json_path = output_path("--json", args.json, (".json",))
+    csv_path, plot_path, problem = _study_inputs(argparse_copy(args, csv=None), output_path, parse_sets)
+    del csv_path
+    range_parameter(problem, args.param)  # bad input before any work
+    check_level_ground(problem)
+    if args.store:
+        output_path("--store", args.store, (".sqlite", ".db", ".sqlite3"))
+    client = _connect(args)
+    try:
+        print(f"{problem.name}: battery of {len(launchers)} launcher{'s' * (len(launchers) != 1)}, "
+              f"{len(targets)} impact points", file=sys.stderr, flush=True)
+        battery, code = _resumable(Path(args.store or "out/batteries"), "solves", lambda: solve_battery(
+            problem, targets, launchers, args.store, args.param, args.workers, client, area=area))
+    finally:
+        if client is not None:
+            client.close()
+    if battery is None:
+        return code
+    written = []
+    if json_path:
+        try:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            json_path.write_text(json.dumps(battery.to_dict(), indent=1))
+        except OSError as err:
+            raise ProblemError(f"--json {json_path}: cannot write ({err.strerror or err})") from None
+        written.append(json_path)
+    if plot_path:
+        from .plots.scene import plot_battery
+
+        try:
+            plot_battery(battery, shot_trajectories(problem, battery), plot_path)
+        except OSError as err:
+            raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
+        written.append(plot_path)
+    statuses = {s.status for s in battery.shots}
+    code = status_exit["failed"] if statuses & {"failed", "error"} else \
+        status_exit["out_of_reach"] if "out_of_reach" in statuses else status_exit["optimal"]
+    args.exit_code = code  # kept if the reader of the output goes away
+    print(battery_text(problem, battery))
+    for path in written:
+        print(f"  wrote {path}")
+    return code
+
+
+def argparse_copy(args, **changes):
+    """A copy of parsed arguments with some replaced."""
+    import argparse
+
+    out = argparse.Namespace(**vars(args))
+    for key, value in changes.items():
+        setattr(out, key, value)
+    return out
+
+
+def battery_text(problem: Problem, battery) -> str:
+    """The battery as text: one row per impact point, the unreachable ones listed."""
+    names = list(problem.design.names)
+    where = ", ".join(f"{p:g}" for p in battery.launchers)
+    area = f" over the fire area {battery.area[0]:g} .. {battery.area[1]:g}" if battery.area else ""
+    lines = [f"{problem.name}: battery of {len(battery.launchers)} launcher{'s' * (len(battery.launchers) != 1)} "
+             f"at x = {where}, {len(battery.shots)} impact points{area}",
+             f"  each point by the launcher with the {'least' if battery.sense == 'minimize' else 'greatest'} "
+             f"{battery.objective}, solved for {battery.parameter} = impact - launcher's x"]
+    head = ["impact", "launcher", "at x", battery.parameter, "status", "objective", *names, "flight_time"]
+    lines.append("  " + "".join(f"{h:>13}" for h in head))
+    for s in battery.shots:
+        fmt = lambda v: f"{v:.8g}" if v is not None and math.isfinite(v) else "-"  # noqa: E731
+        cells = [f"{s.target:.6g}", "-" if s.launcher is None else str(s.launcher),
+                 "-" if s.position is None else f"{s.position:g}", fmt(s.distance), s.status, fmt(s.objective),
+                 *(fmt(s.variables.get(n)) for n in names), fmt(s.quantities.get("flight_time"))]
+        lines.append("  " + "".join(f"{c:>13}" for c in cells))
+    missed = battery.unreachable
+    lines.append(f"  reached           {len(battery.shots) - len(missed)} of {len(battery.shots)}, total objective "
+                 f"{battery.total:.10g}")
+    for s in missed:
+        lines.append(f"  unreachable       {s.target:g}: {s.message}")
+    r = battery.result
+    lines.append(f"  solves            {len(r.rows)} distances ({r.solved} solved in {r.elapsed:.2f} s, {r.skipped} "
+                 f"from the store, {r.backend}); store {r.store}")
+    return "\n".join(lines)
