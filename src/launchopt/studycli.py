@@ -318,8 +318,8 @@ def run_battery_command(args, output_path: Callable, parse_sets: Callable, statu
     targets, area = _battery_points(args)
     launchers = parse_launchers(args.launchers)
     json_path = output_path("--json", args.json, (".json",))
-    csv_path, plot_path, problem = _study_inputs(argparse_copy(args, csv=None), output_path, parse_sets)
-    del csv_path
+    args.csv = None  # a battery writes no CSV
+    _, plot_path, problem = _study_inputs(args, output_path, parse_sets)
     range_parameter(problem, args.param)  # bad input before any work
     check_level_ground(problem)
     if args.store:
@@ -359,16 +359,6 @@ def run_battery_command(args, output_path: Callable, parse_sets: Callable, statu
     for path in written:
         print(f"  wrote {path}")
     return code
-
-
-def argparse_copy(args, **changes):
-    """A copy of parsed arguments with some replaced."""
-    import argparse
-
-    out = argparse.Namespace(**vars(args))
-    for key, value in changes.items():
-        setattr(out, key, value)
-    return out
 
 
 def battery_text(problem: Problem, battery) -> str:
