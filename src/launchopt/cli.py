@@ -64,17 +64,46 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
     sim.add_argument("--json", metavar="PATH", help="write the trajectory as JSON (reload with Trajectory.load)")
     sim.add_argument("--plot", metavar="PATH", help="write the trajectory picture (PNG) and phase portraits beside it")
+    _animation_options(sim)
     solve = sub.add_parser("solve", help="solve the design block of a problem file (IPOPT), verified by re-simulation")
     solve.add_argument("file", help="problem file (YAML) with a design block")
     solve.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
     solve.add_argument("--json", metavar="PATH", help="write the solution as JSON (reload with Solution.load)")
     solve.add_argument("--plot", metavar="PATH", help="write the optimal throw's picture (PNG)")
+    _animation_options(solve)
     from .studycli import add_parsers
 
     add_parsers(sub, _output_path)
     check = sub.add_parser("check", help="solve problem files and compare with their expect blocks")
     check.add_argument("paths", nargs="*", default=["problems"], help="problem files or directories (default: problems)")
     return parser
+
+
+def _animation_options(parser) -> None:
+    parser.add_argument("--animate", metavar="PATH", help="write an animation of the throw (.gif; .mp4 with ffmpeg)")
+    parser.add_argument("--slow", type=float, metavar="F", help="the animation F times slower than real time")
+
+
+def _animation_path(args) -> Path | None:
+    """``--animate``'s file, checked before any work (``--slow`` only with it)."""
+    if args.animate is None:
+        if args.slow is not None:
+            raise ProblemError("--slow: goes with --animate PATH")
+        return None
+    from .plots.animation import check_animation_path  # matplotlib only when an animation is asked for
+
+    if args.slow is not None and not (math.isfinite(args.slow) and args.slow > 0):
+        raise ProblemError(f"--slow {args.slow:g}: expected a positive factor (1 is real time, 4 four times slower)")
+    return check_animation_path(args.animate)
+
+
+def _animate(args, path: Path | None, traj: Trajectory) -> list[Path]:
+    """Write ``--animate``'s file of ``traj`` (nothing without it)."""
+    if path is None or traj is None:
+        return []
+    from .plots.animation import save_animation
+
+    return _write("--animate", path, lambda p: [save_animation(traj, p, slow=args.slow or 1.0).path])
 
 
 def parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -215,6 +244,7 @@ def _save_json(traj: Trajectory, path: Path) -> list[Path]:
 def _simulate(args) -> int:
     json_path = _output_path("--json", args.json, (".json",))
     plot_path = _output_path("--plot", args.plot, (".png",))
+    animation = _animation_path(args)
     problem = load(args.file, parse_sets(args.set), "--set")
     traj = problem.simulate()
     written = _write("--json", json_path, lambda p: _save_json(traj, p)) if json_path else []
@@ -222,6 +252,7 @@ def _simulate(args) -> int:
         from .plots import save_throw_plots  # matplotlib only when a picture is asked for
 
         written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p))
+    written += _animate(args, animation, traj)
     print(summary_text(problem, traj))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
         print(f"  wrote {path}")
@@ -271,6 +302,7 @@ def solution_text(problem: Problem, sol) -> str:
 def _solve(args) -> int:
     json_path = _output_path("--json", args.json, (".json",))
     plot_path = _output_path("--plot", args.plot, (".png",))
+    animation = _animation_path(args)
     problem = load(args.file, parse_sets(args.set), "--set")
     if problem.design is None:
         raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
@@ -281,6 +313,7 @@ def _solve(args) -> int:
         from .plots import save_throw_plots
 
         written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p))
+    written += _animate(args, animation, sol.trajectory)
     args.exit_code = STATUS_EXIT[sol.status]  # kept if the reader of the output goes away
     print(solution_text(problem, sol))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
