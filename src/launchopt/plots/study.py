@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
@@ -75,7 +76,7 @@ def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: s
             ax.clabel(cs, fontsize=7, fmt="%.4g")
         if bad.any():  # every case without an optimum: grey, with its status's marker
             ax.pcolormesh(xs, ys, np.ma.masked_where(~bad, np.ones_like(data[f])), shading="nearest",
-                          cmap=matplotlib.colors.ListedColormap([NOT_OPTIMAL]))
+                          cmap=ListedColormap([NOT_OPTIMAL]))
             for st, marker in (("out_of_reach", "x"), ("failed", "s"), ("error", "!"), ("missing", ".")):
                 ii, jj = np.nonzero(status == st)
                 if ii.size:
@@ -119,10 +120,15 @@ def _spacing(x: np.ndarray) -> float:
 
 
 def _table_figure(rows, name: str, variables: list[str], limits: dict, title: str):
+    """The table over its own span (design above, revolutions and flight time below), and
+    beneath it a strip of the launcher's reachable range with the table's span marked, so that
+    limits far from the table do not squash it."""
     rows = sorted(rows, key=lambda r: r["parameters"][name])
     x = np.array([r["parameters"][name] for r in rows])
     ok = np.array([r["status"] == "optimal" for r in rows])
-    fig, (top, bottom) = _subplots(2, 1, (7.5, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+    fig = Figure(figsize=(7.5, 7.4), layout="constrained")
+    top, bottom, reach = fig.subplots(3, 1, gridspec_kw={"height_ratios": [3, 2, 0.75]})
+    bottom.sharex(top)
     for v in variables:
         y = np.array([r["variables"].get(v, np.nan) for r in rows])
         top.plot(x[ok], y[ok], "o-", ms=3, label=v)
@@ -134,20 +140,57 @@ def _table_figure(rows, name: str, variables: list[str], limits: dict, title: st
     twin = bottom.twinx()
     twin.plot(x[ok], flight[ok], "--", color="tab:gray", label="flight time")
     twin.set_ylabel("flight time")
+    lo, hi = (_limit(limits.get(k)) for k in ("min", "max"))
+    span = float(x.max() - x.min()) if x.size > 1 else max(abs(float(x[0])) if x.size else 1.0, 1.0)
+    left, right = float(x.min()) - 0.04 * span, float(x.max()) + 0.04 * span
     for ax in (top, bottom):
-        for key, text in (("min", "shortest reachable"), ("max", "longest reachable")):
-            value = limits.get(key)
-            if value is not None and math.isfinite(value):
-                ax.axvline(value, color="#b2182b", ls=":", lw=1.2)
-                if ax is top:
-                    ax.text(value, 0.98, f" {text}\n {value:.5g}", transform=ax.get_xaxis_transform(), va="top",
-                            ha="left" if key == "min" else "right", fontsize=8, color="#b2182b")
+        for value in (lo, hi):  # a limit inside the table's span: where the table stops
+            if value is not None and left <= value <= right:
+                ax.axvline(value, color=LIMIT, ls=":", lw=1.2)
         for xi in x[~ok]:
             ax.axvspan(xi - 0.5 * _spacing(x), xi + 0.5 * _spacing(x), color=NOT_OPTIMAL, lw=0)
         ax.grid(alpha=0.3)
-    top.legend(fontsize=8, loc="upper left")
+    top.set_xlim(left, right)
+    top.tick_params(labelbottom=False)
+    top.legend(fontsize=8, loc="best")
     lines = bottom.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
-    bottom.legend(lines, [h.get_label() for h in lines], fontsize=8, loc="upper left")
+    bottom.legend(lines, [h.get_label() for h in lines], fontsize=8, loc="best")
     bottom.set_xlabel(f"target range ({name})")
+    _reach_strip(reach, float(x.min()), float(x.max()), lo, hi)
     fig.suptitle(f"{title}: firing table" + (f" (grey: {int((~ok).sum())} without an optimum)" if (~ok).any() else ""))
     return fig
+
+
+LIMIT = "#b2182b"
+
+
+def _limit(value) -> float | None:
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def _reach_strip(ax, a: float, b: float, lo: float | None, hi: float | None) -> None:
+    """The launcher's reachable ranges as a bar on a number line, the table's span [a, b] on it."""
+    known = [v for v in (lo, hi) if v is not None]
+    left, right = min([a, *known]), max([b, *known])
+    pad = 0.03 * max(right - left, 1e-9)
+    scale = max(abs(left), abs(right), 1.0)
+    fmt = lambda v: f"{0.0 if abs(v) < 1e-9 * scale else v:.5g}"  # noqa: E731 - round-off as 0
+    if lo is not None and hi is not None:
+        ax.barh(0, hi - lo, left=lo, height=0.5, color="0.85", ec="0.55", lw=0.8, label="reachable")
+    ax.barh(0, max(b - a, 1e-3 * (right - left)), left=a, height=0.5, color="tab:blue", alpha=0.8,
+            label="this table")
+    for value, text, ha in ((lo, "shortest reachable", "left"), (hi, "longest reachable", "right")):
+        if value is not None:
+            ax.plot([value, value], [-0.35, 0.35], color=LIMIT, lw=1.5)
+            ax.text(value, 0.42, f"{text} {fmt(value)}", ha=ha, va="bottom", fontsize=8, color=LIMIT)
+    missing = [t for v, t in ((lo, "shortest"), (hi, "longest")) if v is None]
+    if missing:
+        ax.text(0.5, -0.55, f"{' and '.join(missing)} reachable range not determined", transform=ax.transAxes,
+                ha="center", va="top", fontsize=8, color=LIMIT)
+    ax.text(0.5 * (a + b), -0.35, f"table {fmt(a)} .. {fmt(b)}", ha="center", va="top", fontsize=8,
+            color="tab:blue")
+    ax.set_xlim(left - pad, right + pad)
+    ax.set_ylim(-1.0, 1.2)
+    ax.set_yticks([])
+    ax.set_title("the launcher's reach (the table's span in blue)", fontsize=9)
+    ax.spines[["left", "right", "top"]].set_visible(False)
