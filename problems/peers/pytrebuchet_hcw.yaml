@@ -6,6 +6,7 @@ description: >
   when its velocity angle above the horizontal falls through 45 degrees while it moves
   forwards and upwards; quadratic drag with the Clift-Grace-Weber smooth-sphere Cd(Re) at
   pytrebuchet's air density and viscosity, no wind. SI units.
+units: SI
 model: {name: hinged_counterweight, preset: pytrebuchet}   # l1 1.75, l2 6.8, l3 6.83, l4 2, h 5, m1 100, m2 4,
                                                             # arm 10.7 kg, Ia 65 about its CG at 2.52 m
 parameters:

@@ -7,6 +7,7 @@ description: >
   0.35 m; the longest throw over f, the sling length l3 and the release angle. pytrebuchet's
   start rule makes the distance jump where the long arm stops reaching the ground
   (f = h / L = 0.5853): below it the arm starts at 55 degrees from the horizontal. SI units.
+units: SI
 model:
   name: hinged_counterweight
   params: {l1: (1 - f)*L, l2: f*L, ma: arm_mass, Ia: arm_mass*L^2/12, la: (2*f - 1)*L/2,

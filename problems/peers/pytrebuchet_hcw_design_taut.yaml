@@ -6,6 +6,7 @@ description: >
   every mesh point of the sling phase and checked densely in the verification.
   pytrebuchet's own check, -(a . d) > 0 with d the unnormalised tip-to-projectile vector,
   leaves gravity out: it is not a force, and it admits slings that would have to push.
+units: SI
 model:
   name: hinged_counterweight
   params: {l1: (1 - f)*L, l2: f*L, ma: arm_mass, Ia: arm_mass*L^2/12, la: (2*f - 1)*L/2,

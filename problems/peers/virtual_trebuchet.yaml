@@ -7,6 +7,7 @@ description: >
   release angle; quadratic drag relative to the air with Virtual Trebuchet's air density and
   viscosity and its baseball Cd(Re) table, linear in Re between Re_k = 0.2*10^(k/10),
   24/Re below it, its last value above; the distance is the landing x from the pivot. SI units.
+units: SI
 model: {name: hinged_counterweight, preset: virtual_trebuchet}   # counterweight with its own inertia
 parameters:
   release_angle: 45*pi/180     # radians

@@ -24,6 +24,7 @@ from .errors import InputError, ProblemError, SimulationError
 from .problem import Problem, load
 from .messages import one_line, shorten
 from .simulate.trajectory import Trajectory
+from .units import units_of
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_OUT_OF_REACH, EXIT_FAILED, EXIT_MISSED = 0, 1, 2, 3, 4, 5
 
@@ -97,13 +98,15 @@ def _animation_path(args) -> Path | None:
     return check_animation_path(args.animate)
 
 
-def _animate(args, path: Path | None, traj: Trajectory) -> list[Path]:
+def _animate(args, path: Path | None, traj: Trajectory, problem: Problem) -> list[Path]:
     """Write ``--animate``'s file of ``traj`` (nothing without it)."""
     if path is None or traj is None:
         return []
     from .plots.animation import save_animation
 
-    return _write("--animate", path, lambda p: [save_animation(traj, p, slow=args.slow or 1.0).path])
+    u = units_of(problem)
+    return _write("--animate", path, lambda p: [save_animation(traj, p, slow=args.slow or 1.0, units=u.axis("x"),
+                                                               time_unit=u.of("t")).path])
 
 
 def parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -179,32 +182,37 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
     """The human-readable result of ``launchopt simulate``."""
     model = problem.model
     opts = problem.integrator
+    u = units_of(problem)
+    m, s, v, n = u.suffix("x"), u.suffix("t"), u.suffix("speed"), u.suffix("force")
     method = f"cvodes rtol {opts.rtol:g} atol {opts.atol:g}" if opts.method == "cvodes" else f"rk4 step {opts.step:g}"
     lines = [f"{problem.name}: {model.title} [{model.section}]"]
     if problem.description:
         lines.append(f"  {problem.description}")
     lines += [
+        f"  units             {u.title}",
         f"  integrator        {method}",
-        f"  drag              {drag_text(traj.drag, model.kind == 'body')}",
+        f"  drag              {drag_text(traj.drag, model.kind == 'body')}{u.suffix('K') if 'K' in traj.drag else ''}",
     ]
     if len(traj.events) > 1:
-        lines.append("  events            " + ", ".join(f"{k} t = {v:.10g}" for k, v in traj.events.items()))
+        lines.append("  events            " + ", ".join(f"{k} t = {v:.10g}{s}" for k, v in traj.events.items()))
     if traj.release:
         r = traj.release
-        lines.append(f"  release           t = {r.t:.6g} at ({r.x:.6g}, {r.y:.6g}), velocity ({r.vx:.6g}, {r.vy:.6g})")
+        lines.append(f"  release           t = {r.t:.6g}{s} at ({r.x:.6g}, {r.y:.6g}){m}, velocity "
+                     f"({r.vx:.6g}, {r.vy:.6g}){v}")
     for phase in traj.phases:
         for name, values in phase.forces.items():
             if values.size:
                 lines.append(f"  {name:<17} {phase.name}: from {values[0]:.6g} to {values[-1]:.6g}, "
-                             f"least {values.min():.6g}, most {values.max():.6g}")
+                             f"least {values.min():.6g}, most {values.max():.6g}{n}")
     lines += [
-        f"  departure         speed {traj.departure_speed:.8g}, angle {math.degrees(traj.departure_angle):.6g} deg",
-        f"  range             {traj.range:.10g}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
-        f"  flight_time       {traj.flight_time:.10g}",
+        f"  departure         speed {traj.departure_speed:.8g}{v}, angle {math.degrees(traj.departure_angle):.6g} deg",
+        f"  range             {traj.range:.10g}{m}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
+        f"  flight_time       {traj.flight_time:.10g}{s}",
         f"  revolutions       {traj.revolutions:.10g}",
-        f"  landing           t = {traj.landing.t:.10g} at x = {traj.landing.x:.10g}, y = {traj.landing.y:.10g}",
-        f"  impact speed      {traj.impact_speed:.8g}" + (f", spin rate {traj.spin_rate:.8g}" if model.spin else ""),
-        f"  max height        {traj.max_height:.8g} (ground {traj.ground:.6g})",
+        f"  landing           t = {traj.landing.t:.10g}{s} at x = {traj.landing.x:.10g}{m}, y = {traj.landing.y:.10g}{m}",
+        f"  impact speed      {traj.impact_speed:.8g}{v}" + (f", spin rate {traj.spin_rate:.8g}{u.suffix('spin_rate')}"
+                                                          if model.spin else ""),
+        f"  max height        {traj.max_height:.8g}{m} (ground {traj.ground:.6g}{m})",
     ]
     note, drift = _energy_note(traj)
     lines.append(f"  energy            {note}")
@@ -236,8 +244,17 @@ def _write(option: str, path: Path, write) -> list[Path]:
         raise ProblemError(f"{option} {path}: cannot write ({err.strerror or err})") from None
 
 
-def _save_json(traj: Trajectory, path: Path) -> list[Path]:
-    path.write_text(json.dumps(traj.to_dict(), indent=1))
+def _save_json(traj: Trajectory, path: Path, problem: Problem | None = None) -> list[Path]:
+    data = traj.to_dict()
+    if problem is not None:
+        data["units"] = units_of(problem).describe()
+    path.write_text(json.dumps(data, indent=1))
+    return [path]
+
+
+def save_solution(sol, path: Path, problem: Problem) -> list[Path]:
+    """A solution's JSON with the units of its fields (``Solution.load`` reads it back)."""
+    path.write_text(json.dumps({**sol.to_dict(), "units": units_of(problem).describe()}, indent=1))
     return [path]
 
 
@@ -247,12 +264,12 @@ def _simulate(args) -> int:
     animation = _animation_path(args)
     problem = load(args.file, parse_sets(args.set), "--set")
     traj = problem.simulate()
-    written = _write("--json", json_path, lambda p: _save_json(traj, p)) if json_path else []
+    written = _write("--json", json_path, lambda p: _save_json(traj, p, problem)) if json_path else []
     if plot_path:
         from .plots import save_throw_plots  # matplotlib only when a picture is asked for
 
-        written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p))
-    written += _animate(args, animation, traj)
+        written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p, units_of(problem)))
+    written += _animate(args, animation, traj, problem)
     print(summary_text(problem, traj))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
         print(f"  wrote {path}")
@@ -266,28 +283,32 @@ def solution_text(problem: Problem, sol) -> str:
     if problem.description:
         lines.append(f"  {problem.description.strip()}")
     starts = f", {sol.starts} IPOPT runs" if sol.starts > 1 else ""
+    u = units_of(problem)
     lines += [
         f"  status            {sol.status}: {sol.message}",
         f"  ipopt             {sol.ipopt_status}, {sol.iterations} iterations{starts}",
         f"  transcription     {sol.transcription}",
+        f"  units             {u.title}",
     ]
     if sol.status == "optimal":
-        lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = {sol.objective:.10g}")
+        lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = "
+                     f"{sol.objective:.10g}{u.suffix('objective')}")
     lb, ub, _ = problem.variable_bounds({**problem.named_values(), **(sol.parameters or {})})
     for i, (name, value) in enumerate(sol.variables.items()):
         label = "variables" if i == 0 else ""
         at = " (at lower bound)" if abs(value - lb[i]) <= 1e-7 * max(1, abs(lb[i])) else \
             " (at upper bound)" if abs(value - ub[i]) <= 1e-7 * max(1, abs(ub[i])) else ""
-        lines.append(f"  {label:<17} {name} = {value:.10g}   in [{lb[i]:g}, {ub[i]:g}]{at}")
+        lines.append(f"  {label:<17} {name} = {value:.10g}{u.suffix(name)}   in [{lb[i]:g}, {ub[i]:g}]{at}")
     for i, c in enumerate(sol.constraints):
         label = "constraints" if i == 0 else ""
         state = "active" if c.active else "inactive"
-        lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}   {state}")
+        unit = u.suffix(c.text.split()[0]) if c.text.split() else ""
+        lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}{unit}   {state}")
     q = sol.quantities
     if q:
         shown = ["range", "flight_time", "revolutions", "lift_off_time", "release_time", "release_speed",
                  "release_angle", "impact_speed", "max_height", "min_sling_tension"]
-        text = ", ".join(f"{k} {q[k]:.8g}" for k in shown if k in q and (k != "revolutions" or model.spin)
+        text = ", ".join(f"{k} {q[k]:.8g}{u.suffix(k)}" for k in shown if k in q and (k != "revolutions" or model.spin)
                          and (k not in ("release_time", "release_angle") or model.kind == "trebuchet"))
         source = "CVODES re-simulation" if sol.resimulated else "the NLP's values, not re-simulated"
         lines.append(f"  quantities        {text}   ({source})")
@@ -308,12 +329,12 @@ def _solve(args) -> int:
         raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
     print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
     sol = problem.solve()
-    written = _write("--json", json_path, lambda p: (sol.save(p), [p])[1]) if json_path else []
+    written = _write("--json", json_path, lambda p: save_solution(sol, p, problem)) if json_path else []
     if plot_path and sol.trajectory is not None:
         from .plots import save_throw_plots
 
-        written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p))
-    written += _animate(args, animation, sol.trajectory)
+        written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p, units_of(problem)))
+    written += _animate(args, animation, sol.trajectory, problem)
     args.exit_code = STATUS_EXIT[sol.status]  # kept if the reader of the output goes away
     print(solution_text(problem, sol))  # after the files: a closed pipe (| head) loses nothing
     for path in written:

@@ -91,6 +91,8 @@ class Problem:
         Expressions that set the model's parameters and initial coordinates / rates.
     launch, drag, ground
         The launch and the flight.
+    units
+        ``SI`` or ``conditional`` (the seed paper's): what the figures are labelled with.
     integrator
         Integrator options.
     locations
@@ -115,6 +117,7 @@ class Problem:
     solver_options: SolverOptions = field(default_factory=SolverOptions)
     expect: tuple[ExpectCase, ...] = ()
     sweep: SweepSpec | None = None
+    units: str = "conditional"
 
     # -- named parameters -------------------------------------------------------------
 
@@ -405,6 +408,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
     if design is not None:
         _check_variables_used(top, design, model, launch, model_params, initial, drag, ground)
     sweep = read_sweep(top, set(params), design is not None)
+    units = top.text("units", default="conditional", choices=("SI", "conditional"))  # labels only
     top.finish()
     locations = dict(top.locations)
     if custom is not None:  # expressions of the mechanism evaluated under the problem's keys
@@ -428,6 +432,7 @@ def loads(text: str, filename: str = "<problem>", name: str = "problem") -> Prob
         solver_options=solver_options,
         expect=expect,
         sweep=sweep,
+        units=units,
     )
 
 

@@ -30,6 +30,7 @@ from typing import Callable
 from .messages import shorten
 from .problem import Problem, load
 from .study.grid import Grid, grid_from_mapping, parse_axis, parse_range
+from .units import units_of
 from .yamlfile import ProblemError
 
 
@@ -172,7 +173,7 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
             client.close()
     if result is None:
         return code
-    written = _exports(result.store, csv_path, plot_path)  # before printing: a closed pipe loses nothing
+    written = _exports(result.store, csv_path, plot_path, problem)  # before printing: a closed pipe loses nothing
     rate = f" ({result.solved / result.elapsed:.1f} cases/s)" if result.solved and result.elapsed > 0 else ""
     iterations = [r["iterations"] for r in result.rows if r["warm_from"].startswith("case")]
     statuses = sorted(result.statuses.items(), key=lambda kv: kv[0] != "optimal")
@@ -188,7 +189,8 @@ def run_sweep_command(args, output_path: Callable, parse_sets: Callable) -> int:
     return 0
 
 
-def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) -> list[Path]:
+def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None, problem: Problem | None = None
+             ) -> list[Path]:
     """Write the CSV and the picture of a study; returns what was written."""
     from .study.store import open_store
 
@@ -201,7 +203,7 @@ def _exports(store_path: Path, csv_path: Path | None, plot_path: Path | None) ->
 
         try:
             plot_path.parent.mkdir(parents=True, exist_ok=True)
-            written.append(save_study_plot(store_path, plot_path))
+            written.append(save_study_plot(store_path, plot_path, units_of(problem) if problem else None))
         except OSError as err:
             raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
     return written
@@ -227,7 +229,7 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
     if done is None:
         return code
     result, table = done
-    written = _exports(result.store, csv_path, plot_path)
+    written = _exports(result.store, csv_path, plot_path, problem)
     print(table_text(problem, table))
     print(f"  store  {store}   ({result.solved} solved in {result.elapsed:.2f} s, {result.skipped} from the store)")
     for path in written:
@@ -275,14 +277,14 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
     if json_path:
         try:
             json_path.parent.mkdir(parents=True, exist_ok=True)
-            sol.save(json_path)
+            json_path.write_text(json.dumps({**sol.to_dict(), "units": units_of(problem).describe()}, indent=1))
         except OSError as err:
             raise ProblemError(f"--json {json_path}: cannot write ({err.strerror or err})") from None
         written.append(json_path)
     if plot_path and sol.trajectory is not None:
         from .plots import save_throw_plots
 
-        written += save_throw_plots(sol.trajectory, plot_path)
+        written += save_throw_plots(sol.trajectory, plot_path, units_of(problem))
     args.exit_code = status_exit[sol.status]  # kept if the reader of the output goes away
     if sol.constraints or sol.variables:  # after the files: a closed pipe (| head) loses nothing
         print(solution_text(case, sol))
@@ -339,7 +341,7 @@ def run_battery_command(args, output_path: Callable, parse_sets: Callable, statu
     if json_path:
         try:
             json_path.parent.mkdir(parents=True, exist_ok=True)
-            json_path.write_text(json.dumps(battery.to_dict(), indent=1))
+            json_path.write_text(json.dumps({**battery.to_dict(), "units": units_of(problem).describe()}, indent=1))
         except OSError as err:
             raise ProblemError(f"--json {json_path}: cannot write ({err.strerror or err})") from None
         written.append(json_path)
@@ -347,7 +349,7 @@ def run_battery_command(args, output_path: Callable, parse_sets: Callable, statu
         from .plots.scene import plot_battery
 
         try:
-            plot_battery(battery, shot_trajectories(problem, battery), plot_path)
+            plot_battery(battery, shot_trajectories(problem, battery), plot_path, units_of(problem).axis("x"))
         except OSError as err:
             raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
         written.append(plot_path)

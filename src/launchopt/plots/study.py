@@ -14,24 +14,27 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from ..study.store import read_store
+from ..units import Units
 
 NOT_OPTIMAL = "#bdbdbd"
 
 
-def save_study_plot(store_path: str | Path, png: str | Path) -> Path:
+def save_study_plot(store_path: str | Path, png: str | Path, units: Units | None = None) -> Path:
     """Draw the study in ``store_path`` into ``png``: a firing table, or a sweep over one or
-    two parameters (more: the first two, at the first value of the others)."""
+    two parameters (more: the first two, at the first value of the others); ``units`` label
+    the axes (default: none)."""
+    label = units.label if units is not None else (lambda name: name)
     meta, rows = read_store(store_path)
     grid = json.loads(meta["grid"])
     variables = json.loads(meta["variables"])
     title = f"{Path(meta['problem']).stem}" + (f"  (--set {_sets(meta)})" if _sets(meta) else "")
     objective = meta.get("objective") or "objective"
     if meta["kind"] == "table":
-        fig = _table_figure(rows, next(iter(grid)), variables, json.loads(meta.get("limits", "{}")), title)
+        fig = _table_figure(rows, next(iter(grid)), variables, json.loads(meta.get("limits", "{}")), title, label)
     elif len(grid) == 1:
-        fig = _curve_figure(rows, next(iter(grid)), variables, title, objective)
+        fig = _curve_figure(rows, next(iter(grid)), variables, title, objective, label)
     else:
-        fig = _map_figure(rows, grid, variables, title, objective)
+        fig = _map_figure(rows, grid, variables, title, objective, label)
     png = Path(png)
     FigureCanvasAgg(fig)
     fig.savefig(png, dpi=110)
@@ -49,7 +52,7 @@ def _sets(meta) -> str:
     return " ".join(f"{k}={v}" for k, v in json.loads(meta.get("overrides", "{}")).items())
 
 
-def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: str):
+def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: str, label=str):
     (xn, xs), (yn, ys) = list(grid.items())[:2]
     others = {k: v[0] for k, v in list(grid.items())[2:]}
     xs, ys = np.array(xs), np.array(ys)
@@ -83,9 +86,9 @@ def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: s
                     ax.scatter(xs[jj], ys[ii], marker=marker if marker != "!" else "v", s=18, color="#b2182b",
                                label=st.replace("_", " "))
         fig.colorbar(mesh, ax=ax, shrink=0.9)
-        ax.set_xlabel(xn)
-        ax.set_ylabel(yn)
-        ax.set_title(objective if f == "objective" else f"design variable {f}")
+        ax.set_xlabel(label(xn))
+        ax.set_ylabel(label(yn))
+        ax.set_title(objective if f == "objective" else f"design variable {label(f)}")
     handles = [Patch(color=NOT_OPTIMAL, label="no optimum")]
     markers = axes[0][0].get_legend_handles_labels()
     fig.legend(handles + markers[0], ["no optimum"] + markers[1], loc="outside lower center", ncol=5, fontsize=8)
@@ -95,7 +98,7 @@ def _map_figure(rows, grid: dict, variables: list[str], title: str, objective: s
     return fig
 
 
-def _curve_figure(rows, name: str, variables: list[str], title: str, objective: str):
+def _curve_figure(rows, name: str, variables: list[str], title: str, objective: str, label=str):
     fields = ["objective", *variables]
     rows = sorted(rows, key=lambda r: r["parameters"][name])
     x = np.array([r["parameters"][name] for r in rows])
@@ -107,9 +110,9 @@ def _curve_figure(rows, name: str, variables: list[str], title: str, objective: 
         ax.plot(x[ok], y[ok], "o-", ms=3)
         for xi in x[~ok]:
             ax.axvspan(xi - 0.5 * _spacing(x), xi + 0.5 * _spacing(x), color=NOT_OPTIMAL, lw=0)
-        ax.set_ylabel(objective if f == "objective" else f)
+        ax.set_ylabel(objective if f == "objective" else label(f))
         ax.grid(alpha=0.3)
-    axes[-1].set_xlabel(name)
+    axes[-1].set_xlabel(label(name))
     fig.suptitle(f"{title}: optimum against {name}" + (f" (grey: {int((~ok).sum())} cases without an optimum)"
                                                        if (~ok).any() else ""))
     return fig
@@ -119,7 +122,7 @@ def _spacing(x: np.ndarray) -> float:
     return float(np.min(np.diff(np.unique(x)))) if np.unique(x).size > 1 else 1.0
 
 
-def _table_figure(rows, name: str, variables: list[str], limits: dict, title: str):
+def _table_figure(rows, name: str, variables: list[str], limits: dict, title: str, label=str):
     """The table over its own span (design above, revolutions and flight time below), and
     beneath it a strip of the launcher's reachable range with the table's span marked, so that
     limits far from the table do not squash it."""
@@ -131,7 +134,7 @@ def _table_figure(rows, name: str, variables: list[str], limits: dict, title: st
     bottom.sharex(top)
     for v in variables:
         y = np.array([r["variables"].get(v, np.nan) for r in rows])
-        top.plot(x[ok], y[ok], "o-", ms=3, label=v)
+        top.plot(x[ok], y[ok], "o-", ms=3, label=label(v))
     top.set_ylabel("design")
     revs = np.array([r["quantities"].get("revolutions", np.nan) for r in rows])
     bottom.plot(x[ok], revs[ok], "o-", ms=3, color="tab:purple", label="revolutions")
@@ -139,7 +142,7 @@ def _table_figure(rows, name: str, variables: list[str], limits: dict, title: st
     flight = np.array([r["quantities"].get("flight_time", np.nan) for r in rows])
     twin = bottom.twinx()
     twin.plot(x[ok], flight[ok], "--", color="tab:gray", label="flight time")
-    twin.set_ylabel("flight time")
+    twin.set_ylabel(label("flight_time").replace("flight_time", "flight time"))
     lo, hi = (_limit(limits.get(k)) for k in ("min", "max"))
     span = float(x.max() - x.min()) if x.size > 1 else max(abs(float(x[0])) if x.size else 1.0, 1.0)
     left, right = float(x.min()) - 0.04 * span, float(x.max()) + 0.04 * span
@@ -155,7 +158,7 @@ def _table_figure(rows, name: str, variables: list[str], limits: dict, title: st
     top.legend(fontsize=8, loc="best")
     lines = bottom.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
     bottom.legend(lines, [h.get_label() for h in lines], fontsize=8, loc="best")
-    bottom.set_xlabel(f"target range ({name})")
+    bottom.set_xlabel(f"target range: {label(name)}")
     _reach_strip(reach, float(x.min()), float(x.max()), lo, hi)
     fig.suptitle(f"{title}: firing table" + (f" (grey: {int((~ok).sum())} without an optimum)" if (~ok).any() else ""))
     return fig

@@ -4,9 +4,10 @@ This is the only module of launchopt that imports matplotlib. Every figure is a 
 :class:`matplotlib.figure.Figure` drawn on the non-interactive Agg canvas (no pyplot, no
 display, no global state): a figure that is not returned is freed with its last reference.
 
-Conventions follow the seed paper: lengths, times and rates in "conditional units", angles
-in radians; trebuchets are drawn during their launch phase (the machine) and their payload
-in flight, free bodies (dumbbells) during their flight.
+Conventions follow the seed paper: lengths, times and rates in "conditional units" unless
+the problem is in SI (pass its :class:`~launchopt.units.Units`), angles in radians;
+trebuchets are drawn during their launch phase (the machine) and their payload in flight,
+free bodies (dumbbells) during their flight.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from ..simulate.trajectory import Phase, Trajectory
+from ..units import Units
 
 UNITS = "(conditional units)"
 DPI = 150
@@ -42,11 +44,20 @@ class _Info:
 
     title: str
     masses: frozenset[str] | None  # names of the massive points; None when unknown
+    units: Units | None = None
+
+    def axis(self, name: str) -> str:
+        """The unit of an axis showing ``name``: ``(m)``, ``(conditional units)``, ``(rad)``."""
+        return self.units.axis(name) if self.units is not None else UNITS
+
+    def suffix(self, name: str) -> str:
+        """`` m`` after a value of ``name`` (nothing in conditional units)."""
+        return self.units.suffix(name) if self.units is not None else ""
 
 
-def _info(traj: Trajectory) -> _Info:
+def _info(traj: Trajectory, units: Units | None = None) -> _Info:
     """Title and massive points, as the trajectory records them (older JSON: names only)."""
-    return _Info(traj.title or traj.model, frozenset(traj.loads) if traj.loads else None)
+    return _Info(traj.title or traj.model, frozenset(traj.loads) if traj.loads else None, units)
 
 
 def _new_figure(width: float, height: float, layout: str = "constrained") -> Figure:
@@ -104,13 +115,14 @@ def _extent(arrays: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return pts.min(axis=0), pts.max(axis=0)
 
 
-def _stats(traj: Trajectory) -> str:
-    parts = [f"range {traj.range:.4g}", f"flight time {traj.flight_time:.4g}"]
+def _stats(traj: Trajectory, info: _Info | None = None) -> str:
+    u = info.suffix if info is not None else (lambda name: "")
+    parts = [f"range {traj.range:.4g}{u('range')}", f"flight time {traj.flight_time:.4g}{u('t')}"]
     if traj.kind == "body":
         parts.append(f"{traj.revolutions:.3g} revolutions")
     angle = np.degrees(traj.departure_angle)
-    parts.append(f"departure {traj.departure_speed:.4g} at {angle:.1f}\N{DEGREE SIGN}")
-    parts.append(f"max height {traj.max_height:.4g}")
+    parts.append(f"departure {traj.departure_speed:.4g}{u('speed')} at {angle:.1f}\N{DEGREE SIGN}")
+    parts.append(f"max height {traj.max_height:.4g}{u('x')}")
     return "    ".join(parts)
 
 
@@ -277,10 +289,11 @@ def _draw_scenery(ax: Axes, traj: Trajectory, phase: Phase, scale: float) -> lis
     return sliders
 
 
-def _finish_xy(ax: Axes) -> None:
+def _finish_xy(ax: Axes, info: _Info | None = None) -> None:
+    unit = info.axis("x") if info is not None else UNITS
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel(f"x {UNITS}")
-    ax.set_ylabel(f"y {UNITS}")
+    ax.set_xlabel(f"x {unit}")
+    ax.set_ylabel(f"y {unit}")
     ax.grid(True, lw=0.4, alpha=0.5)
 
 
@@ -359,9 +372,9 @@ def _trebuchet_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
                             label="launch phase, enlarged below"))
     top.set_xlim(lo[0] - padx, hi[0] + padx)
     top.set_ylim(_low(traj) - 3.2 * pady, hi[1] + pady)
-    _finish_xy(top)
+    _finish_xy(top, info)
     top.legend(loc="best", fontsize=8, framealpha=0.9)
-    fig.suptitle(f"{info.title}: released at t = {traj.release.t:.4g}, {_drag_text(traj)}\n{_stats(traj)}",
+    fig.suptitle(f"{info.title}: released at t = {traj.release.t:.4g}, {_drag_text(traj)}\n{_stats(traj, info)}",
                  fontsize=10)
 
     # the machine
@@ -369,7 +382,7 @@ def _trebuchet_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     _draw_machine(machine, traj, info, snapshots, scale=float(span.max()), shade_ground=not below)
     machine.set_xlim(box[0], box[2])
     machine.set_ylim(box[1], box[3])
-    _finish_xy(machine)
+    _finish_xy(machine, info)
     machine.set_anchor("W")
     legend = machine.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, framealpha=0.9)
     legend.set_title("launch phase, t = 0 to release", prop={"size": 8})
@@ -393,15 +406,15 @@ def _body_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     _draw_range(ax, traj, 0.9 * pad)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(_low(traj) - 1.7 * pad, hi[1] + 1.5 * pad)
-    _finish_xy(ax)
+    _finish_xy(ax, info)
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=4, fontsize=8, frameon=False)
-    fig.suptitle(f"{info.title}: {_drag_text(traj)};  {_parameter_text(traj, per_line=99)}\n{_stats(traj)}",
+    fig.suptitle(f"{info.title}: {_drag_text(traj)};  {_parameter_text(traj, per_line=99)}\n{_stats(traj, info)}",
                  fontsize=10)
     return fig
 
 
-def plot_trajectory(traj: Trajectory, path: str | Path | None = None, snapshots: int = 6, ax: Axes | None = None
-                    ) -> Figure:
+def plot_trajectory(traj: Trajectory, path: str | Path | None = None, snapshots: int = 6, ax: Axes | None = None,
+                    units: Units | None = None) -> Figure:
     """Paths of the loads and the centre of mass, with snapshots of the body.
 
     A free body is drawn in flight. A trebuchet gets two panels at equal axis scale: the
@@ -418,13 +431,15 @@ def plot_trajectory(traj: Trajectory, path: str | Path | None = None, snapshots:
         launch phase), at evenly spaced times, fading from light (early) to dark (late).
     ax
         Draw into this one Axes (no zoom panel) instead of a new figure.
+    units
+        The problem's units (default: conditional units).
 
     Returns
     -------
     Figure
         The figure drawn on (``ax.figure`` when ``ax`` is given).
     """
-    info = _info(traj)
+    info = _info(traj, units)
     if ax is not None:
         fig = ax.figure
         if traj.kind == "trebuchet":
@@ -435,8 +450,8 @@ def plot_trajectory(traj: Trajectory, path: str | Path | None = None, snapshots:
             _mark(ax, (traj.landing.x, traj.landing.y), f"landing, x = {traj.landing.x:.4g}", "v", "white")
         else:
             _draw_body(ax, traj, info, snapshots)
-        _finish_xy(ax)
-        ax.set_title(_stats(traj), fontsize=9)
+        _finish_xy(ax, info)
+        ax.set_title(_stats(traj, info), fontsize=9)
     elif traj.kind == "trebuchet":
         fig = _trebuchet_figure(traj, info, snapshots)
     else:
@@ -452,7 +467,7 @@ def _portrait_phase(traj: Trajectory) -> Phase:
     return traj.phases[0] if traj.kind == "trebuchet" else traj.flight
 
 
-def plot_phase_portraits(traj: Trajectory, path: str | Path | None = None) -> Figure:
+def plot_phase_portraits(traj: Trajectory, path: str | Path | None = None, units: Units | None = None) -> Figure:
     """Phase portrait (q, dq/dt) and rate against time, one row per coordinate.
 
     The launch phase of a trebuchet (release time marked), the flight of a free body, as in
@@ -464,12 +479,14 @@ def plot_phase_portraits(traj: Trajectory, path: str | Path | None = None) -> Fi
         The throw.
     path
         Where to write a PNG; None draws only.
+    units
+        The problem's units (default: conditional units).
 
     Returns
     -------
     Figure
     """
-    info = _info(traj)
+    info = _info(traj, units)
     phase = _portrait_phase(traj)
     nq = len(phase.coordinates)
     fig = _new_figure(10.0, 1.0 + 2.3 * nq)
@@ -481,7 +498,7 @@ def plot_phase_portraits(traj: Trajectory, path: str | Path | None = None) -> Fi
         portrait.plot(q, dq, color="tab:blue", lw=1.3)
         portrait.plot(q[0], dq[0], "o", color="tab:blue", ms=6, ls="none", label="start")
         portrait.plot(q[-1], dq[-1], end[0], color="gold", mec="black", mew=0.6, ms=10, ls="none", label=end[1])
-        portrait.set_xlabel(name)
+        portrait.set_xlabel(f"{name} {info.axis(name)}")
         portrait.set_title(f"phase portrait of {name}", fontsize=9)
 
         rate.plot(phase.t, dq, color="tab:green", lw=1.3)
@@ -489,16 +506,17 @@ def plot_phase_portraits(traj: Trajectory, path: str | Path | None = None) -> Fi
         rate.plot(phase.t[k], dq[k], "o", color="tab:green", ms=5, ls="none", label="largest |rate|")
         if release is not None:
             rate.axvline(release, color="tab:red", ls="--", lw=1.0, label="release time")
-        rate.set_xlabel(f"t {UNITS}")
-        rate.set_title(f"d{name}/dt against time: largest |d{name}/dt| = {abs(dq[k]):.4g} at t = {phase.t[k]:.3g}",
-                       fontsize=9)
+        rate.set_xlabel(f"t {info.axis('t')}")
+        rate.set_title(f"d{name}/dt against time: largest |d{name}/dt| = {abs(dq[k]):.4g}{info.suffix('D' + name)} at "
+                       f"t = {phase.t[k]:.3g}{info.suffix('t')}", fontsize=9)
         for ax in (portrait, rate):
-            ax.set_ylabel(f"d{name}/dt")
+            ax.set_ylabel(f"d{name}/dt {info.axis('D' + name)}")
             ax.grid(True, lw=0.4, alpha=0.5)
             _readable_limits(ax, dq)
     handles = [h for ax in axes[0] for h in ax.get_legend_handles_labels()[0]]
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False)
-    fig.suptitle(f"{info.title}: {phase.name} phase (angles in rad, other quantities in conditional units)",
+    what = "SI units" if info.units is not None and info.units.si else "other quantities in conditional units"
+    fig.suptitle(f"{info.title}: {phase.name} phase (angles in rad, {what})",
                  fontsize=10)
     if path is not None:
         _save(fig, path)
@@ -515,7 +533,7 @@ def _readable_limits(ax: Axes, y: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- energy
-def plot_energy(traj: Trajectory, path: str | Path | None = None) -> Figure:
+def plot_energy(traj: Trajectory, path: str | Path | None = None, units: Units | None = None) -> Figure:
     """Relative change of the total mechanical energy, E(t)/E(0) - 1, per phase.
 
     Without drag it measures the integration error; with drag, the energy lost to the air.
@@ -527,12 +545,14 @@ def plot_energy(traj: Trajectory, path: str | Path | None = None) -> Figure:
         The throw.
     path
         Where to write a PNG; None draws only.
+    units
+        The problem's units (default: conditional units).
 
     Returns
     -------
     Figure
     """
-    info = _info(traj)
+    info = _info(traj, units)
     n = len(traj.phases)
     fig = _new_figure(9.0, 0.8 + 2.4 * n)
     axes = fig.subplots(n, 1, squeeze=False)[:, 0]
@@ -550,8 +570,9 @@ def plot_energy(traj: Trajectory, path: str | Path | None = None) -> Figure:
             what = f"{', '.join(phase.points)} alone"
         else:
             what = "whole machine"
-        ax.set_title(f"{phase.name} phase ({what}): E(0) = {e0:.6g}, final change {change[-1]:.3g}", fontsize=9)
-        ax.set_xlabel(f"t {UNITS}")
+        ax.set_title(f"{phase.name} phase ({what}): E(0) = {e0:.6g}{info.suffix('energy')}, "
+                     f"final change {change[-1]:.3g}", fontsize=9)
+        ax.set_xlabel(f"t {info.axis('t')}")
         ax.set_ylabel(label)
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3), useOffset=False)
         ax.grid(True, lw=0.4, alpha=0.5)
@@ -563,7 +584,7 @@ def plot_energy(traj: Trajectory, path: str | Path | None = None) -> Figure:
 
 
 # --------------------------------------------------------------------------- CLI
-def save_throw_plots(traj: Trajectory, path: str | Path) -> list[Path]:
+def save_throw_plots(traj: Trajectory, path: str | Path, units: Units | None = None) -> list[Path]:
     """Write the pictures of a throw (what ``launchopt ... --plot PATH`` does).
 
     The trajectory at ``path``, the phase portraits at ``<stem>_phase.png`` and the energy at
@@ -577,7 +598,7 @@ def save_throw_plots(traj: Trajectory, path: str | Path) -> list[Path]:
     main = _png_path(path)
     sibling = lambda tag: main.with_name(f"{main.stem}_{tag}.png")  # noqa: E731
     return [
-        _save(plot_trajectory(traj), main),
-        _save(plot_phase_portraits(traj), sibling("phase")),
-        _save(plot_energy(traj), sibling("energy")),
+        _save(plot_trajectory(traj, units=units), main),
+        _save(plot_phase_portraits(traj, units=units), sibling("phase")),
+        _save(plot_energy(traj, units=units), sibling("energy")),
     ]
