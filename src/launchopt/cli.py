@@ -209,7 +209,8 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
         f"  range             {traj.range:.10g}{m}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
         f"  flight_time       {traj.flight_time:.10g}{s}",
         f"  revolutions       {traj.revolutions:.10g}",
-        f"  landing           t = {traj.landing.t:.10g}{s} at x = {traj.landing.x:.10g}{m}, y = {traj.landing.y:.10g}{m}",
+        f"  landing           t = {traj.landing.t:.10g}{s} at x = {traj.landing.x:.10g}{m}, "
+        f"y = {traj.landing.y:.10g}{m}",
         f"  impact speed      {traj.impact_speed:.8g}{v}" + (f", spin rate {traj.spin_rate:.8g}{u.suffix('spin_rate')}"
                                                           if model.spin else ""),
         f"  max height        {traj.max_height:.8g}{m} (ground {traj.ground:.6g}{m})",

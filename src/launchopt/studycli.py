@@ -13,8 +13,8 @@ Their contract for scripts::
 
 ``battery`` exits 0 when every impact point is reached, 3 when some are out of reach, 4 when
 a solve failed or a worker died; ``sweep`` and ``table`` exit 0 once every case is stored
-(whatever the cases' statuses; the store and the CSV have them), 4 when a worker died (re-run to resume); ``aim`` exits like
-``solve``: 0 optimal, 3 out of reach, 4 failed.
+(whatever the cases' statuses; the store and the CSV have them), 4 when a worker died
+(re-run to resume); ``aim`` exits like ``solve``: 0 optimal, 3 out of reach, 4 failed.
 """
 
 from __future__ import annotations
