@@ -156,3 +156,16 @@ def test_a_battery_needs_level_ground(tmp_path, capsys):
     path.write_text(FILE.read_text().replace(level, level[:-1] + ", ground: 3*step(x - 30)}"))
     code, _, err = run_cli(capsys, "battery", path, "--targets", "40")
     assert code == 2 and "flight.ground" in err
+
+
+def test_readme_battery_example_runs(monkeypatch, tmp_path):
+    """The README's Python example of a battery, as written (its store under out/ of a
+    scratch directory)."""
+    import re
+
+    from conftest import ROOT
+
+    code = re.search(r"### Batteries.*?```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    code = code.replace('"problems/', f'"{ROOT}/problems/')
+    exec(compile(code, "README.md", "exec"), {})  # our own documentation

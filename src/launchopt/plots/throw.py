@@ -128,6 +128,9 @@ def _stats(traj: Trajectory, info: _Info | None = None) -> str:
 
 def _drag_text(traj: Trajectory) -> str:
     law, K = traj.drag.get("law", "none"), float(traj.drag.get("K", 0.0))
+    if law != "none" and "Cd" in traj.drag:  # from a drag coefficient, an area and the air's density
+        cd = traj.drag["Cd"]
+        return f"quadratic drag, Cd {cd:g}" if isinstance(cd, float) else f"quadratic drag, Cd {cd}"
     return "no drag" if law == "none" or K == 0 else f"{law} drag K = {K:g}"
 
 
