@@ -5,6 +5,7 @@ description: >
   on y = 0 by a Lagrange multiplier until the normal force falls through zero, the sling
   phase, release when the velocity angle falls through release_angle. It must throw exactly
   as the built-in hinged_counterweight does (a test checks it). SI units.
+units: SI
 model:
   custom:
     name: hcw_in_a_file

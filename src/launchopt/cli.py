@@ -24,6 +24,7 @@ from .errors import InputError, ProblemError, SimulationError
 from .problem import Problem, load
 from .messages import one_line, shorten
 from .simulate.trajectory import Trajectory
+from .units import units_of
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_OUT_OF_REACH, EXIT_FAILED, EXIT_MISSED = 0, 1, 2, 3, 4, 5
 
@@ -64,17 +65,48 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
     sim.add_argument("--json", metavar="PATH", help="write the trajectory as JSON (reload with Trajectory.load)")
     sim.add_argument("--plot", metavar="PATH", help="write the trajectory picture (PNG) and phase portraits beside it")
+    _animation_options(sim)
     solve = sub.add_parser("solve", help="solve the design block of a problem file (IPOPT), verified by re-simulation")
     solve.add_argument("file", help="problem file (YAML) with a design block")
     solve.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
     solve.add_argument("--json", metavar="PATH", help="write the solution as JSON (reload with Solution.load)")
     solve.add_argument("--plot", metavar="PATH", help="write the optimal throw's picture (PNG)")
+    _animation_options(solve)
     from .studycli import add_parsers
 
     add_parsers(sub, _output_path)
     check = sub.add_parser("check", help="solve problem files and compare with their expect blocks")
     check.add_argument("paths", nargs="*", default=["problems"], help="problem files or directories (default: problems)")
     return parser
+
+
+def _animation_options(parser) -> None:
+    parser.add_argument("--animate", metavar="PATH", help="write an animation of the throw (.gif; .mp4 with ffmpeg)")
+    parser.add_argument("--slow", type=float, metavar="F", help="the animation F times slower than real time")
+
+
+def _animation_path(args) -> Path | None:
+    """``--animate``'s file, checked before any work (``--slow`` only with it)."""
+    if args.animate is None:
+        if args.slow is not None:
+            raise ProblemError("--slow: goes with --animate PATH")
+        return None
+    from .plots.animation import check_animation_path  # matplotlib only when an animation is asked for
+
+    if args.slow is not None and not (math.isfinite(args.slow) and args.slow > 0):
+        raise ProblemError(f"--slow {args.slow:g}: expected a positive factor (1 is real time, 4 four times slower)")
+    return check_animation_path(args.animate)
+
+
+def _animate(args, path: Path | None, traj: Trajectory, problem: Problem) -> list[Path]:
+    """Write ``--animate``'s file of ``traj`` (nothing without it)."""
+    if path is None or traj is None:
+        return []
+    from .plots.animation import save_animation
+
+    u = units_of(problem)
+    return _write("--animate", path, lambda p: [save_animation(traj, p, slow=args.slow or 1.0, units=u.axis("x"),
+                                                               time_unit=u.of("t")).path])
 
 
 def parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -150,32 +182,38 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
     """The human-readable result of ``launchopt simulate``."""
     model = problem.model
     opts = problem.integrator
+    u = units_of(problem)
+    m, s, v, n = u.suffix("x"), u.suffix("t"), u.suffix("speed"), u.suffix("force")
     method = f"cvodes rtol {opts.rtol:g} atol {opts.atol:g}" if opts.method == "cvodes" else f"rk4 step {opts.step:g}"
     lines = [f"{problem.name}: {model.title} [{model.section}]"]
     if problem.description:
         lines.append(f"  {problem.description}")
     lines += [
+        f"  units             {u.title}",
         f"  integrator        {method}",
-        f"  drag              {drag_text(traj.drag, model.kind == 'body')}",
+        f"  drag              {drag_text(traj.drag, model.kind == 'body')}{u.suffix('K') if 'K' in traj.drag else ''}",
     ]
     if len(traj.events) > 1:
-        lines.append("  events            " + ", ".join(f"{k} t = {v:.10g}" for k, v in traj.events.items()))
+        lines.append("  events            " + ", ".join(f"{k} t = {v:.10g}{s}" for k, v in traj.events.items()))
     if traj.release:
         r = traj.release
-        lines.append(f"  release           t = {r.t:.6g} at ({r.x:.6g}, {r.y:.6g}), velocity ({r.vx:.6g}, {r.vy:.6g})")
+        lines.append(f"  release           t = {r.t:.6g}{s} at ({r.x:.6g}, {r.y:.6g}){m}, velocity "
+                     f"({r.vx:.6g}, {r.vy:.6g}){v}")
     for phase in traj.phases:
         for name, values in phase.forces.items():
             if values.size:
                 lines.append(f"  {name:<17} {phase.name}: from {values[0]:.6g} to {values[-1]:.6g}, "
-                             f"least {values.min():.6g}, most {values.max():.6g}")
+                             f"least {values.min():.6g}, most {values.max():.6g}{n}")
     lines += [
-        f"  departure         speed {traj.departure_speed:.8g}, angle {math.degrees(traj.departure_angle):.6g} deg",
-        f"  range             {traj.range:.10g}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
-        f"  flight_time       {traj.flight_time:.10g}",
+        f"  departure         speed {traj.departure_speed:.8g}{v}, angle {math.degrees(traj.departure_angle):.6g} deg",
+        f"  range             {traj.range:.10g}{m}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
+        f"  flight_time       {traj.flight_time:.10g}{s}",
         f"  revolutions       {traj.revolutions:.10g}",
-        f"  landing           t = {traj.landing.t:.10g} at x = {traj.landing.x:.10g}, y = {traj.landing.y:.10g}",
-        f"  impact speed      {traj.impact_speed:.8g}" + (f", spin rate {traj.spin_rate:.8g}" if model.spin else ""),
-        f"  max height        {traj.max_height:.8g} (ground {traj.ground:.6g})",
+        f"  landing           t = {traj.landing.t:.10g}{s} at x = {traj.landing.x:.10g}{m}, "
+        f"y = {traj.landing.y:.10g}{m}",
+        f"  impact speed      {traj.impact_speed:.8g}{v}" + (f", spin rate {traj.spin_rate:.8g}{u.suffix('spin_rate')}"
+                                                          if model.spin else ""),
+        f"  max height        {traj.max_height:.8g}{m} (ground {traj.ground:.6g}{m})",
     ]
     note, drift = _energy_note(traj)
     lines.append(f"  energy            {note}")
@@ -207,21 +245,32 @@ def _write(option: str, path: Path, write) -> list[Path]:
         raise ProblemError(f"{option} {path}: cannot write ({err.strerror or err})") from None
 
 
-def _save_json(traj: Trajectory, path: Path) -> list[Path]:
-    path.write_text(json.dumps(traj.to_dict(), indent=1))
+def _save_json(traj: Trajectory, path: Path, problem: Problem | None = None) -> list[Path]:
+    data = traj.to_dict()
+    if problem is not None:
+        data["units"] = units_of(problem).describe()
+    path.write_text(json.dumps(data, indent=1))
+    return [path]
+
+
+def save_solution(sol, path: Path, problem: Problem) -> list[Path]:
+    """A solution's JSON with the units of its fields (``Solution.load`` reads it back)."""
+    path.write_text(json.dumps({**sol.to_dict(), "units": units_of(problem).describe()}, indent=1))
     return [path]
 
 
 def _simulate(args) -> int:
     json_path = _output_path("--json", args.json, (".json",))
     plot_path = _output_path("--plot", args.plot, (".png",))
+    animation = _animation_path(args)
     problem = load(args.file, parse_sets(args.set), "--set")
     traj = problem.simulate()
-    written = _write("--json", json_path, lambda p: _save_json(traj, p)) if json_path else []
+    written = _write("--json", json_path, lambda p: _save_json(traj, p, problem)) if json_path else []
     if plot_path:
         from .plots import save_throw_plots  # matplotlib only when a picture is asked for
 
-        written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p))
+        written += _write("--plot", plot_path, lambda p: save_throw_plots(traj, p, units_of(problem)))
+    written += _animate(args, animation, traj, problem)
     print(summary_text(problem, traj))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
         print(f"  wrote {path}")
@@ -235,28 +284,32 @@ def solution_text(problem: Problem, sol) -> str:
     if problem.description:
         lines.append(f"  {problem.description.strip()}")
     starts = f", {sol.starts} IPOPT runs" if sol.starts > 1 else ""
+    u = units_of(problem)
     lines += [
         f"  status            {sol.status}: {sol.message}",
         f"  ipopt             {sol.ipopt_status}, {sol.iterations} iterations{starts}",
         f"  transcription     {sol.transcription}",
+        f"  units             {u.title}",
     ]
     if sol.status == "optimal":
-        lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = {sol.objective:.10g}")
+        lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = "
+                     f"{sol.objective:.10g}{u.suffix('objective')}")
     lb, ub, _ = problem.variable_bounds({**problem.named_values(), **(sol.parameters or {})})
     for i, (name, value) in enumerate(sol.variables.items()):
         label = "variables" if i == 0 else ""
         at = " (at lower bound)" if abs(value - lb[i]) <= 1e-7 * max(1, abs(lb[i])) else \
             " (at upper bound)" if abs(value - ub[i]) <= 1e-7 * max(1, abs(ub[i])) else ""
-        lines.append(f"  {label:<17} {name} = {value:.10g}   in [{lb[i]:g}, {ub[i]:g}]{at}")
+        lines.append(f"  {label:<17} {name} = {value:.10g}{u.suffix(name)}   in [{lb[i]:g}, {ub[i]:g}]{at}")
     for i, c in enumerate(sol.constraints):
         label = "constraints" if i == 0 else ""
         state = "active" if c.active else "inactive"
-        lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}   {state}")
+        unit = u.suffix(c.text.split()[0]) if c.text.split() else ""
+        lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}{unit}   {state}")
     q = sol.quantities
     if q:
         shown = ["range", "flight_time", "revolutions", "lift_off_time", "release_time", "release_speed",
                  "release_angle", "impact_speed", "max_height", "min_sling_tension"]
-        text = ", ".join(f"{k} {q[k]:.8g}" for k in shown if k in q and (k != "revolutions" or model.spin)
+        text = ", ".join(f"{k} {q[k]:.8g}{u.suffix(k)}" for k in shown if k in q and (k != "revolutions" or model.spin)
                          and (k not in ("release_time", "release_angle") or model.kind == "trebuchet"))
         source = "CVODES re-simulation" if sol.resimulated else "the NLP's values, not re-simulated"
         lines.append(f"  quantities        {text}   ({source})")
@@ -271,16 +324,18 @@ def solution_text(problem: Problem, sol) -> str:
 def _solve(args) -> int:
     json_path = _output_path("--json", args.json, (".json",))
     plot_path = _output_path("--plot", args.plot, (".png",))
+    animation = _animation_path(args)
     problem = load(args.file, parse_sets(args.set), "--set")
     if problem.design is None:
         raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
     print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
     sol = problem.solve()
-    written = _write("--json", json_path, lambda p: (sol.save(p), [p])[1]) if json_path else []
+    written = _write("--json", json_path, lambda p: save_solution(sol, p, problem)) if json_path else []
     if plot_path and sol.trajectory is not None:
         from .plots import save_throw_plots
 
-        written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p))
+        written += _write("--plot", plot_path, lambda p: save_throw_plots(sol.trajectory, p, units_of(problem)))
+    written += _animate(args, animation, sol.trajectory, problem)
     args.exit_code = STATUS_EXIT[sol.status]  # kept if the reader of the output goes away
     print(solution_text(problem, sol))  # after the files: a closed pipe (| head) loses nothing
     for path in written:
@@ -325,9 +380,11 @@ def _run(args) -> int:
         return _solve(args)
     if args.command == "check":
         return _check(args)
-    if args.command in ("sweep", "table", "aim"):
+    if args.command in ("sweep", "table", "aim", "battery"):
         from . import studycli
 
+        if args.command == "battery":
+            return studycli.run_battery_command(args, _output_path, parse_sets, STATUS_EXIT)
         if args.command == "sweep":
             return studycli.run_sweep_command(args, _output_path, parse_sets)
         if args.command == "table":
