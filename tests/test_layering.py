@@ -19,7 +19,7 @@ LAYERS = [
     ("models",),
     ("simulate",),
     ("optimize",),
-    ("yamlfile", "custom", "designfile", "problem", "checking", "testing"),
+    ("yamlfile", "custom", "designfile", "problem", "checking", "testing", "sensitivities"),
     ("study",),
     ("plots",),
     ("studycli", "cli", "__main__", "__init__"),

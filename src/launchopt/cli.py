@@ -263,6 +263,9 @@ def solution_text(problem: Problem, sol) -> str:
     if sol.verification:
         worst = ", ".join(f"{k} {v:.2g}" for k, v in sol.verification.items())
         lines.append(f"  verification      |NLP - CVODES rtol 1e-12|: {worst}")
+    from .sensitivities import solution_lines  # scenarios and sensitivities
+
+    lines += solution_lines(problem, sol)
     lines.append(f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s "
                  f"(IPOPT {sol.ipopt_time:.3f} s; the rest: scan, guesses, verification)")
     return "\n".join(lines)

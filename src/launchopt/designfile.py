@@ -178,8 +178,57 @@ def read_design(top: Section, named: set[str], model_params: set[str], explicit_
         else:
             constraints.append(Constraint(item, lhs, op, rhs))
     sec.locations["design.objective"] = sec.locations.get(f"design.{senses[0]}", "design")
+    scenarios, combine = _scenarios(sec, named, names, paths)
     sec.finish()
-    return Design(tuple(variables), senses[0], objective, tuple(constraints), tuple(paths))
+    return Design(tuple(variables), senses[0], objective, tuple(constraints), tuple(paths), scenarios, combine)
+
+
+#: Most scenarios of a robust design (each is a throw in the one NLP).
+MAX_SCENARIOS = 64
+
+
+def _scenarios(sec: Section, named: set[str], variables: set[str], paths: list) -> tuple[tuple, str]:
+    """``scenarios: {NAME: START:STOP:COUNT or [values]}`` and ``combine: worst | mean`` of a
+    design block."""
+    combine = sec.text("combine", default="worst", choices=("worst", "mean"))
+    raw = sec.raw("scenarios")
+    if raw is None:
+        if "combine" in sec:
+            raise sec.error("combine", "combine says how scenarios combine the objective, and there are no scenarios")
+        return (), combine
+    if not isinstance(raw, dict) or not raw:
+        raise sec.error("scenarios", f"expected {{NAME: START:STOP:COUNT or [values], ...}} of named parameters, "
+                                     f"e.g. {{K: 4:6:5}}, got {describe(raw)}")
+    s_sec = sec.section("scenarios")
+    out, total = [], 1
+    for name in s_sec.keys():
+        if name in variables:
+            raise s_sec.error(name, f"{name!r} is a design variable; scenarios give values of named parameters")
+        if name not in named:
+            raise s_sec.error(name, f"not a named parameter{suggestion(name, named)}; scenarios give values of the "
+                                    "file's named parameters")
+        value = s_sec.raw(name)
+        if isinstance(value, list):
+            if not value or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                raise s_sec.error(name, f"expected START:STOP:COUNT or a list of numbers, got {describe(value)}")
+            spec = ",".join(repr(float(v)) for v in value)
+        elif isinstance(value, str) or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+            spec = str(value)
+        else:
+            raise s_sec.error(name, f"expected START:STOP:COUNT or a list of numbers, got {describe(value)}")
+        try:
+            values = parse_range(spec, s_sec.key_path(name))
+        except ProblemError as err:
+            raise s_sec.error(name, str(err).split(": ", 1)[-1]) from None
+        total *= len(values)
+        if total > MAX_SCENARIOS:
+            raise s_sec.error(name, f"more than {MAX_SCENARIOS} scenarios in all (each is a throw in one NLP)")
+        out.append((name, values))
+    s_sec.finish()
+    if paths:
+        raise sec.error("scenarios", "scenarios with path constraints are not supported: give the path constraint "
+                                     "without scenarios, or drop it")
+    return tuple(out), combine
 
 
 def _path_item(sec: Section, item: dict, histories: dict) -> tuple[str, tuple[str, ...]]:

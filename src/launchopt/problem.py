@@ -342,7 +342,7 @@ class Problem:
             where=self._where(),
         )
 
-    def solve(self, warm=None, trajectory: bool = True, **options):
+    def solve(self, warm=None, trajectory: bool = True, sensitivities: bool = True, **options):
         """Solve the design block; returns a frozen :class:`~launchopt.optimize.Solution`.
 
         Parameters
@@ -351,6 +351,9 @@ class Problem:
             A previous :class:`~launchopt.optimize.Solution` to start from (no scan).
         trajectory
             False leaves the verified throw's histories out (studies keep the quantities).
+        sensitivities
+            Add the optimum's sensitivities (:mod:`launchopt.sensitivities`); sweeps leave
+            them out.
         **options
             Overrides of the solver options (``transcription="collocation"``, ``steps=200``...).
         """
@@ -364,7 +367,16 @@ class Problem:
             raise ProblemError(f"{self._where()}: solver options: {err}") from None
         problem = self.design_problem(opts)
         try:
-            return solve_design(problem, warm=warm, trajectory=trajectory)
+            if self.design.scenarios:  # a robust design (launchopt.optimize.scenarios)
+                from .sensitivities import solve_robust
+
+                return solve_robust(self, problem, warm, trajectory, sensitivities)
+            sol = solve_design(problem, warm=warm, trajectory=trajectory)
+            if sensitivities:
+                from .sensitivities import with_sensitivities
+
+                sol = with_sensitivities(self, problem, sol)
+            return sol
         except InvalidThrow as err:
             raise ProblemError(f"{self._where()}: {err}") from None
 

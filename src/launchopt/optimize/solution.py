@@ -72,6 +72,13 @@ class Solution:
     resimulated
         True when ``quantities`` come from the verification's CVODES re-simulation; False
         when they are the NLP's own (a failed solve whose design could not be simulated).
+    sensitivities
+        Of an optimum: ``parameters`` {variable: {named parameter: d variable / d parameter}}
+        from the NLP's KKT system, and ``throw`` {quantity: {variable: d quantity / d
+        variable}} of the re-simulated throw (see :mod:`launchopt.sensitivities`).
+    scenarios
+        A robust design's scenarios: {``values``: {name: value}, ``quantities``: {...},
+        ``active``: [constraint texts]} each, verified one by one (empty otherwise).
     """
 
     status: Status
@@ -92,6 +99,8 @@ class Solution:
     parameters: Mapping[str, float] = field(default_factory=dict)
     ipopt_time: float = 0.0
     resimulated: bool = False
+    sensitivities: Mapping[str, Any] = field(default_factory=dict)
+    scenarios: tuple[Mapping[str, Any], ...] = ()
 
     @property
     def optimal(self) -> bool:
@@ -133,6 +142,8 @@ class Solution:
             "resimulated": self.resimulated,
             "parameters": {k: _num(v) for k, v in self.parameters.items()},
             "warm": {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in self.warm.items()},
+            "sensitivities": _nested(self.sensitivities),
+            "scenarios": [_nested(s) for s in self.scenarios],
         }
         if trajectory and self.trajectory is not None:
             d["trajectory"] = self.trajectory.to_dict()
@@ -163,6 +174,8 @@ class Solution:
             parameters={k: _float(v) for k, v in d.get("parameters", {}).items()},
             ipopt_time=d.get("ipopt_time", 0.0),
             resimulated=bool(d.get("resimulated", d.get("trajectory") is not None)),
+            sensitivities=_unnested(d.get("sensitivities", {})),
+            scenarios=tuple(_unnested(s) for s in d.get("scenarios", [])),
         )
 
     def save(self, path: str | Path) -> None:
@@ -183,3 +196,23 @@ def _num(value: float) -> float | None:
 
 def _float(value) -> float:
     return float("nan") if value is None else float(value)
+
+
+def _nested(value):
+    """Numbers (NaN as None), lists and mappings of them, JSON-ready."""
+    if isinstance(value, Mapping):
+        return {k: _nested(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_nested(v) for v in value]
+    if isinstance(value, (float, np.floating, int, np.integer)) and not isinstance(value, bool):
+        return _num(value)
+    return value
+
+
+def _unnested(value):
+    """Inverse of :func:`_nested` (None back to NaN where a number stood)."""
+    if isinstance(value, Mapping):
+        return {k: (math.nan if v is None else _unnested(v)) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_unnested(v) for v in value]
+    return value

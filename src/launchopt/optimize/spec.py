@@ -67,16 +67,36 @@ class PathConstraint:
         return ("min_" if self.op == ">=" else "max_") + self.history
 
 
+#: How a robust design's scenarios combine an objective that differs between them.
+COMBINE = ("worst", "mean")
+
+
 @dataclass(frozen=True)
 class Design:
     """The design block: variables, the objective (``minimize`` or ``maximize``), constraints
-    on quantities, and path constraints on histories."""
+    on quantities, and path constraints on histories.
+
+    ``scenarios`` (a robust design): named parameters and the values each takes, the
+    scenarios being every combination of them; the variables are shared, every constraint
+    holds in every scenario, and an objective that differs between scenarios is their
+    ``combine``: the ``worst`` one (the largest when minimizing, the smallest when
+    maximizing) or their ``mean``."""
 
     variables: tuple[Variable, ...]
     sense: Literal["minimize", "maximize"]
     objective: Expression
     constraints: tuple[Constraint, ...] = ()
     path_constraints: tuple[PathConstraint, ...] = ()
+    scenarios: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    combine: Literal["worst", "mean"] = "worst"
+
+    def scenario_values(self) -> list[dict[str, float]]:
+        """Every scenario: {name: value}, the last name varying fastest (none without scenarios)."""
+        import itertools
+
+        names = [n for n, _ in self.scenarios]
+        return [dict(zip(names, combo)) for combo in itertools.product(*[v for _, v in self.scenarios])] \
+            if self.scenarios else []
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -92,8 +112,11 @@ class Design:
 
     def key(self) -> str:
         """Everything an NLP of this design depends on, as text."""
-        return repr((self.names, self.sense, self.objective.text, [c.text for c in self.constraints],
-                     [(c.history, c.op, c.bound.text, c.phases) for c in self.path_constraints]))
+        key = (self.names, self.sense, self.objective.text, [c.text for c in self.constraints],
+               [(c.history, c.op, c.bound.text, c.phases) for c in self.path_constraints])
+        if self.scenarios:
+            key += (tuple(n for n, _ in self.scenarios), tuple(len(v) for _, v in self.scenarios), self.combine)
+        return repr(key)
 
 
 @dataclass(frozen=True)

@@ -182,7 +182,8 @@ def _exact_to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, max_time
     out = {"time": t, "end": np.where(np.isfinite(t)[None, :], end, np.nan)}
     if history is not None:
         out["max"] = apex.ravel()
-        out["min"] = np.minimum(X0[1], out["end"][1])
+        height = mapped(ph.heights["height"], N)
+        out["min"] = np.minimum(np.asarray(height(X0, P)).ravel(), np.asarray(height(out["end"], P)).ravel())
     return out
 
 
@@ -212,3 +213,78 @@ def _blocked(fn, xa: np.ndarray, xb: np.ndarray, P: np.ndarray, h: float):
 def steps_for(duration: float, h: float) -> int:
     """Number of RK4 steps of about ``h`` in a span."""
     return max(1, math.ceil(duration / h - 1e-9))
+
+
+#: RK4 steps of the launch phases of batched throws (time units; the sling whips just before
+#: release) and of flights without a closed form.
+LAUNCH_STEP, FLIGHT_STEP = 1e-3, 0.01
+
+_TIMED: dict[int, tuple] = {}
+
+
+def _timed_steps(ph: PhaseDefinition) -> ca.Function:
+    """``(x, P, h) -> x after STEPS RK4 steps of h``, compiled once per phase."""
+    if id(ph.ode) not in _TIMED:
+        step = rk4_step(ph.ode, f"{ph.name}_timed")
+        x, P, h = ca.SX.sym("x", ph.nx), ca.SX.sym("P", ph.ode.size1_in(1)), ca.SX.sym("h")
+        xk = x
+        for _ in range(STEPS):
+            xk = step(xk, P, h)
+        _TIMED[id(ph.ode)] = (ph.ode, compiled_function(ca.Function(f"batch_{ph.name}_timed", [x, P, h], [xk])))
+    return _TIMED[id(ph.ode)][1]
+
+
+def to_time(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, durations: np.ndarray, h: float) -> np.ndarray:
+    """Integrate every column of ``X0`` over its own duration (RK4, the same number of steps
+    for every column, each of at most about ``h``); returns the end states (nx x N)."""
+    durations = np.asarray(durations, float).ravel()
+    N = X0.shape[1]
+    longest = float(np.nanmax(durations)) if durations.size else 0.0
+    calls = max(1, math.ceil(steps_for(max(longest, 0.0), h) / STEPS))
+    hc = np.where(np.isfinite(durations), np.maximum(durations, 0.0), 0.0) / (calls * STEPS)
+    fn = mapped(_timed_steps(ph), N)
+    x = np.asarray(X0, float)
+    for _ in range(calls):
+        x = np.asarray(fn(x, P, hc[None, :]))
+    return np.where(np.isfinite(durations)[None, :], x, np.nan)
+
+
+def throws(definition, P: np.ndarray, flight_step: float = FLIGHT_STEP, launch_step: float = LAUNCH_STEP,
+           max_time: float = 1e4) -> dict[str, np.ndarray]:
+    """Many whole throws at once: every column of the inputs ``P`` (np x N), phase after
+    phase (compiled RK4 blocks, a flight's closed form where it has one), each event located
+    in its step; returns every point quantity of the definition per column (NaN where a
+    throw does not complete).
+
+    Phases that do not take place in a column keep its state; start rules (``if`` in an
+    initial state) are evaluated column by column by the definition's own Functions.
+    """
+    P = np.asarray(P, float)
+    N = P.shape[1]
+    starts, ends, times = [], [], []
+    t = np.zeros(N)
+    for k, ph in enumerate(definition.phases):
+        start = mapped(ph.start, N)
+        x0 = np.asarray(start(P) if k == 0 else start(ends[-1], P))
+        if ph.active is not None:
+            margin = np.asarray(mapped(ph.active, N)(P)).ravel()
+            active = margin >= 0 if ph.active_inclusive else margin > 0
+        else:
+            active = np.ones(N, bool)
+        h = flight_step if ph.is_flight else launch_step
+        if ph.end == "time":
+            duration = np.asarray(mapped(ph.end_time, N)(P)).ravel() - t
+            duration = np.where(duration >= 0, duration, np.nan)
+            xe = to_time(ph, x0, P, np.where(active, duration, 0.0), h)
+        else:
+            out = to_event(ph, x0, P, h, max_time)
+            duration, xe = out["time"], out["end"]
+        duration = np.where(active, duration, 0.0)
+        xe = np.where(active[None, :], xe, x0)
+        t = t + duration
+        starts.append(x0)
+        ends.append(xe)
+        times.append(t.copy())
+    Q = np.asarray(mapped(definition.quantities, N)(*starts, *ends, *[tk[None, :] for tk in times], P))
+    done = np.all(np.isfinite(ends[-1]), axis=0) & np.isfinite(t)
+    return {name: np.where(done, Q[i], np.nan) for i, name in enumerate(definition.point_quantity_names)}

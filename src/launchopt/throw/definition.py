@@ -24,11 +24,13 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import casadi as ca
+import numpy as np
 
 from ..errors import InvalidThrow
 from ..expr import Expression, ExpressionError
 from ..mechanics import RATE_PREFIX, Constraint, Mechanism, Point, Symbols
 from .drag import drag_forces
+from .rigid import is_rigid, rigid_flight
 from .spec import AtTime, CdTable, Condition, Drag, Model, OnEvent, Pulses, Release, Tension, Value, as_expression
 
 #: Quantities of every throw, in the order they are reported (see :func:`quantity_names`).
@@ -515,24 +517,46 @@ class ThrowDefinition:
         if model.kind == "trebuchet" and not drag.physical and drag.law in ("none", "linear"):
             phase.exact, phase.apex = self._linear_flight(pvec[0], self._pvalues["g"])
             phase.exact_landing = self._exact_landing(phase, self._pvalues["g"])
+        elif model.kind == "body" and not drag.physical and drag.law in ("none", "linear") and \
+                (drag.split == "mass" or len(mech.points) == 1):
+            self._rigid_exact(phase, mech, pvec)
         return phase
+
+    def _rigid_exact(self, phase: PhaseDefinition, mech: Mechanism, pvec: ca.SX) -> None:
+        """The closed-form flight of a rigid body under mass-split linear drag (see
+        :mod:`launchopt.throw.rigid`), when the mechanism is one."""
+        defaults = np.array([float(self.model.defaults.get(n, 1.0)) for n in mech.parameters])
+        if not is_rigid(mech, self.model.spin, defaults):
+            return
+        M = ca.substitute(mech.total_mass, mech.p, pvec)
+        point_exact, point_apex = self._linear_flight(M, self._pvalues["g"])
+        drag = self.spec.drag
+        K = self._value(drag.K, self.env, "drag K", margins=False) if drag.law == "linear" else ca.SX(0)
+        phase.exact = rigid_flight(mech, self.model.spin, pvec, self.P, point_exact, K / M)
+        x0 = ca.SX.sym("x0", phase.nx)
+        phase.apex = ca.Function("flight_apex", [x0, self.P], [point_apex(phase.body(x0, self.P), self.P)])
+        phase.exact_landing = self._exact_landing(phase, self._pvalues["g"], point_exact)
 
     #: Newton steps of the closed-form landing (from the drag-free time, an upper bound from
     #: which the concave height converges monotonically; quadratically near the root).
     LANDING_NEWTON = 24
 
-    def _exact_landing(self, phase: PhaseDefinition, g: ca.SX) -> ca.Function:
+    def _exact_landing(self, phase: PhaseDefinition, g: ca.SX, centre: ca.Function | None = None) -> ca.Function:
         """``(x0, P) -> (flight time, landing state, apex height)`` of the closed-form flight:
         Newton on the height above the ground, unrolled, from the drag-free landing time (NaN
-        where the point never comes down to the ground)."""
-        x0 = ca.SX.sym("x0", 4)
+        where the point never comes down to the ground). ``centre``: the closed form of a
+        body's centre of mass (``phase.exact`` is the point's own by default), on which the
+        Newton steps run before the body's state is made once at the landing."""
+        x0 = ca.SX.sym("x0", phase.nx)
+        c0 = phase.body(x0, self.P)  # the point, or a body's centre of mass
         h0 = phase.event(x0, self.P)  # height above the ground at release
-        vy0 = x0[3]
+        vy0 = c0[3]
+        fly = centre if centre is not None else phase.exact
         disc = vy0 * vy0 + 2 * g * h0
         t = (vy0 + ca.sqrt(ca.fmax(disc, 0))) / g
         for _ in range(self.LANDING_NEWTON):
-            x = phase.exact(x0, self.P, t)
-            height, vy = phase.event(x, self.P), x[3]
+            c = fly(c0, self.P, t)
+            height, vy = h0 + c[1] - c0[1], c[3]
             t = t - ca.if_else(vy < 0, height / ca.if_else(vy < 0, vy, 1), 0)
         x = phase.exact(x0, self.P, t)
         ok = ca.logic_and(ca.logic_and(disc >= 0, h0 >= 0), ca.logic_and(t > 0, ca.fabs(phase.event(x, self.P))
@@ -540,7 +564,7 @@ class ThrowDefinition:
         ok = ca.logic_and(ok, ca.logic_not(ca.logic_and(h0 == 0, vy0 <= 0)))
         nan = ca.SX(float("nan"))
         apex_t = ca.fmin(ca.fmax(phase.apex(x0, self.P), 0), t)
-        apex = ca.fmax(ca.fmax(x0[1], phase.exact(x0, self.P, apex_t)[1]), x[1])
+        apex = ca.fmax(ca.fmax(c0[1], fly(c0, self.P, apex_t)[1]), phase.body(x, self.P)[1])
         return ca.Function("flight_landing", [x0, self.P], [ca.if_else(ok, t, nan), ca.if_else(ok, x, nan),
                                                             ca.if_else(ok, apex, nan)])
 
