@@ -154,10 +154,17 @@ def test_throw_sensitivity_wrt_named_parameters_includes_the_drag():
 
 # -- the closed-form flight of a rigid body and batched throws ------------------------------
 
-def test_rigid_dumbbell_flight_closed_form_matches_cvodes():
-    """The dumbbell under mass-split linear drag (with a wind) flies in closed form: its
-    landing state equals a CVODES integration of its equations of motion."""
-    problem = launchopt.load(PROBLEMS / "dumbbell_min_pulse.yaml")
+PENDULUM = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text().replace("name: dumbbell", "name: pendulum_dumbbell") \
+    .replace("initial: {x: 0, y: 0, w: pi/2}", "initial: {u: 0, v: 0, w: pi/2}") \
+    .replace("split: mass}", "split: mass, wind: 3}")
+
+
+@pytest.mark.parametrize("text", [(PROBLEMS / "dumbbell_min_pulse.yaml").read_text(), PENDULUM],
+                         ids=["dumbbell", "pendulum_dumbbell_with_wind"])
+def test_rigid_dumbbell_flight_closed_form_matches_cvodes(text):
+    """The dumbbell (M4; M3 in flight, here with a wind) under mass-split linear drag flies in
+    closed form: its landing state equals a CVODES integration of its equations of motion."""
+    problem = launchopt.loads(text)
     dp = problem.design_problem()
     fl = dp.definition.phases[-1]
     assert fl.exact_landing is not None
@@ -176,9 +183,7 @@ def test_equal_split_or_unequal_shapes_have_no_closed_form():
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text()
     equal = launchopt.loads(text.replace("split: mass", "split: equal").replace("m2: 25", "m2: 40"))
     assert equal.design_problem().definition.phases[-1].exact_landing is None
-    pendulum = launchopt.loads(text.replace("name: dumbbell", "name: pendulum_dumbbell")
-                               .replace("initial: {x: 0, y: 0, w: pi/2}", "initial: {u: 0, v: 0, w: pi/2}"))
-    assert pendulum.design_problem().definition.phases[-1].exact_landing is not None  # also rigid in flight
+    assert launchopt.loads(PENDULUM).design_problem().definition.phases[-1].exact_landing is not None
 
 
 @pytest.mark.parametrize("name", ["dumbbell_min_pulse", "vehicle_trebuchet_release", "floating_arm_release"])

@@ -328,9 +328,11 @@ def _run(args) -> int:
         return _solve(args)
     if args.command == "check":
         return _check(args)
-    if args.command in ("sweep", "table", "aim"):
+    if args.command in ("sweep", "table", "aim", "dispersion"):
         from . import studycli
 
+        if args.command == "dispersion":
+            return studycli.run_dispersion_command(args, _output_path, parse_sets, STATUS_EXIT)
         if args.command == "sweep":
             return studycli.run_sweep_command(args, _output_path, parse_sets)
         if args.command == "table":

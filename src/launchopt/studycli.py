@@ -7,6 +7,8 @@ Their contract for scripts::
     launchopt table FILE --range START:STOP:COUNT [--set ...] [--store PATH] [--csv PATH] [--plot PATH]
                          [--workers N] [--scheduler ADDRESS]
     launchopt aim FILE --range R [--set ...] [--table PATH] [--json PATH] [--plot PATH]
+    launchopt dispersion FILE [--set ...] --sigma NAME=VALUE ... [--samples N] [--radius R] [--at NAME=VALUE ...]
+                         [--seed S] [--json PATH] [--plot PATH]
 
 ``sweep`` and ``table`` exit 0 once every case is stored (whatever the cases' statuses; the
 store and the CSV have them), 4 when a worker died (re-run to resume); ``aim`` exits like
@@ -55,6 +57,20 @@ def add_parsers(sub, output_path: Callable) -> None:
     aim.add_argument("--table", metavar="PATH", help="firing table store (default: the one 'launchopt table' wrote)")
     aim.add_argument("--json", metavar="PATH", help="write status, variables, quantities as JSON (like solve)")
     aim.add_argument("--plot", metavar="PATH", help="picture of the throw (PNG)")
+    disp = sub.add_parser("dispersion", help="landing dispersion: scattered parameters and pulses, linear and Monte "
+                                             "Carlo")
+    disp.add_argument("file", help="problem file (YAML)")
+    disp.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    disp.add_argument("--sigma", action="append", default=[], metavar="NAME=VALUE",
+                      help="standard deviation of a named parameter or design variable (VALUE%% relative); repeat")
+    disp.add_argument("--samples", type=int, default=None, metavar="N", help="Monte-Carlo throws (default 100000)")
+    disp.add_argument("--radius", type=float, default=1.0, metavar="R",
+                      help="share of throws landing within R of the target range (default 1)")
+    disp.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
+                      help="design values (every design variable) instead of the optimum")
+    disp.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    disp.add_argument("--json", metavar="PATH", help="write the statistics as JSON")
+    disp.add_argument("--plot", metavar="PATH", help="landing histogram with the target band and the linear estimate")
 
 
 def _common(parser) -> None:
@@ -276,3 +292,79 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
         print(f"  wrote {path}")
     return status_exit[sol.status]
 
+
+
+def _at_values(items, problem: Problem) -> dict[str, float]:
+    """``--at NAME=VALUE`` for every design variable."""
+    names = list(problem.variable_names)
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not math.isfinite(number):
+            raise ProblemError(f"--at {shorten(item)!r}: expected NAME=VALUE with a number, e.g. --at J1=700")
+        if name not in names:
+            from .yamlfile import suggestion
+
+            raise ProblemError(f"--at {shorten(name)}: not a design variable of {problem.name}{suggestion(name, names)}"
+                               f"; design variables: {', '.join(names) or 'none'}")
+        out[name] = number
+    missing = [n for n in names if n not in out]
+    if out and missing:
+        raise ProblemError(f"--at: give every design variable (missing {', '.join(missing)})")
+    return out
+
+
+def run_dispersion_command(args, output_path: Callable, parse_sets: Callable, status_exit: dict) -> int:
+    """``launchopt dispersion``."""
+    from .study.dispersion import (DEFAULT_SAMPLES, MAX_SAMPLES, check_sigmas, dispersion, dispersion_text,
+                                   parse_sigma)
+
+    json_path = output_path("--json", args.json, (".json",))
+    plot_path = output_path("--plot", args.plot, (".png",))
+    sigmas = [parse_sigma(text) for text in args.sigma]
+    if not sigmas:
+        raise ProblemError("--sigma: give at least one, e.g. --sigma K=0.5 --sigma J1=1%")
+    samples = DEFAULT_SAMPLES if args.samples is None else args.samples
+    if not 2 <= samples <= MAX_SAMPLES:
+        raise ProblemError(f"--samples {samples}: expected 2 to {MAX_SAMPLES}")
+    if not (math.isfinite(args.radius) and args.radius > 0):
+        raise ProblemError(f"--radius {args.radius}: expected a positive distance")
+    problem = load(args.file, parse_sets(args.set), "--set")
+    check_sigmas(problem, sigmas)
+    design = _at_values(args.at, problem)
+    source = "given design values"
+    if not design and problem.design is not None:
+        print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
+        sol = problem.solve(trajectory=False, sensitivities=False)
+        if not sol.optimal:
+            print(f"{problem.name}: no optimum to scatter about: {sol.status}: {sol.message}")
+            return status_exit[sol.status]
+        design, source = dict(sol.variables), "the optimum"
+    elif not design:
+        source = "the file's values"
+    result = dispersion(problem, sigmas, design, samples, args.radius, args.seed, source)
+    written = []
+    if json_path:
+        try:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            json_path.write_text(json.dumps(result.to_dict(), indent=1))
+        except OSError as err:
+            raise ProblemError(f"--json {json_path}: cannot write ({err.strerror or err})") from None
+        written.append(json_path)
+    if plot_path:
+        from .plots.dispersion import save_dispersion_plot
+
+        try:
+            plot_path.parent.mkdir(parents=True, exist_ok=True)
+            written.append(save_dispersion_plot(result, plot_path, problem.name))
+        except OSError as err:
+            raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
+    print(dispersion_text(problem, result))
+    for path in written:
+        print(f"  wrote {path}")
+    return 0

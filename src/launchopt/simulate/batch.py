@@ -261,6 +261,9 @@ def throws(definition, P: np.ndarray, flight_step: float = FLIGHT_STEP, launch_s
     """
     P = np.asarray(P, float)
     N = P.shape[1]
+    phases = definition.phases
+    if len(phases) == 1 and phases[0].exact_landing is not None:  # a body whose flight has a closed form
+        return _closed_form_throws(definition, P)
     starts, ends, times = [], [], []
     t = np.zeros(N)
     for k, ph in enumerate(definition.phases):
@@ -288,3 +291,49 @@ def throws(definition, P: np.ndarray, flight_step: float = FLIGHT_STEP, launch_s
     Q = np.asarray(mapped(definition.quantities, N)(*starts, *ends, *[tk[None, :] for tk in times], P))
     done = np.all(np.isfinite(ends[-1]), axis=0) & np.isfinite(t)
     return {name: np.where(done, Q[i], np.nan) for i, name in enumerate(definition.point_quantity_names)}
+
+
+#: Columns of one call of a closed-form throw.
+CLOSED_BLOCK = 4096
+
+_CLOSED: dict[int, tuple] = {}
+
+
+def _closed_form_function(definition):
+    """``P -> quantities`` of a throw that is one closed-form flight, compiled and mapped over
+    CLOSED_BLOCK columns, with a buffer that reads and writes numpy memory directly."""
+    key = id(definition)
+    if key not in _CLOSED:
+        ph = definition.phases[0]
+        P = ca.SX.sym("P", definition.P.numel())
+        x0 = ph.start(P)
+        t, x1, _ = ph.exact_landing(x0, P)
+        q = definition.quantities(x0, x1, t, P)
+        fn = compiled_function(ca.Function(f"closed_throw_{ph.mechanism.name}", [P], [q])).map(CLOSED_BLOCK)
+        buffer, run = fn.buffer()
+        _CLOSED[key] = (definition, buffer, run, len(definition.point_quantity_names))
+    return _CLOSED[key][1:]
+
+
+def _closed_form_throws(definition, P: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`throws` of a body whose flight has a closed form: one compiled call per block."""
+    buffer, run, nq = _closed_form_function(definition)
+    N = P.shape[1]
+    columns = np.ascontiguousarray(P.T)  # C order (N x np): CasADi's column-major np x N
+    out = np.empty((N, nq))
+    block_in = np.empty((CLOSED_BLOCK, P.shape[0]))
+    block_out = np.empty((CLOSED_BLOCK, nq))
+    for b in range(0, N, CLOSED_BLOCK):
+        n = min(CLOSED_BLOCK, N - b)
+        if n == CLOSED_BLOCK:  # whole blocks are read and written in place
+            src, dst = columns[b:b + n], out[b:b + n]
+        else:
+            block_in[:n], block_in[n:] = columns[b:b + n], columns[b + n - 1]
+            src, dst = block_in, block_out
+        buffer.set_arg(0, memoryview(src))
+        buffer.set_res(0, memoryview(dst))
+        run()
+        if dst is block_out:
+            out[b:b + n] = block_out[:n]
+    done = np.all(np.isfinite(out), axis=1)
+    return {name: np.where(done, out[:, i], np.nan) for i, name in enumerate(definition.point_quantity_names)}

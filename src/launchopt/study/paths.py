@@ -112,12 +112,12 @@ def solve_case(problem: Problem, values: Mapping[str, float], warm: Solution | N
     """
     case = problem.with_parameters({k: repr(float(v)) for k, v in values.items()})
     if warm is not None:
-        sol = case.solve(warm=warm, trajectory=False, **carried_mesh(problem, warm))
+        sol = case.solve(warm=warm, trajectory=False, sensitivities=False, **carried_mesh(problem, warm))
         if sol.optimal:
             return sol, "warm"
         first = sol.status
-        return case.solve(trajectory=False), f"cold retry ({first} from the warm start)"
-    return case.solve(trajectory=False), "cold"
+        return case.solve(trajectory=False, sensitivities=False), f"cold retry ({first} from the warm start)"
+    return case.solve(trajectory=False, sensitivities=False), "cold"
 
 
 def carried_mesh(problem: Problem, warm: Solution) -> dict[str, int]:

@@ -87,7 +87,7 @@ def range_limits(problem: Problem, parameter: str, range_scale: float = 1.0) -> 
     size of the ranges of interest (it sizes the tie-break, see :func:`_limit_problem`)."""
     out: dict[str, Any] = {}
     for sense, key in (("minimize", "min"), ("maximize", "max")):
-        sol = _limit_problem(problem, parameter, sense, range_scale).solve(trajectory=False)
+        sol = _limit_problem(problem, parameter, sense, range_scale).solve(trajectory=False, sensitivities=False)
         out[key] = sol.quantities.get("range", math.nan) if sol.optimal else math.nan
         out[f"{key}_status"] = sol.status
         out[f"{key}_design"] = dict(sol.variables)
