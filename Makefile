@@ -30,6 +30,7 @@ bench: install
 	$(BIN)/python benchmarks/bench_simulate.py
 	$(BIN)/python benchmarks/bench_optimize.py
 	$(BIN)/python benchmarks/bench_sweep.py
+	$(BIN)/python benchmarks/bench_dispersion.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

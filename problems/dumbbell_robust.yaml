@@ -14,3 +14,7 @@ design:
   minimize: J1**2 + J2**2
   subject_to: [range >= target - tol, range <= target + tol, revolutions >= turns]
   scenarios: {K: 4:6:5}   # every constraint holds at K = 4, 4.5, 5, 5.5 and 6
+expect:   # closed form: with mass-split drag the centre of mass obeys eq 14 and w' decays as exp(-K t/M);
+          # the heaviest drag binds: revolutions(J2, K=6) = 3 fixes J2, range(J1, J2, K=6) = 38 then J1
+  J1: {value: 696.534840787, rtol: 1e-6, source: "closed form at K = 6 (eq 14, Lambert-W landing, spin decay), bisection"}
+  J2: {value: 863.774502153, rtol: 1e-6, source: "closed form at K = 6 (eq 14, Lambert-W landing, spin decay), bisection"}

@@ -121,3 +121,28 @@ def test_bad_dispersion_input_is_one_line_exit_2(capsys, argv, message):
     assert code == 2, (out, err)
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert re.search(message, err), err
+
+
+def test_firing_table_and_aim_carry_the_landing_precision(tmp_path, capsys):
+    """Each entry's columns dR: the range is J1 times a function of J2 and K (closed form), so a
+    1 % error of J1 moves the landing by exactly 1 % of the range; K +- 0.5 moves it by the
+    closed form's derivative times 0.5; aim reports the same at its answer, and their root sum
+    of squares."""
+    store = tmp_path / "t.sqlite"
+    code, out, err = run_cli(capsys, "table", MIN_PULSE, "--range", "30:50:3", "--store", store, "--workers", "1")
+    assert code == 0, err
+    rows = [line.split() for line in out.splitlines() if line.strip().split(" ")[0] in ("30", "40", "50")]
+    assert len(rows) == 3 and "dR 1%J1" in out and "dR K+-0.5" in out
+    for row in rows:
+        target, J1, J2, dJ1, dK = float(row[0]), float(row[2]), float(row[3]), float(row[6]), float(row[8])
+        assert dJ1 == pytest.approx(0.01 * target, rel=1e-3)  # printed to 4 digits
+        h = 1e-4
+        r = closed_form(np.array([J1, J1]), np.array([J2, J2]), np.array([5 + h, 5 - h]))[0]
+        assert dK == pytest.approx(abs(r[0] - r[1]) / (2 * h) * 0.5, rel=1e-3)
+    code, out, err = run_cli(capsys, "aim", MIN_PULSE, "--range", "45", "--table", store, "--json", tmp_path / "a.json")
+    assert code == 0, err
+    precision = json.loads((tmp_path / "a.json").read_text())["sensitivities"]["precision"]
+    assert precision["J1"] == pytest.approx(0.45, rel=1e-6)
+    assert precision["combined"] == pytest.approx(np.sqrt(precision["J1"]**2 + precision["J2"]**2
+                                                          + precision["K"]**2))
+    assert "precision         the landing moves by 1 % of J1 0.45" in out

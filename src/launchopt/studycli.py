@@ -236,18 +236,28 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
 
 
 def table_text(problem: Problem, table) -> str:
-    """The firing table as text, with its limits."""
+    """The firing table as text, with its limits and how far a 1 % error of each design
+    variable and a change of 0.5 of K move each entry's landing (``dR ...`` columns)."""
+    from .study.table import K_CHANGE, PULSE_ERROR, landing_precision
+
     names = list(problem.design.names)
     p = table.parameter
     lo, hi = table.limits.get("min", math.nan), table.limits.get("max", math.nan)
     fmt = lambda v: f"{v:.6g}" if math.isfinite(v) else "not determined"  # noqa: E731
     lines = [f"{problem.name}: firing table over {p}  (reachable range {fmt(lo)} .. {fmt(hi)})"]
-    head = [p, "status", *names, "revolutions", "flight_time"]
+    errors = [f"dR {100 * PULSE_ERROR:g}%{n}" for n in names]
+    with_k = "K" in problem.parameters and "K" not in names
+    errors += [f"dR K+-{K_CHANGE:g}"] if with_k else []
+    head = [p, "status", *names, "revolutions", "flight_time", *errors]
     lines.append("  " + "".join(f"{h:>14}" for h in head))
     for r in sorted(table.all_rows, key=lambda r: r["parameters"][p]):
         q = r["quantities"]
         cells = [f"{r['parameters'][p]:.6g}", r["status"], *(f"{r['variables'].get(n, math.nan):.8g}" for n in names),
                  f"{q.get('revolutions', math.nan):.6g}", f"{q.get('flight_time', math.nan):.6g}"]
+        if r["status"] == "optimal":
+            case = problem.with_parameters({p: repr(float(r["parameters"][p]))})
+            precision = landing_precision(case, r["variables"])
+            cells += [f"{abs(precision.get(k, math.nan)):.4g}" for k in names + (["K"] if with_k else [])]
         lines.append("  " + "".join(f"{c:>14}" for c in cells))
     return "\n".join(lines)
 
@@ -255,7 +265,9 @@ def table_text(problem: Problem, table) -> str:
 def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_text: Callable,
                     status_exit: dict) -> int:
     """``launchopt aim``."""
-    from .study.table import Aimer, find_table, range_parameter
+    from dataclasses import replace
+
+    from .study.table import Aimer, find_table, landing_precision, precision_text, range_parameter
 
     json_path = output_path("--json", args.json, (".json",))
     plot_path = output_path("--plot", args.plot, (".png",))
@@ -271,6 +283,8 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
               "other solver options or another range parameter; solving directly", file=sys.stderr)
     sol = aimer.aim(args.range, trajectory=plot_path is not None)
     case = problem.with_parameters({aimer.parameter: repr(args.range)})
+    if sol.optimal:  # the answer's precision: how far pulse and drag errors move its landing
+        sol = replace(sol, sensitivities={**sol.sensitivities, "precision": landing_precision(case, sol.variables)})
     written = []
     if json_path:
         try:
@@ -286,6 +300,8 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
     args.exit_code = status_exit[sol.status]  # kept if the reader of the output goes away
     if sol.constraints or sol.variables:  # after the files: a closed pipe (| head) loses nothing
         print(solution_text(case, sol))
+        if sol.optimal:
+            print(precision_text(sol.sensitivities.get("precision", {})))
     else:
         print(f"{problem.name}: {aimer.parameter} = {args.range:g}\n  status            {sol.status}: {sol.message}")
     for path in written:

@@ -36,6 +36,7 @@ def save_dispersion_plot(d, png: str | Path, title: str = "") -> Path:
     ax.set_ylabel("probability density")
     inputs = ", ".join(f"{k} {v:.3g}" for k, v in d.sigmas.items())
     ax.set_title((title + "\n" if title else "") + f"landing dispersion; standard deviations: {inputs}", fontsize=10)
+    ax.set_ylim(0, 1.45 * ax.get_ylim()[1])  # room above the peak for the legend
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(alpha=0.3)
     fig.tight_layout()

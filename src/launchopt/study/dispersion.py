@@ -14,8 +14,9 @@ quantity is computed two ways:
 They agree where the spread is small (the throw is then linear over it); where they do not,
 the Monte Carlo is the answer. A named parameter that other named parameters are computed
 from moves them along their derivatives. ``within``: the share of samples landing within
-``radius`` of the target range (the file's range parameter, e.g. ``target``; else the
-nominal range); throws that do not complete count as misses.
+``radius`` of the target range (of the design's ``range == target``, or the middle of its
+``range >= ...`` and ``range <= ...`` window; else the nominal range); throws that do not
+complete count as misses.
 """
 
 from __future__ import annotations
@@ -147,15 +148,20 @@ def check_sigmas(problem: Problem, sigmas: Sequence[Sigma]) -> None:
 
 
 def _target(problem: Problem, values: Mapping[str, float], nominal_range: float) -> float:
-    """The target range: the parameter of the design's range constraint, else the nominal range."""
-    if problem.design is not None:
-        for c in problem.design.constraints:
-            if c.lhs.text.strip() == "range":
-                try:
-                    return float(c.rhs.evaluate(values))
-                except (ValueError, ArithmeticError, KeyError):
-                    break
-    return nominal_range
+    """The target range: of the design's ``range == E`` constraint, else the middle of its
+    ``range >= A`` and ``range <= B`` window, else its one bound, else the nominal range."""
+    sides: dict[str, float] = {}
+    for c in problem.design.constraints if problem.design is not None else ():
+        if c.lhs.text.strip() == "range" and c.op not in sides:
+            try:
+                sides[c.op] = float(c.rhs.evaluate(values))
+            except (ValueError, ArithmeticError, KeyError):
+                continue
+    if "==" in sides:
+        return sides["=="]
+    if ">=" in sides and "<=" in sides:
+        return 0.5 * (sides[">="] + sides["<="])
+    return sides.get(">=", sides.get("<=", nominal_range))
 
 
 def dispersion(problem: Problem, sigmas: Sequence[Sigma], design: Mapping[str, float], samples: int = DEFAULT_SAMPLES,

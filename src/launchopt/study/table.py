@@ -268,5 +268,44 @@ class Aimer:
         return replace(sol, message=f"{sol.message}; {how}")
 
 
+#: The errors whose effect on the landing a firing table and aim report: a relative error of
+#: every design variable (a pyro cartridge's pulse) and a change of the drag coefficient K.
+PULSE_ERROR, K_CHANGE = 0.01, 0.5
+
+
+def landing_precision(problem: Problem, variables: Mapping[str, float]) -> dict[str, float]:
+    """How far the landing moves at the design ``variables``: d range / d v * 1 % of v for every
+    design variable v, d range / d K * 0.5 (when K is a named parameter), and ``combined``:
+    the root sum of squares of them (independent errors); from the throw's derivatives
+    (:mod:`launchopt.simulate.sensitivity`). Empty when the throw cannot be differentiated."""
+    from ..errors import InvalidThrow, SimulationError
+    from ..sensitivities import parameter_jacobian
+    from ..simulate.sensitivity import throw_sensitivity
+
+    dp = problem.design_problem()
+    try:
+        sens = throw_sensitivity(dp.definition, problem.input_values(dict(variables)))
+    except (SimulationError, InvalidThrow, np.linalg.LinAlgError):
+        return {}
+    row = sens.jacobian[sens.names.index("range")]
+    out = {v: float(row[dp.definition.inputs.index(v)] * PULSE_ERROR * abs(variables[v])) for v in dp.design.names}
+    if "K" in problem.parameters and "K" not in dp.design.names:
+        chain = parameter_jacobian(problem, ["K"], dp.named)[:, 0]
+        out["K"] = float(row[: len(dp.named)] @ chain * K_CHANGE)
+    out["combined"] = float(np.sqrt(sum(v * v for v in out.values())))
+    return out
+
+
+def precision_text(precision: Mapping[str, float]) -> str:
+    """One line: how far each error moves the landing."""
+    if not precision:
+        return "  precision         not available (the throw could not be differentiated)"
+    parts = [f"{100 * PULSE_ERROR:g} % of {k} {abs(v):.4g}" for k, v in precision.items() if k not in ("K", "combined")]
+    if "K" in precision:
+        parts.append(f"K +- {K_CHANGE:g} {abs(precision['K']):.4g}")
+    return (f"  precision         the landing moves by {', '.join(parts)}; together (independent) "
+            f"+- {precision['combined']:.4g}")
+
+
 def _limit(value: float) -> str:
     return f"{value:.6g}" if math.isfinite(value) else "not determined"

@@ -526,7 +526,10 @@ class ThrowDefinition:
         """The closed-form flight of a rigid body under mass-split linear drag (see
         :mod:`launchopt.throw.rigid`), when the mechanism is one."""
         defaults = np.array([float(self.model.defaults.get(n, 1.0)) for n in mech.parameters])
-        if not is_rigid(mech, self.model.spin, defaults):
+        try:
+            if not is_rigid(mech, self.model.spin, defaults):
+                return
+        except RuntimeError:  # an expression CasADi cannot evaluate at a random state: not a known rigid body
             return
         M = ca.substitute(mech.total_mass, mech.p, pvec)
         point_exact, point_apex = self._linear_flight(M, self._pvalues["g"])
