@@ -5,8 +5,9 @@ Each phase that takes place maps its start state to its end state over its durat
 by its closed form when it has one (a flight under linear drag), else by CVODES on the
 normalized time s in [0, 1] (``dx/ds = T f(x, P)``), differentiated by CVODES's forward
 sensitivities (Adams at rtol = atol = 1e-14: at 1e-12 the sensitivities of a trebuchet's whip
-were good to only 1e-6; BDF when Adams fails). A phase that ends at a time has ``T = end_time(P) - t_start``; one that ends at
-an event has a free ``T`` fixed by ``event(x_end, P) = 0``. With the quantities ``q(P, D)``
+were good to only 1e-6; BDF when Adams fails). A phase that ends at a time has
+``T = end_time(P) - t_start``; one that ends at an event has a free ``T`` fixed by
+``event(x_end, P) = 0``. With the quantities ``q(P, D)``
 and the events ``r(P, D) = 0`` of the free durations ``D``, the implicit function theorem
 gives
 

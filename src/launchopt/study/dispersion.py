@@ -216,7 +216,8 @@ def dispersion_text(problem: Problem, d: Dispersion) -> str:
     """The dispersion as ``launchopt dispersion`` prints it."""
     design = ", ".join(f"{k} = {v:.8g}" for k, v in d.design.items())
     sigmas = ", ".join(f"{k} {v:.4g}" for k, v in d.sigmas.items())
-    lines = [f"{problem.name}: landing dispersion at {design} ({d.source})",
+    where = f"at {design} ({d.source})" if design else f"at {d.source}"
+    lines = [f"{problem.name}: landing dispersion {where}",
              f"  inputs            independent normal, standard deviations: {sigmas}",
              f"  monte carlo       {d.samples} throws in {d.seconds:.2f} s" + (f", {d.failed} did not complete"
                                                                              if d.failed else ""),
