@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: demo test install clean paper check bench
+.PHONY: demo test install clean paper check bench lint
 
 $(BIN)/launchopt: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ test: install
 paper: install
 	$(BIN)/python scripts/paper_table.py > problems/paper/COMPARISON.md
 
+lint: install
+	$(BIN)/python -m pip install --quiet -e '.[lint]'
+	$(BIN)/ruff check src tests benchmarks scripts
+
 check: install
 	$(BIN)/launchopt check problems
 
@@ -30,6 +34,7 @@ bench: install
 	$(BIN)/python benchmarks/bench_simulate.py
 	$(BIN)/python benchmarks/bench_optimize.py
 	$(BIN)/python benchmarks/bench_sweep.py
+	$(BIN)/python benchmarks/bench_dispersion.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

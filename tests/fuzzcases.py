@@ -5,7 +5,8 @@ mutations of its values (huge, tiny, negative, not-a-number strings, long string
 nesting, other types; or a number scaled by a plausible factor), of its structure (keys
 dropped, duplicated, renamed, sections swapped or moved) or of its raw bytes (flipped, cut,
 inserted, tabs, YAML tags and aliases), and is run by ``launchopt simulate``, or a small
-share by ``launchopt solve`` with a small iteration budget. A case depends only on ``(seed, index)``, so any case can be rebuilt alone.
+share by ``launchopt solve`` with a small iteration budget. A case depends only on ``(seed, index)``, so
+any case can be rebuilt alone.
 
 What every case must end in (:func:`verdict`): exit 0, 2, 3 or 4 within a time limit; when
 it is not 0, one line on stderr besides the progress line ``solve`` prints (``NAME: solving
@@ -17,9 +18,10 @@ from __future__ import annotations
 import copy
 import random
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import yaml
 
@@ -27,8 +29,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = sorted((ROOT / "problems").rglob("*.yaml"))
 
 #: Design problems solved in a few tenths of a second with the budget below (solve cases).
-SOLVE_BASES = ("dumbbell_min_pulse", "dumbbell_min_pulse_paper", "floating_arm_release",
-               "vehicle_trebuchet_release", "vehicle_trebuchet_counterweight")
+SOLVE_BASES = (
+    "dumbbell_min_pulse",
+    "dumbbell_min_pulse_paper",
+    "floating_arm_release",
+    "vehicle_trebuchet_release",
+    "vehicle_trebuchet_counterweight",
+)
 
 #: Solver keys given to every solve case (unless a mutation changes them afterwards).
 SOLVE_BUDGET = {"max_iter": 20, "starts": 1, "refinements": 1, "jit": False}
@@ -40,23 +47,135 @@ ALLOWED_EXITS = (0, 2, 3, 4)
 PROGRESS = re.compile(r"^\S.*: solving \.\.\.$")
 
 _NUMBERS: list[Any] = [
-    0, -0.0, 1, -1, 2, -2.5, 1e6, -1e6, 1e12, -1e12, 1e100, 1e300, -1e300, 1e308, -1.7976931348623157e308,
-    1e-300, 5e-324, -1e-12, 3, 10**30, 12345678901234567890, float("nan"), float("inf"), float("-inf"),
+    0,
+    -0.0,
+    1,
+    -1,
+    2,
+    -2.5,
+    1e6,
+    -1e6,
+    1e12,
+    -1e12,
+    1e100,
+    1e300,
+    -1e300,
+    1e308,
+    -1.7976931348623157e308,
+    1e-300,
+    5e-324,
+    -1e-12,
+    3,
+    10**30,
+    12345678901234567890,
+    float("nan"),
+    float("inf"),
+    float("-inf"),
 ]
 _TEXTS: list[str] = [
-    "1e309", "-1e309", "1e400", "10**400", "1e308*10", "2**2000", "exp(1000)", "-exp(800)", "1e-320", "nan", "NaN",
-    ".nan", "inf", "-inf", "Infinity", "0/0", "1/0", "-1/0", "sqrt(-1)", "log(0)", "log(-1)", "acos(2)", "asin(-3)",
-    "atan2(0, 0)", "0**-1", "(-8)**(1/3)", "tan(pi/2)", "1e-300*1e-300", "min(1e308*10, 1)", "max(-1, 2)", "",
-    " ", "K", "pi", "pi/2", "-pi", "t_release", "J1", "range", "target", "m1 + m2", "K*1e300", "h/0", "sin", "sin()",
-    "sin(1, 2)", "foo(1)", "__import__('os').system('true')", "().__class__", "a.b", "x[0]", "'s'", '"s"',
-    "lambda: 1", "K K", "1 +", "=", "==", "range == 1", "1 <= 2", "K = 5", "1,2", "[1]", "{a: 1}", "1 ^ 2 ^ 3",
-    "\x00", "\x7f", "é", "\u202e", "\U0001f4a5", "K\n+1", "\t", "${K}", "0x10", "0b11", "1_000", "1:2:3",
-    "0:15:20", "20,40,60", "1:2", "a:b:c", "0:1:0", "0:1:100000000000", "yes", "no", "null", "~", "true",
+    "1e309",
+    "-1e309",
+    "1e400",
+    "10**400",
+    "1e308*10",
+    "2**2000",
+    "exp(1000)",
+    "-exp(800)",
+    "1e-320",
+    "nan",
+    "NaN",
+    ".nan",
+    "inf",
+    "-inf",
+    "Infinity",
+    "0/0",
+    "1/0",
+    "-1/0",
+    "sqrt(-1)",
+    "log(0)",
+    "log(-1)",
+    "acos(2)",
+    "asin(-3)",
+    "atan2(0, 0)",
+    "0**-1",
+    "(-8)**(1/3)",
+    "tan(pi/2)",
+    "1e-300*1e-300",
+    "min(1e308*10, 1)",
+    "max(-1, 2)",
+    "",
+    " ",
+    "K",
+    "pi",
+    "pi/2",
+    "-pi",
+    "t_release",
+    "J1",
+    "range",
+    "target",
+    "m1 + m2",
+    "K*1e300",
+    "h/0",
+    "sin",
+    "sin()",
+    "sin(1, 2)",
+    "foo(1)",
+    "__import__('os').system('true')",
+    "().__class__",
+    "a.b",
+    "x[0]",
+    "'s'",
+    '"s"',
+    "lambda: 1",
+    "K K",
+    "1 +",
+    "=",
+    "==",
+    "range == 1",
+    "1 <= 2",
+    "K = 5",
+    "1,2",
+    "[1]",
+    "{a: 1}",
+    "1 ^ 2 ^ 3",
+    "\x00",
+    "\x7f",
+    "é",
+    "\u202e",
+    "\U0001f4a5",
+    "K\n+1",
+    "\t",
+    "${K}",
+    "0x10",
+    "0b11",
+    "1_000",
+    "1:2:3",
+    "0:15:20",
+    "20,40,60",
+    "1:2",
+    "a:b:c",
+    "0:1:0",
+    "0:1:100000000000",
+    "yes",
+    "no",
+    "null",
+    "~",
+    "true",
 ]
 _LONG: list[Any] = [
-    "a" * 100_000, "x" * 3000, "1" * 1999, "1" * 5000, "(" * 300 + "1" + ")" * 300, "(" * 45 + "1" + ")" * 45,
-    "-" * 500 + "1", "2**" * 300 + "2", "+".join(["1"] * 900), "+".join(["K"] * 150), "sin(" * 60 + "1" + ")" * 60,
-    "*".join(["(" + "+".join(["1"] * 150) + ")"] * 4), " " * 5000 + "1",
+    "a" * 100_000,
+    "x" * 3000,
+    "1" * 1999,
+    "1" * 5000,
+    "(" * 300 + "1" + ")" * 300,
+    "(" * 45 + "1" + ")" * 45,
+    "-" * 500 + "1",
+    "2**" * 300 + "2",
+    "+".join(["1"] * 900),
+    "+".join(["K"] * 150),
+    "sin(" * 60 + "1" + ")" * 60,
+    "*".join(["(" + "+".join(["1"] * 150) + ")"] * 4),
+    " " * 5000 + "1",
 ]
 
 
@@ -67,16 +186,88 @@ def _deep(kind: str, depth: int) -> Any:
     return value
 
 
-_TYPES: list[Any] = [None, True, False, [], {}, [1, 2], {"a": 1}, [[[]]], {"lower": 0, "upper": 1},
-                     ["range == 1"], _deep("list", 60), _deep("dict", 60), _deep("list", 300)]
+_TYPES: list[Any] = [
+    None,
+    True,
+    False,
+    [],
+    {},
+    [1, 2],
+    {"a": 1},
+    [[[]]],
+    {"lower": 0, "upper": 1},
+    ["range == 1"],
+    _deep("list", 60),
+    _deep("dict", 60),
+    _deep("list", 300),
+]
 
-_KEYS = ["lower", "upper", "guess", "K", "law", "split", "name", "preset", "params", "initial", "pulses",
-         "release", "drag", "ground", "solver", "design", "expect", "sweep", "grid", "store", "minimize",
-         "maximize", "subject_to", "variables", "custom", "points", "mass", "x", "y", "integrator", "rtol",
-         "atol", "step", "output_step", "max_flight_time", "transcription", "intervals", "steps", "degree",
-         "hessian", "starts", "scan", "tol", "max_iter", "verify_tol", "refinements", "jit", "value", "set",
-         "status", "source", "directions", "coordinates", "parameters", "gravity", "potential", "kinetic",
-         "spin", "payload", "range_from", "links", "markers", "title", "description"]
+_KEYS = [
+    "lower",
+    "upper",
+    "guess",
+    "K",
+    "law",
+    "split",
+    "name",
+    "preset",
+    "params",
+    "initial",
+    "pulses",
+    "release",
+    "drag",
+    "ground",
+    "solver",
+    "design",
+    "expect",
+    "sweep",
+    "grid",
+    "store",
+    "minimize",
+    "maximize",
+    "subject_to",
+    "variables",
+    "custom",
+    "points",
+    "mass",
+    "x",
+    "y",
+    "integrator",
+    "rtol",
+    "atol",
+    "step",
+    "output_step",
+    "max_flight_time",
+    "transcription",
+    "intervals",
+    "steps",
+    "degree",
+    "hessian",
+    "starts",
+    "scan",
+    "tol",
+    "max_iter",
+    "verify_tol",
+    "refinements",
+    "jit",
+    "value",
+    "set",
+    "status",
+    "source",
+    "directions",
+    "coordinates",
+    "parameters",
+    "gravity",
+    "potential",
+    "kinetic",
+    "spin",
+    "payload",
+    "range_from",
+    "links",
+    "markers",
+    "title",
+    "description",
+]
 
 
 @dataclass(frozen=True)
@@ -160,8 +351,19 @@ def _new_value(rng: random.Random, old: Any) -> Any:
         if isinstance(old, (int, float)) and not isinstance(old, bool):
             return old * rng.choice([-1, 0, 1e-12, 1e-6, 10, 1e6, 1e200])
         if isinstance(old, str):
-            return rng.choice([f"-({old})", f"({old})*1e300", f"({old})/0", f"({old}) + ", old * 2, old[::-1],
-                               old.upper(), old + "_", f"sqrt(-({old}))"])
+            return rng.choice(
+                [
+                    f"-({old})",
+                    f"({old})*1e300",
+                    f"({old})/0",
+                    f"({old}) + ",
+                    old * 2,
+                    old[::-1],
+                    old.upper(),
+                    old + "_",
+                    f"sqrt(-({old}))",
+                ]
+            )
         pool = _TEXTS
     return copy.deepcopy(rng.choice(pool))
 
@@ -180,8 +382,9 @@ def mutate_value(rng: random.Random, doc: Any) -> tuple[Any, str]:
 def perturb(rng: random.Random, doc: Any) -> tuple[Any, str]:
     """Scale one number (or expression) by a plausible factor: a file that still makes sense,
     so that the throw and the solver run on it."""
-    slots = [p for p in _slots(doc)
-             if isinstance(_get(doc, p), (int, float, str)) and not isinstance(_get(doc, p), bool)]
+    slots = [
+        p for p in _slots(doc) if isinstance(_get(doc, p), (int, float, str)) and not isinstance(_get(doc, p), bool)
+    ]
     if not slots:
         return mutate_value(rng, doc)
     path = rng.choice(slots)
@@ -210,8 +413,22 @@ def mutate_structure(rng: random.Random, doc: Any) -> tuple[Any, str]:
         del mapping[key]
         return doc, f"dropped {label}"
     if kind == "rename":
-        new = rng.choice([key.upper(), key[:-1], key + "s", key[::-1], "_" + key, key.replace("_", "-"),
-                          rng.choice(_KEYS), "a" * 5000, "é" + key, " " + key, "", "1"])
+        new = rng.choice(
+            [
+                key.upper(),
+                key[:-1],
+                key + "s",
+                key[::-1],
+                "_" + key,
+                key.replace("_", "-"),
+                rng.choice(_KEYS),
+                "a" * 5000,
+                "é" + key,
+                " " + key,
+                "",
+                "1",
+            ]
+        )
         if new in mapping:
             new = new + "2"
         mapping[new] = mapping.pop(key)
@@ -246,15 +463,43 @@ def mutate_structure(rng: random.Random, doc: Any) -> tuple[Any, str]:
 
 # -- mutations of the text ------------------------------------------------------------------------
 
-_TAGS = ["!!python/object/apply:os.system ['true']", "!!python/name:os.system", "!!binary aGVsbG8=",
-         "!!set {a, b}", "!!timestamp 2001-12-14t21:59:43.10-05:00", "!!omap [a: 1]", "!!float 1e999",
-         "!!int 0x" + "f" * 400, "!!str 5", "!!bool yes", "!!null ''", "!<tag:x> 1", "!local 1"]
+_TAGS = [
+    "!!python/object/apply:os.system ['true']",
+    "!!python/name:os.system",
+    "!!binary aGVsbG8=",
+    "!!set {a, b}",
+    "!!timestamp 2001-12-14t21:59:43.10-05:00",
+    "!!omap [a: 1]",
+    "!!float 1e999",
+    "!!int 0x" + "f" * 400,
+    "!!str 5",
+    "!!bool yes",
+    "!!null ''",
+    "!<tag:x> 1",
+    "!local 1",
+]
 
 
 def mutate_bytes(rng: random.Random, data: bytes) -> tuple[bytes, str]:
     """Flip, cut or insert bytes; tabs, BOMs, YAML tags, anchors and aliases."""
-    kind = rng.choice(["flip", "cut", "insert", "invalid utf-8", "tab", "bom", "tag", "alias bomb", "merge",
-                       "duplicate line", "long line", "nul", "crlf", "anchor"])
+    kind = rng.choice(
+        [
+            "flip",
+            "cut",
+            "insert",
+            "invalid utf-8",
+            "tab",
+            "bom",
+            "tag",
+            "alias bomb",
+            "merge",
+            "duplicate line",
+            "long line",
+            "nul",
+            "crlf",
+            "anchor",
+        ]
+    )
     lines = data.split(b"\n")
     at = rng.randrange(len(data) + 1)
     if kind == "flip" and data:
@@ -277,11 +522,13 @@ def mutate_bytes(rng: random.Random, data: bytes) -> tuple[bytes, str]:
         return b"\xef\xbb\xbf" + data, "byte-order mark"
     if kind == "tag":
         tag = rng.choice(_TAGS)
-        return data + f"\nextra: {tag}\n".encode() if rng.random() < 0.5 else \
-            re.sub(rb"(: )([^\n{\[]+)\n", lambda m: m.group(1) + tag.encode() + b"\n", data, count=1), f"tag {tag}"
+        return data + f"\nextra: {tag}\n".encode() if rng.random() < 0.5 else re.sub(
+            rb"(: )([^\n{\[]+)\n", lambda m: m.group(1) + tag.encode() + b"\n", data, count=1
+        ), f"tag {tag}"
     if kind == "alias bomb":
         bomb = "a0: &a0 [x, x, x, x, x, x, x, x]\n" + "".join(
-            f"a{i}: &a{i} [*a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}]\n" for i in range(1, 9))
+            f"a{i}: &a{i} [*a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}]\n" for i in range(1, 9)
+        )
         return data + b"\n" + bomb.encode() + b"parameters: *a8\n", "alias bomb"
     if kind == "merge":
         return b"base: &b {K: 1, target: 2}\n" + data + b"\nmore: {<<: *b, K: 3}\n", "merge key"

@@ -27,7 +27,13 @@ def run(capsys, *argv):
 def test_models_lists_every_builtin_and_presets(capsys):
     code, out, _ = run(capsys, "models")
     assert code == 0
-    for name in ("vehicle_trebuchet (M1)", "floating_arm (M2)", "pendulum_dumbbell (M3)", "dumbbell (M4)", "point_mass"):
+    for name in (
+        "vehicle_trebuchet (M1)",
+        "floating_arm (M2)",
+        "pendulum_dumbbell (M3)",
+        "dumbbell (M4)",
+        "point_mass",
+    ):
         assert name in out
     assert "preset paper" in out
 
@@ -48,7 +54,9 @@ def test_simulate_json_contract(tmp_path, capsys):
 
 def test_simulate_trebuchet_json_has_release(tmp_path, capsys):
     out_json = tmp_path / "t.json"
-    code, _, err = run(capsys, "simulate", PAPER / "vehicle_trebuchet.yaml", "--set", "t_release=0.9", "--json", out_json)
+    code, _, err = run(
+        capsys, "simulate", PAPER / "vehicle_trebuchet.yaml", "--set", "t_release=0.9", "--json", out_json
+    )
     assert code == 0, err
     data = json.loads(out_json.read_text())
     assert set(data["release"]) >= {"t", "x", "y", "vx", "vy"}
@@ -146,8 +154,13 @@ def test_readme_yaml_examples_are_valid_problems():
 
 def test_comparison_table_is_up_to_date():
     """problems/paper/COMPARISON.md is what scripts/paper_table.py writes now."""
-    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "paper_table.py")], cwd=ROOT,
-                          capture_output=True, text=True, timeout=180)
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "paper_table.py")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout == (ROOT / "problems" / "paper" / "COMPARISON.md").read_text(), "run `make paper`"
 
@@ -159,27 +172,63 @@ MIN_PULSE = ROOT / "problems" / "dumbbell_min_pulse.yaml"
 PULSES = "launch: {pulses: paper, Px: 8, Py: 8}\n"
 
 
-@pytest.mark.parametrize("text, argv, pattern", [
-    ("model: dumbbell\nparameters: {K: " + HUGE + "}\n" + PULSES, [], r"parameters.K: expression of 100000 characters"),
-    ("model: dumbbell\nparameters: {K: " + "b" * 1500 + "}\n" + PULSES, [], r"parameters.K: unknown name 'b{80}\.\.\.'"),
-    ("model: dumbbell\n? " + HUGE + "\n: 1\n" + PULSES, [], r"bad.yaml:2: a{80}\.\.\.: unknown key"),
-    ("model: dumbbell\nparameters:\n  ? " + HUGE + "!\n  : 1\n" + PULSES, [], r"parameters.a{80}\.\.\.: 'a+\.\.\.' cannot"),
-    ("model: dumbbell\n" + PULSES + "flight: {drag: {law: " + HUGE + "}}\n", [],
-     r"flight.drag.law: expected one of none, linear, quadratic, got 'a{80}\.\.\.'"),
-    ("model: dumbbell\n" + PULSES + "description: [" + HUGE + "]\n", [], r"description: expected a string, got a list"),
-    ("model: {name: dumbbell, params: {m1: " + HUGE + "}}\n" + PULSES, [], r"model.params.m1: expression of 100000"),
-    (MIN_PULSE.read_text().replace("[range == target,", "[{k: " + HUGE + "}, range == target,"), ["solve"],
-     r"design.subject_to: a path constraint is \{path: .*, got \{.k.: .a{20}.*\.\.\."),
-    (MIN_PULSE.read_text().replace("[range == target,", "[range == target + " + "c" * 1500 + ","), ["solve"],
-     r"design.subject_to: unknown name 'c{80}\.\.\.' in 'range == target \+ c+\.\.\.'"),
-    (MIN_PULSE.read_text().replace("K: 0:15:20", "K: " + HUGE), ["sweep"], r"sweep.grid.K: .*got 'a{80}\.\.\.'"),
-    (None, ["simulate", "--set", "K=" + HUGE], r"--set K: expression of 100000 characters"),
-    (None, ["simulate", "--set", HUGE], r"--set 'a{80}\.\.\.': expected NAME=VALUE"),
-    (None, ["simulate", "--set", HUGE + "=1"], r"--set a{80}\.\.\.: .* no named parameter 'a+\.\.\.';"),  # the CLI's guard
-    (None, ["sweep", "--grid", HUGE + "=1,2"], r"--grid a{80}\.\.\.: .* has no named parameter 'a{80}\.\.\.'"),
-    (None, ["sweep", "--grid", "K=" + HUGE], r"--grid K: expected START:STOP:COUNT .* got 'a{80}\.\.\.'"),
-    (None, ["simulate", "--json", HUGE], r"--json a{80}\.\.\.: expected a file name ending in .json"),
-])
+@pytest.mark.parametrize(
+    "text, argv, pattern",
+    [
+        (
+            "model: dumbbell\nparameters: {K: " + HUGE + "}\n" + PULSES,
+            [],
+            r"parameters.K: expression of 100000 characters",
+        ),
+        (
+            "model: dumbbell\nparameters: {K: " + "b" * 1500 + "}\n" + PULSES,
+            [],
+            r"parameters.K: unknown name 'b{80}\.\.\.'",
+        ),
+        ("model: dumbbell\n? " + HUGE + "\n: 1\n" + PULSES, [], r"bad.yaml:2: a{80}\.\.\.: unknown key"),
+        (
+            "model: dumbbell\nparameters:\n  ? " + HUGE + "!\n  : 1\n" + PULSES,
+            [],
+            r"parameters.a{80}\.\.\.: 'a+\.\.\.' cannot",
+        ),
+        (
+            "model: dumbbell\n" + PULSES + "flight: {drag: {law: " + HUGE + "}}\n",
+            [],
+            r"flight.drag.law: expected one of none, linear, quadratic, got 'a{80}\.\.\.'",
+        ),
+        (
+            "model: dumbbell\n" + PULSES + "description: [" + HUGE + "]\n",
+            [],
+            r"description: expected a string, got a list",
+        ),
+        (
+            "model: {name: dumbbell, params: {m1: " + HUGE + "}}\n" + PULSES,
+            [],
+            r"model.params.m1: expression of 100000",
+        ),
+        (
+            MIN_PULSE.read_text().replace("[range == target,", "[{k: " + HUGE + "}, range == target,"),
+            ["solve"],
+            r"design.subject_to: a path constraint is \{path: .*, got \{.k.: .a{20}.*\.\.\.",
+        ),
+        (
+            MIN_PULSE.read_text().replace("[range == target,", "[range == target + " + "c" * 1500 + ","),
+            ["solve"],
+            r"design.subject_to: unknown name 'c{80}\.\.\.' in 'range == target \+ c+\.\.\.'",
+        ),
+        (MIN_PULSE.read_text().replace("K: 0:15:20", "K: " + HUGE), ["sweep"], r"sweep.grid.K: .*got 'a{80}\.\.\.'"),
+        (None, ["simulate", "--set", "K=" + HUGE], r"--set K: expression of 100000 characters"),
+        (None, ["simulate", "--set", HUGE], r"--set 'a{80}\.\.\.': expected NAME=VALUE"),
+        (
+            None,
+            ["simulate", "--set", HUGE + "=1"],
+            r"--set a{80}\.\.\.: .* no named parameter 'a+\.\.\.';",
+        ),  # the CLI's guard
+        (None, ["sweep", "--grid", HUGE + "=1,2"], r"--grid a{80}\.\.\.: .* has no named parameter 'a{80}\.\.\.'"),
+        (None, ["sweep", "--grid", "K=" + HUGE], r"--grid K: expected START:STOP:COUNT .* got 'a{80}\.\.\.'"),
+        (None, ["simulate", "--json", HUGE], r"--json a{80}\.\.\.: expected a file name ending in .json"),
+    ],
+)
 def test_long_values_are_not_echoed_whole(tmp_path, capsys, text, argv, pattern):
     """A 100 KB value once came back in a 100 KB error line: at most 80 characters of it now."""
     command, *rest = argv or ["simulate"]
@@ -234,20 +283,28 @@ def test_warnings_do_not_reach_stderr(debug):
     """numpy's overflow RuntimeWarning and CasADi's warnings (printed by its C++ core) are not
     shown; --debug says in one line that there were some."""
     argv = ["--debug", "models"] if debug else ["models"]
-    done = subprocess.run([sys.executable, "-W", "default", "-c", WARN_AND_SUCCEED, *argv], capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-W", "default", "-c", WARN_AND_SUCCEED, *argv], capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0 and done.stdout == "done\n", done.stderr
     if not debug:
         assert done.stderr == ""
     else:
         assert done.stderr.count("\n") == 1, done.stderr
-        assert re.match(r"launchopt: note: 2 warnings hidden: RuntimeWarning: overflow encountered .*; "
-                        r"CasADi: The options 't0', 'tf'", done.stderr), done.stderr
+        assert re.match(
+            r"launchopt: note: 2 warnings hidden: RuntimeWarning: overflow encountered .*; "
+            r"CasADi: The options 't0', 'tf'",
+            done.stderr,
+        ), done.stderr
 
 
 def test_warnings_made_errors_stay_errors():
-    done = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", WARN_AND_SUCCEED, "models"],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", "-c", WARN_AND_SUCCEED, "models"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 1 and "internal error: RuntimeWarning: overflow encountered" in done.stderr, done.stderr
     assert done.stderr.count("\n") == 1
 
@@ -256,8 +313,18 @@ def test_casadi_warnings_in_process_are_counted(monkeypatch, capsys):
     from launchopt import cli
 
     def warns(args):  # the pieces CasADi 3.8 writes for one warning
-        for piece in ("CasADi - ", "2026", "-", "12", " 10:09:22", ' WARNING("', "The options 't0' have been\n"
-                      "deprecated.", '") [', ".../casadi/core/integrator.cpp:695", "]\n"):
+        for piece in (
+            "CasADi - ",
+            "2026",
+            "-",
+            "12",
+            " 10:09:22",
+            ' WARNING("',
+            "The options 't0' have been\ndeprecated.",
+            '") [',
+            ".../casadi/core/integrator.cpp:695",
+            "]\n",
+        ):
             sys.stderr.write(piece)
         sys.stderr.write("ours\n")
         return 0
@@ -272,7 +339,7 @@ def test_other_casadi_output_passes(monkeypatch, capsys):
     from launchopt import cli
 
     def prints(args):
-        for piece in ("CasADi - ", "2026-01-01 00:00:00", " NOTICE(\"", "something\nelse", "\") [", "x.cpp:1", "]\n"):
+        for piece in ("CasADi - ", "2026-01-01 00:00:00", ' NOTICE("', "something\nelse", '") [', "x.cpp:1", "]\n"):
             sys.stderr.write(piece)
         sys.stderr.write("CasADi - unfinished")
         return 0

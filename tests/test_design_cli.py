@@ -91,22 +91,34 @@ def error_of(text: str) -> str:
     return str(info.value)
 
 
-@pytest.mark.parametrize("design, pattern", [
-    (DESIGN.replace("J1**2", "J3**2"), r"design.minimize: unknown name 'J3'"),
-    (DESIGN.replace("range == target", "rnge == target"), r"design.subject_to: unknown name 'rnge'.*did you mean 'range'"),
-    (DESIGN.replace("range == target", "range = target"), r"design.subject_to: .*'='"),
-    (DESIGN.replace("minimize: J1**2 + J2**2", "minimize: J1\n  maximize: range"), r"exactly one of 'minimize"),
-    (DESIGN.replace("upper: 5000}}", "upper: 5000}, range: {lower: 0}}"), r"'range' is a quantity"),
-    (DESIGN.replace("upper: 5000}, J2", "upper: -1}, J2"), r"lower bound 0 is above the upper bound -1"),
-    (DESIGN.replace("{lower: 0, upper: 5000}, J2", "{lowr: 0}, J2"), r"design.variables.J1.lowr: unknown key"),
-    (DESIGN.replace("range == target", "max_height >= 3"), r"max_height can only be bounded from above"),
-    (DESIGN.replace("J2: {lower: 0, upper: 5000}", "J2: {lower: 0, upper: 5000}, s: {lower: 0}"), r"'s' is used nowhere"),
-    (DESIGN + "expect: {J9: {value: 1, source: x}}\n", r"expect.J9: cannot pin 'J9'"),
-    (DESIGN + "expect: {J1: {value: 1}}\n", r"expect.J1: missing key 'source'"),
-    (DESIGN + "expect: [{set: {k: 1}}]\n", r"expect\[0\].set.k: not a named parameter.*'K'"),
-    (DESIGN + "solver: {transcription: colocation}\n", r"solver.transcription: expected one of .*did you mean 'collocation'"),
-    (DESIGN + "solver: {steps: 0}\n", r"solver.steps: expected a positive whole number"),
-])
+@pytest.mark.parametrize(
+    "design, pattern",
+    [
+        (DESIGN.replace("J1**2", "J3**2"), r"design.minimize: unknown name 'J3'"),
+        (
+            DESIGN.replace("range == target", "rnge == target"),
+            r"design.subject_to: unknown name 'rnge'.*did you mean 'range'",
+        ),
+        (DESIGN.replace("range == target", "range = target"), r"design.subject_to: .*'='"),
+        (DESIGN.replace("minimize: J1**2 + J2**2", "minimize: J1\n  maximize: range"), r"exactly one of 'minimize"),
+        (DESIGN.replace("upper: 5000}}", "upper: 5000}, range: {lower: 0}}"), r"'range' is a quantity"),
+        (DESIGN.replace("upper: 5000}, J2", "upper: -1}, J2"), r"lower bound 0 is above the upper bound -1"),
+        (DESIGN.replace("{lower: 0, upper: 5000}, J2", "{lowr: 0}, J2"), r"design.variables.J1.lowr: unknown key"),
+        (DESIGN.replace("range == target", "max_height >= 3"), r"max_height can only be bounded from above"),
+        (
+            DESIGN.replace("J2: {lower: 0, upper: 5000}", "J2: {lower: 0, upper: 5000}, s: {lower: 0}"),
+            r"'s' is used nowhere",
+        ),
+        (DESIGN + "expect: {J9: {value: 1, source: x}}\n", r"expect.J9: cannot pin 'J9'"),
+        (DESIGN + "expect: {J1: {value: 1}}\n", r"expect.J1: missing key 'source'"),
+        (DESIGN + "expect: [{set: {k: 1}}]\n", r"expect\[0\].set.k: not a named parameter.*'K'"),
+        (
+            DESIGN + "solver: {transcription: colocation}\n",
+            r"solver.transcription: expected one of .*did you mean 'collocation'",
+        ),
+        (DESIGN + "solver: {steps: 0}\n", r"solver.steps: expected a positive whole number"),
+    ],
+)
 def test_bad_design_block_is_one_located_line(design, pattern):
     import re
 
@@ -119,9 +131,16 @@ def test_check_shipped_problems_passes(capsys):
     code, out, _ = run(capsys, "check", PROBLEMS)
     assert code == 0, out
     assert "MISS" not in out
-    for name in ("dumbbell_min_pulse", "dumbbell_min_pulse_paper", "vehicle_trebuchet_release", "floating_arm_release",
-                 "vehicle_trebuchet_design", "vehicle_trebuchet_counterweight", "pytrebuchet_hcw_design",
-                 "pytrebuchet_hcw_design_taut"):
+    for name in (
+        "dumbbell_min_pulse",
+        "dumbbell_min_pulse_paper",
+        "vehicle_trebuchet_release",
+        "floating_arm_release",
+        "vehicle_trebuchet_design",
+        "vehicle_trebuchet_counterweight",
+        "pytrebuchet_hcw_design",
+        "pytrebuchet_hcw_design_taut",
+    ):
         assert name in out
 
 

@@ -19,7 +19,7 @@ LAYERS = [
     ("models",),
     ("simulate",),
     ("optimize",),
-    ("yamlfile", "custom", "designfile", "problem", "checking", "testing", "units"),
+    ("yamlfile", "custom", "designfile", "problem", "checking", "testing", "units", "sensitivities"),
     ("study",),
     ("plots",),
     ("studycli", "cli", "__main__", "__init__"),

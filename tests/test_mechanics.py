@@ -82,7 +82,7 @@ class Numeric:
         for i in range(len(q)):
             e = np.zeros(len(q))
             e[i] = 1.0
-            out[i] = self.derivative(lambda s: self.L(q + s * e, qd), eps)
+            out[i] = self.derivative(lambda s, e=e: self.L(q + s * e, qd), eps)
         return out
 
     def d_dt_momentum(self, q, qd, qdd) -> np.ndarray:
@@ -97,7 +97,7 @@ class Numeric:
         for j in range(len(q)):
             e = np.zeros(len(q))
             e[j] = 1.0
-            cols.append(self.derivative(lambda s: self.r(q + s * e), eps))  # 2 x n_points
+            cols.append(self.derivative(lambda s, e=e: self.r(q + s * e), eps))  # 2 x n_points
         return [np.column_stack([c[:, i] for c in cols]) for i in range(len(self.masses))]
 
 
@@ -263,7 +263,8 @@ def hand_energies(name, q, qd, P):
         x, y, w = q
         Dx, Dy, Dw = qd
         h, m1, m2 = P["h"], P["m1"], P["m2"]
-        T = 0.5 * m1 * (Dx**2 + Dy**2) + 0.5 * m2 * ((Dx + h * math.cos(w) * Dw) ** 2 + (Dy + h * math.sin(w) * Dw) ** 2)
+        v2 = (Dx + h * math.cos(w) * Dw) ** 2 + (Dy + h * math.sin(w) * Dw) ** 2
+        T = 0.5 * m1 * (Dx**2 + Dy**2) + 0.5 * m2 * v2
         V = m1 * y * g + m2 * g * (y - h * math.cos(w))
         return T, V
     if name == "point_mass":
@@ -302,8 +303,16 @@ def test_vehicle_trebuchet_paper_case_starts_long_arm_down_vehicle_raised():
     r = num.r(q0)
     cw, container = r[:, mech.point("counterweight")], r[:, mech.point("container")]
     u, v, w = q0
-    np.testing.assert_allclose(cw, [-P["l1"] * math.sin(u) + P["l4"] * math.sin(u + v), P["l1"] * math.cos(u) - P["l4"] * math.cos(u + v)], atol=1e-14)
-    np.testing.assert_allclose(container, [P["l2"] * math.sin(u) - P["l3"] * math.sin(u - w), -P["l2"] * math.cos(u) + P["l3"] * math.cos(u - w)], atol=1e-14)
+    np.testing.assert_allclose(
+        cw,
+        [-P["l1"] * math.sin(u) + P["l4"] * math.sin(u + v), P["l1"] * math.cos(u) - P["l4"] * math.cos(u + v)],
+        atol=1e-14,
+    )
+    np.testing.assert_allclose(
+        container,
+        [P["l2"] * math.sin(u) - P["l3"] * math.sin(u - w), -P["l2"] * math.cos(u) + P["l3"] * math.cos(u - w)],
+        atol=1e-14,
+    )
     assert cw[1] > 0  # vehicle raised above the pivot
     assert -P["l2"] * math.cos(u) < 0  # long arm end below the pivot
 
@@ -362,7 +371,6 @@ def test_pulse_rates_in_both_conventions(name):
     m = m1 + m2; generalized impulse (J1, J2, h J2); rows 2-3 give (m - m2) Dy = 0.
     """
     model = models.get(name)
-    mech = model.mechanism
     rng = np.random.default_rng(29)
     for _ in range(10):
         P = dict(h=rng.uniform(0.5, 10), m1=rng.uniform(1, 100), m2=rng.uniform(1, 100), g=9.81)

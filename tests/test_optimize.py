@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import launchopt
-from conftest import G, PROBLEMS
+from conftest import PROBLEMS, G
 from launchopt import flight
 from launchopt.optimize import Solution, design_nlp
 
@@ -137,7 +136,8 @@ def test_multi_variable_optimum_is_an_optimum_of_the_other_transcriptions(name, 
     assert base.status == "optimal", base.message
     # (collocation on 60 intervals misses the design's late whip by 3e-5 and its refinement fails
     # there; the counterweight's is checked in collocation)
-    others = ("cvodes", "multiple_shooting_rk") if name == "vehicle_trebuchet_design" else ("collocation_exact", "cvodes")
+    design = name == "vehicle_trebuchet_design"
+    others = ("cvodes", "multiple_shooting_rk") if design else ("collocation_exact", "cvodes")
     for other in others:
         sol = problem.solve(warm=base, **TRANSCRIPTIONS[other])
         assert sol.status == "optimal", f"{other}: {sol.message}"
@@ -160,8 +160,10 @@ def test_reported_quantities_are_an_independent_resimulation(name):
 
 # -- the optimum is a local optimum in fact -----------------------------------------------
 
-@pytest.mark.parametrize("name, K", [("vehicle_trebuchet_release", 0), ("vehicle_trebuchet_release", 10),
-                                     ("floating_arm_release", 5)])
+
+@pytest.mark.parametrize(
+    "name, K", [("vehicle_trebuchet_release", 0), ("vehicle_trebuchet_release", 10), ("floating_arm_release", 5)]
+)
 def test_release_optimum_beats_its_neighbours_and_a_brute_force_scan(name, K):
     problem = load(name, K=K)
     sol = problem.solve()
@@ -201,7 +203,7 @@ def test_min_pulse_feasible_perturbations_do_not_improve():
                 break
         traj = throw(j1, b)
         feasible = traj.revolutions >= 3 - 1e-12
-        assert not feasible or j1 ** 2 + b ** 2 > J1 ** 2 + J2 ** 2
+        assert not feasible or j1**2 + b**2 > J1**2 + J2**2
 
 
 def test_paper_and_impulse_conventions_describe_the_same_throws():
@@ -213,10 +215,11 @@ def test_paper_and_impulse_conventions_describe_the_same_throws():
     traj = impulse.simulate({"J1": J1, "J2": J2})
     assert rel(traj.range, paper.quantities["range"]) < 1e-9
     assert rel(traj.revolutions, paper.quantities["revolutions"]) < 1e-9
-    assert J1 ** 2 + J2 ** 2 >= impulse.solve().objective  # the impulse optimum is no worse
+    assert J1**2 + J2**2 >= impulse.solve().objective  # the impulse optimum is no worse
 
 
 # -- out of reach ------------------------------------------------------------------------
+
 
 def test_unreachable_range_is_out_of_reach_with_the_best_achievable_value():
     problem = load("dumbbell_min_pulse", target=2000)
@@ -239,6 +242,7 @@ def test_unreachable_spin_is_out_of_reach():
 
 # -- warm starts and NLP reuse -------------------------------------------------------------
 
+
 def test_warm_start_reuses_the_nlp_and_reaches_the_same_optimum():
     problem = load("dumbbell_min_pulse")
     cold = problem.solve()
@@ -259,7 +263,9 @@ def test_an_nlp_is_kept_by_everything_it_depends_on():
     problem = load("dumbbell_min_pulse")
     nlp = design_nlp(problem.design_problem())
     assert design_nlp(problem.with_parameters({"target": 30}).design_problem()) is nlp
-    changed = dataclasses.replace(problem, design=dataclasses.replace(problem.design, constraints=problem.design.constraints[:1]))
+    changed = dataclasses.replace(
+        problem, design=dataclasses.replace(problem.design, constraints=problem.design.constraints[:1])
+    )
     assert design_nlp(changed.design_problem()) is not nlp
     assert design_nlp(problem.design_problem(dataclasses.replace(problem.solver_options, steps=150))) is not nlp
     assert design_nlp(changed.design_problem()).n_user == 1 and nlp.n_user == 2
@@ -390,6 +396,6 @@ def test_min_paper_pulses_match_the_closed_form():
     def px(py):
         return 40 / _decay(_landing(M2_DB * H_DB * py / M_DB))
 
-    py = _golden_max(lambda p: -(px(p) ** 2 + p ** 2), 1.0, 30.0)
+    py = _golden_max(lambda p: -(px(p) ** 2 + p**2), 1.0, 30.0)
     assert rel(sol.variables["Py"], py) < 1e-6 and rel(sol.variables["Px"], px(py)) < 1e-6
     assert py * _decay(_landing(M2_DB * H_DB * py / M_DB)) / (2 * math.pi) > 3  # the spin constraint is slack

@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 import pytest
-from conftest import G, PEERS, TIGHT, run_cli
 
 import launchopt
+from conftest import PEERS, TIGHT, G, run_cli
 from launchopt import Drag, Throw, models, simulate
 
 PYTREBUCHET = PEERS / "pytrebuchet_hcw.yaml"

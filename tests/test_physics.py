@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import numpy as np
 import pytest
 
-from conftest import G, TIGHT
+from conftest import TIGHT, G
 from launchopt import flight, models
 from launchopt.errors import InvalidThrow, SimulationError
 from launchopt.simulate import Drag, IntegratorOptions, Propagator, Pulses, Release, Throw, Trajectory, simulate
@@ -37,9 +37,10 @@ DB = dict(h=5.0, m1=25.0, m2=50.0)
 PX = PY = 16.0
 
 
-def generic_throw(name: str, drag: Drag = Drag()) -> Throw:
+def generic_throw(name: str, drag: Drag | None = None) -> Throw:
     """A sensible throw of any built-in model: release at 1.0, or a launch at rates 12."""
     model = models.get(name)
+    drag = drag if drag is not None else Drag()
     if model.kind == "trebuchet":
         return Throw(model, launch=Release(1.0), drag=drag)
     if model.pulses is not None:
@@ -224,8 +225,11 @@ def test_vehicle_trebuchet_ground_is_pivot_height_minus_l2_and_release_state_is_
     y2 = -P["l2"] * math.cos(u) + P["l3"] * math.cos(u - w)
     vx2 = P["l2"] * math.cos(u) * Du - P["l3"] * math.cos(u - w) * (Du - Dw)
     vy2 = P["l2"] * math.sin(u) * Du - P["l3"] * math.sin(u - w) * (Du - Dw)
-    np.testing.assert_allclose([tr.release.x, tr.release.y, tr.release.vx, tr.release.vy], [x2, y2, vx2, vy2], rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(np.concatenate([tr.flight.q[0], tr.flight.qdot[0]]), [x2, y2, vx2, vy2], rtol=1e-12, atol=1e-12)
+    release = [tr.release.x, tr.release.y, tr.release.vx, tr.release.vy]
+    np.testing.assert_allclose(release, [x2, y2, vx2, vy2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        np.concatenate([tr.flight.q[0], tr.flight.qdot[0]]), [x2, y2, vx2, vy2], rtol=1e-12, atol=1e-12
+    )
     assert tr.flight.t[0] == pytest.approx(1.0, abs=1e-12)
     assert tr.flight_time == pytest.approx(tr.landing.t - 1.0, abs=1e-12)
     # vacuum flight of the released point: closed form from the release state
@@ -246,7 +250,13 @@ RK_STEP = 1e-3
 @pytest.mark.parametrize(
     "make, rtol",
     [
-        pytest.param(lambda: Throw(models.get("dumbbell"), DB, launch=Pulses("paper", dict(Px=PX, Py=PY)), drag=Drag("linear", 7.0)), 1e-9, id="dumbbell"),
+        pytest.param(
+            lambda: Throw(
+                models.get("dumbbell"), DB, launch=Pulses("paper", dict(Px=PX, Py=PY)), drag=Drag("linear", 7.0)
+            ),
+            1e-9,
+            id="dumbbell",
+        ),
         pytest.param(lambda: generic_throw("vehicle_trebuchet", Drag("linear", 2.0)), 2e-6, id="vehicle_trebuchet"),
         pytest.param(lambda: generic_throw("floating_arm", Drag("quadratic", 0.2)), 1e-8, id="floating_arm"),
     ],
@@ -431,8 +441,10 @@ def test_pulses_on_a_body_without_pulse_scheme_raise():
 def test_departure_speed_and_angle_of_the_dumbbell_centre_of_mass():
     """Paper convention, rod horizontal: the centre of mass leaves at (Px, m2 h Py / M)."""
     h, m1, m2, Px, Py = 5.0, 25.0, 50.0, 16.0, 8.0
-    tr = simulate(Throw(models.get("dumbbell"), parameters=dict(h=h, m1=m1, m2=m2),
-                        launch=Pulses("paper", {"Px": Px, "Py": Py})), TIGHT)
+    tr = simulate(
+        Throw(models.get("dumbbell"), parameters=dict(h=h, m1=m1, m2=m2), launch=Pulses("paper", {"Px": Px, "Py": Py})),
+        TIGHT,
+    )
     vy = m2 * h * Py / (m1 + m2)
     assert tr.departure_angle == pytest.approx(math.atan2(vy, Px), rel=1e-12)
     assert tr.departure_speed == pytest.approx(math.hypot(Px, vy), rel=1e-12)

@@ -74,7 +74,10 @@ def test_set_unknown_parameter_suggests():
         (DUMBBELL + "flght: {}\n", r"bad.yaml:6: flght: unknown key \(did you mean 'flight'\?\)"),
         (DUMBBELL.replace("law: linear", "law: linaer"), r"flight.drag.law: expected one of .*did you mean 'linear'"),
         (DUMBBELL.replace("name: dumbbell", "name: dumbel"), r"unknown model 'dumbel' \(did you mean 'dumbbell'\?\)"),
-        (DUMBBELL.replace("Px: Px, Py", "Px: [1], Py"), r"bad.yaml:4: launch.Px: expected a number or an expression, got a list"),
+        (
+            DUMBBELL.replace("Px: Px, Py", "Px: [1], Py"),
+            r"bad.yaml:4: launch.Px: expected a number or an expression, got a list",
+        ),
         (DUMBBELL.replace("Px: Px, Py", "Px: 2 +* 3, Py"), r"launch.Px: malformed expression '2 \+\* 3' at column 3"),
         (DUMBBELL.replace("Px: Px, Py", "Px: __import__('os'), Py"), r"launch.Px: .*'__'"),
         (DUMBBELL.replace("Px: Px, Py", "Px: os.system(1), Py"), r"launch.Px: .*attribute access"),
@@ -135,8 +138,14 @@ flight: {drag: {law: linear, K: K}}
 
 def test_custom_yaml_mechanism_matches_builtin():
     traj = launchopt.loads(CUSTOM_M4).simulate()
-    builtin = simulate(Throw(models.get("dumbbell"), parameters=dict(m2=50),
-                             launch=Pulses("impulse", {"J1": 600, "J2": 3000}), drag=launchopt.Drag(K=7)))
+    builtin = simulate(
+        Throw(
+            models.get("dumbbell"),
+            parameters=dict(m2=50),
+            launch=Pulses("impulse", {"J1": 600, "J2": 3000}),
+            drag=launchopt.Drag(K=7),
+        )
+    )
     for key in ("range", "flight_time", "revolutions", "spin_rate"):
         assert getattr(traj, key) == pytest.approx(getattr(builtin, key), rel=1e-9), key
 
@@ -158,8 +167,12 @@ def re_search(pattern, text):
 
 @pytest.mark.parametrize(
     "case, paper_T",
-    [(dict(Dw=18, Du=13.5, Dv=0, h=2), 2.5), (dict(Dw=25, Du=10, Dv=0, h=2), 3.4),
-     (dict(Dw=10, Du=25, Dv=0, h=2), 1.4), (dict(Dw=16, Du=16, Dv=0, h=2), 2.17)],
+    [
+        (dict(Dw=18, Du=13.5, Dv=0, h=2), 2.5),
+        (dict(Dw=25, Du=10, Dv=0, h=2), 3.4),
+        (dict(Dw=10, Du=25, Dv=0, h=2), 1.4),
+        (dict(Dw=16, Du=16, Dv=0, h=2), 2.17),
+    ],
 )
 def test_paper_potential_reproduces_the_papers_times(case, paper_T):
     """The seed's eq 8 (P = g (2 m1 + m2) y2) as a custom mechanism gives the paper's T (figs 10-15).

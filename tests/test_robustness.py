@@ -40,30 +40,56 @@ BAD_FILES = [
     ("model: {name: dumbbell, params: {m1: 0, m2: 0}}\n" + PULSES, r"masses must be positive"),
     ("model: {name: dumbbell, params: {m1: -25}}\n" + PULSES, r"masses must be positive"),
     ("model: {name: dumbbell, params: {m1: 0}}\n" + PULSES, r"mass matrix .* singular"),
-    ("model:\n  custom:\n    coordinates: [x, y, z]\n    points:\n      a: {x: x, y: y, mass: 1}\n  initial: {Dy: 5}\n",
-     r"mass matrix .* singular"),
-    ("model:\n  custom:\n    coordinates: [pi, y]\n    points:\n      a: {x: pi, y: y, mass: 1}\n",
-     r"bad.yaml:3: model.custom.coordinates: 'pi' is the name of a constant"),
+    (
+        "model:\n  custom:\n    coordinates: [x, y, z]\n    points:\n      a: {x: x, y: y, mass: 1}\n"
+        "  initial: {Dy: 5}\n",
+        r"mass matrix .* singular",
+    ),
+    (
+        "model:\n  custom:\n    coordinates: [pi, y]\n    points:\n      a: {x: pi, y: y, mass: 1}\n",
+        r"bad.yaml:3: model.custom.coordinates: 'pi' is the name of a constant",
+    ),
     (CUSTOM + "    initial: {Dy: 1/0}\n", r"bad.yaml:6: model.custom.initial.Dy: cannot evaluate"),
     (CUSTOM + "    parameters: {m: 1/0}\n", r"bad.yaml:6: model.custom.parameters.m: cannot evaluate"),
     (CUSTOM + "    parameters: {l: 1}\n    ground: log(l - 5)\n", r"bad.yaml:7: model.custom.ground: cannot evaluate"),
-    (CUSTOM + "    pulses: {impulse: {J1: {point: a, direction: 1/0}}}\n", r"model.custom.pulses.impulse.J1.direction: cannot"),
-    ("model: dumbbell\n" + PULSES + "solver: {max_flight_time: .inf}\n", r"solver.max_flight_time: expected a finite number"),
+    (
+        CUSTOM + "    pulses: {impulse: {J1: {point: a, direction: 1/0}}}\n",
+        r"model.custom.pulses.impulse.J1.direction: cannot",
+    ),
+    (
+        "model: dumbbell\n" + PULSES + "solver: {max_flight_time: .inf}\n",
+        r"solver.max_flight_time: expected a finite number",
+    ),
     ("model: dumbbell\n" + PULSES + "solver: {output_step: 1e-300}\n", r"needs more than \d+ samples"),
     ("model: dumbbell\n" + PULSES + "solver: {rtol: .inf}\n", r"solver.rtol: expected a finite number"),
     ("model: vehicle_trebuchet\nlaunch: {release: 1e12}\n", r"needs more than \d+ samples"),
-    ("model: vehicle_trebuchet\nlaunch: {release: -1}\n", r"bad.yaml:2: launch.release: the release time must be positive"),
-    ("model: dumbbell\nparameters:\n  K: " + "(" * 600 + "1" + ")" * 600 + "\n" + PULSES, r"parameters.K: .*nested too deeply"),
-    ("model: dumbbell\nparameters:\n  K: " + "(" * 3000 + "1" + ")" * 3000 + "\n" + PULSES, r"parameters.K: .*too long"),
-    ("model: dumbbell\nparameters:\n  K: " + "+".join(["1"] * 990) + "\n" + PULSES, r"launchopt: error: .*parameters.K"),
+    (
+        "model: vehicle_trebuchet\nlaunch: {release: -1}\n",
+        r"bad.yaml:2: launch.release: the release time must be positive",
+    ),
+    (
+        "model: dumbbell\nparameters:\n  K: " + "(" * 600 + "1" + ")" * 600 + "\n" + PULSES,
+        r"parameters.K: .*nested too deeply",
+    ),
+    (
+        "model: dumbbell\nparameters:\n  K: " + "(" * 3000 + "1" + ")" * 3000 + "\n" + PULSES,
+        r"parameters.K: .*too long",
+    ),
+    (
+        "model: dumbbell\nparameters:\n  K: " + "+".join(["1"] * 990) + "\n" + PULSES,
+        r"launchopt: error: .*parameters.K",
+    ),
     ("model: dumbbell\nparameters:\n  K: " + "1" + "0" * 400 + "\n" + PULSES, r"parameters.K: .*too large"),
     ("model: dumbbell\n" + PULSES + "solver: {rtol: 1" + "0" * 400 + "}\n", r"solver.rtol: .*too large"),
     ("model: dumbbell\nx: " + "[" * 5000 + "]" * 5000 + "\n", r"bad.yaml: .*(nested too deeply|not valid YAML)"),
     ("model: dumbbell\n\x00\n", r"bad.yaml.*not valid YAML"),
     ("model: dumbbell\n" + PULSES + '"bad\\nkey": 1\n', r"unknown key 'bad\\nkey'"),
     (CUSTOM + "    kinetic: Dx^4\n", r"model.custom.kinetic: the kinetic energy must be quadratic"),
-    (CUSTOM + "    parameters: {l2: 4.2}\n    payload: a\n    ground: -sqrt(l2)\nparameters: {l2: -4.2, t_release: 1}\n",
-     r"bad.yaml:8: model.custom.ground: cannot evaluate"),
+    (
+        CUSTOM
+        + "    parameters: {l2: 4.2}\n    payload: a\n    ground: -sqrt(l2)\nparameters: {l2: -4.2, t_release: 1}\n",
+        r"bad.yaml:8: model.custom.ground: cannot evaluate",
+    ),
     ("model: {name: dumbbell, params: {m1: 1e300, m2: 1e300}}\n" + PULSES, r"error|failed"),
     ("model: {name: dumbbell, initial: {Dy: 1}}\n" + PULSES, r"pulses .* not both"),
     ("model: dumbbell\n", r"simulation failed: starts on the ground .* nothing is thrown"),
@@ -102,7 +128,9 @@ def test_bad_command_lines(capsys, argv, pattern):
 
 def test_stiff_drag_falls_back_to_bdf_and_says_why(capsys):
     """A huge K is stiff: Adams/functional gives up, BDF/Newton finishes with a physical verdict."""
-    code, _, err = run(capsys, "simulate", PAPER / "vehicle_trebuchet.yaml", "--set", "K=1e9", "--set", "t_release=0.88")
+    code, _, err = run(
+        capsys, "simulate", PAPER / "vehicle_trebuchet.yaml", "--set", "K=1e9", "--set", "t_release=0.88"
+    )
     assert code == 4 and "never lands within the time limit" in err, err  # terminal speed g m / K = 5e-7
     traj = launchopt.load(PAPER / "dumbbell.yaml").with_parameters({"K": "1e6"}).simulate()
     vc = traj.departure.vy
@@ -113,8 +141,14 @@ def test_stiff_drag_falls_back_to_bdf_and_says_why(capsys):
 
 def test_preset_pulses_are_used_without_a_launch_block():
     traj = launchopt.loads("model: {name: dumbbell, preset: example1}\n").simulate()
-    direct = simulate(Throw(models.get("dumbbell"), parameters=dict(m2=50), launch=Pulses("paper", {"Px": 16, "Py": 16}),
-                            drag=launchopt.Drag(K=0.05)))
+    direct = simulate(
+        Throw(
+            models.get("dumbbell"),
+            parameters=dict(m2=50),
+            launch=Pulses("paper", {"Px": 16, "Py": 16}),
+            drag=launchopt.Drag(K=0.05),
+        )
+    )
     assert traj.range == pytest.approx(direct.range, rel=1e-12) and traj.range > 100
 
 
@@ -170,8 +204,9 @@ def test_custom_initial_and_directions_follow_the_problems_parameters():
     impulse directions included (not only where the model is evaluated)."""
     traj = launchopt.loads(CUSTOM_BODY).simulate()
     assert traj.flight_time == pytest.approx(2 * 20 / 9.81, rel=1e-9)  # v0 = 20, not the default 10
-    kicked = launchopt.loads(CUSTOM_BODY.replace("    initial: {Dx: v0, Dy: v0}\n", "")
-                             + "launch: {pulses: impulse, J: 10}\n").simulate()
+    kicked = launchopt.loads(
+        CUSTOM_BODY.replace("    initial: {Dx: v0, Dy: v0}\n", "") + "launch: {pulses: impulse, J: 10}\n"
+    ).simulate()
     assert kicked.departure.vx == pytest.approx(0, abs=1e-12) and kicked.departure.vy == pytest.approx(10)
 
 
@@ -194,7 +229,11 @@ def test_results_do_not_depend_on_what_ran_before():
 
 
 def test_energy_drift_warning_is_independent_of_the_potentials_zero(tmp_path, capsys):
-    base = "model: {name: dumbbell, initial: {y: Y}}\nparameters: {Y: 0}\n" + PULSES + "solver: {integrator: rk, step: 0.05}\n"
+    base = (
+        "model: {name: dumbbell, initial: {y: Y}}\nparameters: {Y: 0}\n"
+        + PULSES
+        + "solver: {integrator: rk, step: 0.05}\n"
+    )
     outs = []
     for Y in ("0", "1e5"):
         code, out, err = run(capsys, "simulate", write(tmp_path, base), "--set", f"Y={Y}")
@@ -235,12 +274,15 @@ def no_hang():
     signal.signal(signal.SIGALRM, previous)
 
 
-@pytest.mark.parametrize("kind, pattern", [
-    ("fifo", r"is a named pipe, not a problem file \(only regular files are read\)"),
-    ("directory", r"is a directory, not a problem file"),
-    ("/dev/zero", r"/dev/zero: is a character device, not a problem file"),
-    ("large", r"the problem file is larger than 1000000 bytes \(the limit\)"),
-])
+@pytest.mark.parametrize(
+    "kind, pattern",
+    [
+        ("fifo", r"is a named pipe, not a problem file \(only regular files are read\)"),
+        ("directory", r"is a directory, not a problem file"),
+        ("/dev/zero", r"/dev/zero: is a character device, not a problem file"),
+        ("large", r"the problem file is larger than 1000000 bytes \(the limit\)"),
+    ],
+)
 @pytest.mark.parametrize("command", ["simulate", "solve", "sweep", "aim"])
 def test_only_regular_files_are_read_as_problem_files(kind, pattern, command, tmp_path, capsys, no_hang):
     import os
@@ -290,28 +332,54 @@ def _chain(term: str, n: int) -> str:
 
 
 LIMIT_FILES = [
-    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + "(" * 400 + "turns" + ")" * 400 + "]"),
-     r"design.subject_to: expression '\.\.\.\(+\.\.\.' is nested too deeply: more than 50 levels of parentheses"),
-    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + "-" * 300 + "turns]"),
-     r"design.subject_to: .*nested too deeply: more than 50 levels"),
-    (_min_pulse(OBJECTIVE, "minimize: J1**2 + J2**2 + " + _chain("K", 900)),
-     r"design.minimize: expression 'J1\*\*2 \+ J2\*\*2 \+ K\+K\+.{40,90}\.\.\.' is nested too deeply: 90\d levels of "
-     r"operations \(at most 200;"),
-    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + _chain("K", 900) + "]"),
-     r"design.subject_to: .*nested too deeply: 899 levels of operations \(at most 200;"),
-    (_min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + _chain("turns", 500) + "]"),
-     r"design.subject_to: expression of 3014 characters is too long \(at most 2000\): 'revolutions >= turns\+"),
-    (_min_pulse(OBJECTIVE, "minimize: " + "*".join(["(" + _chain("K", 150) + ")"] * 4)),
-     r"design.minimize: expression .* is too large: 1199 numbers, names and operations \(at most 1000\)"),
-    (POTENTIAL_TEXT.replace("load1: {x: u, y: v, mass: m1}", "load1: {x: u" + "+h" * 900 + ", y: v, mass: m1}"),
-     r"pendulum.yaml:12: model.custom.points.load1.x: .*nested too deeply: 900 levels of operations"),
-    (_min_pulse("target: 40", "target: " + BIG),
-     r"bad.yaml:6: parameters.target: the integer '1{40}\.\.\.' is too large \(a float holds at most about 1.8e308\)"),
-    (_min_pulse("target: 40", "target: -0x" + "f" * 5000), r"parameters.target: the integer '-0xf+\.\.\.' is too large"),
+    (
+        _min_pulse(
+            CONSTRAINTS, "subject_to: [range == target, revolutions >= " + "(" * 400 + "turns" + ")" * 400 + "]"
+        ),
+        r"design.subject_to: expression '\.\.\.\(+\.\.\.' is nested too deeply: more than 50 levels of parentheses",
+    ),
+    (
+        _min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + "-" * 300 + "turns]"),
+        r"design.subject_to: .*nested too deeply: more than 50 levels",
+    ),
+    (
+        _min_pulse(OBJECTIVE, "minimize: J1**2 + J2**2 + " + _chain("K", 900)),
+        r"design.minimize: expression 'J1\*\*2 \+ J2\*\*2 \+ K\+K\+.{40,90}\.\.\.' "
+        r"is nested too deeply: 90\d levels of "
+        r"operations \(at most 200;",
+    ),
+    (
+        _min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + _chain("K", 900) + "]"),
+        r"design.subject_to: .*nested too deeply: 899 levels of operations \(at most 200;",
+    ),
+    (
+        _min_pulse(CONSTRAINTS, "subject_to: [range == target, revolutions >= " + _chain("turns", 500) + "]"),
+        r"design.subject_to: expression of 3014 characters is too long \(at most 2000\): 'revolutions >= turns\+",
+    ),
+    (
+        _min_pulse(OBJECTIVE, "minimize: " + "*".join(["(" + _chain("K", 150) + ")"] * 4)),
+        r"design.minimize: expression .* is too large: 1199 numbers, names and operations \(at most 1000\)",
+    ),
+    (
+        POTENTIAL_TEXT.replace("load1: {x: u, y: v, mass: m1}", "load1: {x: u" + "+h" * 900 + ", y: v, mass: m1}"),
+        r"pendulum.yaml:12: model.custom.points.load1.x: .*nested too deeply: 900 levels of operations",
+    ),
+    (
+        _min_pulse("target: 40", "target: " + BIG),
+        r"bad.yaml:6: parameters.target: the integer '1{40}\.\.\.' is too large "
+        r"\(a float holds at most about 1.8e308\)",
+    ),
+    (
+        _min_pulse("target: 40", "target: -0x" + "f" * 5000),
+        r"parameters.target: the integer '-0xf+\.\.\.' is too large",
+    ),
     (_min_pulse("target: 40", "target: " + BIG + ".5"), r"parameters.target: the number '1{40}\.\.\.' is too large"),
     (_min_pulse("target: 40", "target: 1.5e+999"), r"parameters.target: the number '1.5e\+999' is too large"),
     (_min_pulse(CONSTRAINTS, f"subject_to: [range == target, {BIG}]"), r"design.subject_to\[1\]: the integer"),
-    (_min_pulse(CONSTRAINTS, CONSTRAINTS + f"\nsolver: {{max_iter: {BIG}}}"), r"bad.yaml:\d+: solver.max_iter: the integer"),
+    (
+        _min_pulse(CONSTRAINTS, CONSTRAINTS + f"\nsolver: {{max_iter: {BIG}}}"),
+        r"bad.yaml:\d+: solver.max_iter: the integer",
+    ),
     (_min_pulse("sweep:", f"sweep:\n  store: {BIG}\n"), r"sweep.store: the integer"),
 ]
 
@@ -354,15 +422,18 @@ def test_expression_limits_leave_room_below_the_recursion_limit():
     assert at_depth(room, lambda: deepest.to_sx({})) is not None
 
 
-@pytest.mark.parametrize("value, pattern", [
-    ("!!float 1e999", r"parameters.K: the number '1e999' is too large"),
-    ("!!int abc", r"bad.yaml:3: parameters.K: not a valid 'int' value"),
-    ("!!bool maybe", r"parameters.K: not a valid 'bool' value"),
-    ("!!timestamp garbage", r"parameters.K: not a valid 'timestamp' value"),
-    ("!!map [1]", r"parameters.K: not a valid 'map' value"),
-    ("!!int {a: 1}", r"parameters.K: not a valid 'int' value"),
-    ("!!python/object/apply:os.system ['true']", r"not valid YAML: could not determine a constructor"),
-])
+@pytest.mark.parametrize(
+    "value, pattern",
+    [
+        ("!!float 1e999", r"parameters.K: the number '1e999' is too large"),
+        ("!!int abc", r"bad.yaml:3: parameters.K: not a valid 'int' value"),
+        ("!!bool maybe", r"parameters.K: not a valid 'bool' value"),
+        ("!!timestamp garbage", r"parameters.K: not a valid 'timestamp' value"),
+        ("!!map [1]", r"parameters.K: not a valid 'map' value"),
+        ("!!int {a: 1}", r"parameters.K: not a valid 'int' value"),
+        ("!!python/object/apply:os.system ['true']", r"not valid YAML: could not determine a constructor"),
+    ],
+)
 def test_yaml_tags_that_do_not_fit_their_value(tmp_path, capsys, value, pattern):
     """Found by the fuzz test: PyYAML's ValueError, KeyError, AttributeError and TypeError on
     explicitly tagged values escaped as internal errors."""

@@ -297,7 +297,6 @@ def test_table_entries_and_limits(problem, table):
     hi = table.limits["max"]
     # the longest throw within the bounds: both impulses at their bound, re-simulated independently
     sim = problem.with_parameters({"target": "100"}).simulate({"J1": 5000, "J2": 5000})
-    from launchopt.simulate import simulate
 
     assert hi == pytest.approx(sim.range, rel=1e-7)
     below = problem.with_parameters({"target": repr(hi - 1)}).solve()

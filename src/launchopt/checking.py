@@ -8,9 +8,9 @@ whether it holds.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 from .designfile import ExpectCase
 from .optimize.solution import Solution

@@ -16,13 +16,13 @@ import re
 import sys
 import traceback
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from . import models
 from .errors import InputError, ProblemError, SimulationError
-from .problem import Problem, load
 from .messages import one_line, shorten
+from .problem import Problem, load
 from .simulate.trajectory import Trajectory
 from .units import units_of
 
@@ -76,7 +76,9 @@ def _parser() -> argparse.ArgumentParser:
 
     add_parsers(sub, _output_path)
     check = sub.add_parser("check", help="solve problem files and compare with their expect blocks")
-    check.add_argument("paths", nargs="*", default=["problems"], help="problem files or directories (default: problems)")
+    check.add_argument(
+        "paths", nargs="*", default=["problems"], help="problem files or directories (default: problems)"
+    )
     return parser
 
 
@@ -105,8 +107,11 @@ def _animate(args, path: Path | None, traj: Trajectory, problem: Problem) -> lis
     from .plots.animation import save_animation
 
     u = units_of(problem)
-    return _write("--animate", path, lambda p: [save_animation(traj, p, slow=args.slow or 1.0, units=u.axis("x"),
-                                                               time_unit=u.of("t")).path])
+    return _write(
+        "--animate",
+        path,
+        lambda p: [save_animation(traj, p, slow=args.slow or 1.0, units=u.axis("x"), time_unit=u.of("t")).path],
+    )
 
 
 def parse_sets(items: Sequence[str]) -> dict[str, str]:
@@ -130,13 +135,21 @@ def _models_text() -> str:
         mech = model.mechanism
         lines.append(f"    coordinates: {', '.join(mech.coordinates)}")
         lines.append("    parameters:  " + ", ".join(f"{k} = {v:g}" for k, v in model.defaults.items()))
-        lines.append("    initial:     " + ", ".join(f"{k} = {v:.6g}" if isinstance(v, (int, float)) else f"{k} = {v.text}"
-                                                   for k, v in model.initial.items()))
+        lines.append(
+            "    initial:     "
+            + ", ".join(
+                f"{k} = {v:.6g}" if isinstance(v, (int, float)) else f"{k} = {v.text}" for k, v in model.initial.items()
+            )
+        )
         if model.kind == "trebuchet":
-            lines.append(f"    phases:      {', '.join(model.phase_names())}; released by "
-                         f"{'its velocity angle (release_angle)' if model.release == 'angle' else 'time (t_release)'}")
+            lines.append(
+                f"    phases:      {', '.join(model.phase_names())}; released by "
+                f"{'its velocity angle (release_angle)' if model.release == 'angle' else 'time (t_release)'}"
+            )
         if model.pulses:
-            lines.append(f"    pulses:      paper {', '.join(model.pulses.paper)}; impulse {', '.join(model.pulses.impulse)}")
+            lines.append(
+                f"    pulses:      paper {', '.join(model.pulses.paper)}; impulse {', '.join(model.pulses.impulse)}"
+            )
         for preset_name, preset in model.presets.items():
             lines.append(f"    preset {preset_name}: {preset.description}")
     return "\n".join(lines)
@@ -168,8 +181,11 @@ def drag_text(drag: dict, split: bool = False) -> str:
     if drag.get("law") == "none":
         return "none"
     if "Cd" in drag:
-        values = ", ".join(f"{k} {drag[k]:g}" if isinstance(drag[k], float) else f"{k} {drag[k]}"
-                           for k in ("Cd", "density", "diameter", "area", "viscosity") if k in drag)
+        values = ", ".join(
+            f"{k} {drag[k]:g}" if isinstance(drag[k], float) else f"{k} {drag[k]}"
+            for k in ("Cd", "density", "diameter", "area", "viscosity")
+            if k in drag
+        )
         text = f"quadratic from {values}"
     else:
         text = f"{drag['law']} K = {drag['K']:g}"
@@ -197,13 +213,16 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
         lines.append("  events            " + ", ".join(f"{k} t = {v:.10g}{s}" for k, v in traj.events.items()))
     if traj.release:
         r = traj.release
-        lines.append(f"  release           t = {r.t:.6g}{s} at ({r.x:.6g}, {r.y:.6g}){m}, velocity "
-                     f"({r.vx:.6g}, {r.vy:.6g}){v}")
+        lines.append(
+            f"  release           t = {r.t:.6g}{s} at ({r.x:.6g}, {r.y:.6g}){m}, velocity ({r.vx:.6g}, {r.vy:.6g}){v}"
+        )
     for phase in traj.phases:
         for name, values in phase.forces.items():
             if values.size:
-                lines.append(f"  {name:<17} {phase.name}: from {values[0]:.6g} to {values[-1]:.6g}, "
-                             f"least {values.min():.6g}, most {values.max():.6g}{n}")
+                lines.append(
+                    f"  {name:<17} {phase.name}: from {values[0]:.6g} to {values[-1]:.6g}, "
+                    f"least {values.min():.6g}, most {values.max():.6g}{n}"
+                )
     lines += [
         f"  departure         speed {traj.departure_speed:.8g}{v}, angle {math.degrees(traj.departure_angle):.6g} deg",
         f"  range             {traj.range:.10g}{m}" + ("   (thrown backwards: towards -x)" if traj.range < 0 else ""),
@@ -211,15 +230,17 @@ def summary_text(problem: Problem, traj: Trajectory) -> str:
         f"  revolutions       {traj.revolutions:.10g}",
         f"  landing           t = {traj.landing.t:.10g}{s} at x = {traj.landing.x:.10g}{m}, "
         f"y = {traj.landing.y:.10g}{m}",
-        f"  impact speed      {traj.impact_speed:.8g}{v}" + (f", spin rate {traj.spin_rate:.8g}{u.suffix('spin_rate')}"
-                                                          if model.spin else ""),
+        f"  impact speed      {traj.impact_speed:.8g}{v}"
+        + (f", spin rate {traj.spin_rate:.8g}{u.suffix('spin_rate')}" if model.spin else ""),
         f"  max height        {traj.max_height:.8g}{m} (ground {traj.ground:.6g}{m})",
     ]
     note, drift = _energy_note(traj)
     lines.append(f"  energy            {note}")
     if drift > DRIFT_WARNING:
-        lines.append(f"  warning: the energy drifts by {drift:.2g} without drag: the integration is inaccurate "
-                     "(tighten solver.rtol / atol or reduce solver.step)")
+        lines.append(
+            f"  warning: the energy drifts by {drift:.2g} without drag: the integration is inaccurate "
+            "(tighten solver.rtol / atol or reduce solver.step)"
+        )
     for warning in traj.warnings:
         lines.append(f"  warning: {warning}")
     return "\n".join(lines)
@@ -292,13 +313,20 @@ def solution_text(problem: Problem, sol) -> str:
         f"  units             {u.title}",
     ]
     if sol.status == "optimal":
-        lines.append(f"  objective         {problem.design.sense} {problem.design.objective.text} = "
-                     f"{sol.objective:.10g}{u.suffix('objective')}")
+        lines.append(
+            f"  objective         {problem.design.sense} {problem.design.objective.text} = "
+            f"{sol.objective:.10g}{u.suffix('objective')}"
+        )
     lb, ub, _ = problem.variable_bounds({**problem.named_values(), **(sol.parameters or {})})
     for i, (name, value) in enumerate(sol.variables.items()):
         label = "variables" if i == 0 else ""
-        at = " (at lower bound)" if abs(value - lb[i]) <= 1e-7 * max(1, abs(lb[i])) else \
-            " (at upper bound)" if abs(value - ub[i]) <= 1e-7 * max(1, abs(ub[i])) else ""
+        at = (
+            " (at lower bound)"
+            if abs(value - lb[i]) <= 1e-7 * max(1, abs(lb[i]))
+            else " (at upper bound)"
+            if abs(value - ub[i]) <= 1e-7 * max(1, abs(ub[i]))
+            else ""
+        )
         lines.append(f"  {label:<17} {name} = {value:.10g}{u.suffix(name)}   in [{lb[i]:g}, {ub[i]:g}]{at}")
     for i, c in enumerate(sol.constraints):
         label = "constraints" if i == 0 else ""
@@ -307,17 +335,37 @@ def solution_text(problem: Problem, sol) -> str:
         lines.append(f"  {label:<17} {c.text:<28} {c.lhs:.10g} {c.op} {c.rhs:.10g}{unit}   {state}")
     q = sol.quantities
     if q:
-        shown = ["range", "flight_time", "revolutions", "lift_off_time", "release_time", "release_speed",
-                 "release_angle", "impact_speed", "max_height", "min_sling_tension"]
-        text = ", ".join(f"{k} {q[k]:.8g}{u.suffix(k)}" for k in shown if k in q and (k != "revolutions" or model.spin)
-                         and (k not in ("release_time", "release_angle") or model.kind == "trebuchet"))
+        shown = [
+            "range",
+            "flight_time",
+            "revolutions",
+            "lift_off_time",
+            "release_time",
+            "release_speed",
+            "release_angle",
+            "impact_speed",
+            "max_height",
+            "min_sling_tension",
+        ]
+        text = ", ".join(
+            f"{k} {q[k]:.8g}{u.suffix(k)}"
+            for k in shown
+            if k in q
+            and (k != "revolutions" or model.spin)
+            and (k not in ("release_time", "release_angle") or model.kind == "trebuchet")
+        )
         source = "CVODES re-simulation" if sol.resimulated else "the NLP's values, not re-simulated"
         lines.append(f"  quantities        {text}   ({source})")
     if sol.verification:
         worst = ", ".join(f"{k} {v:.2g}" for k, v in sol.verification.items())
         lines.append(f"  verification      |NLP - CVODES rtol 1e-12|: {worst}")
-    lines.append(f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s "
-                 f"(IPOPT {sol.ipopt_time:.3f} s; the rest: scan, guesses, verification)")
+    from .sensitivities import solution_lines  # scenarios and sensitivities
+
+    lines += solution_lines(problem, sol)
+    lines.append(
+        f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s "
+        f"(IPOPT {sol.ipopt_time:.3f} s; the rest: scan, guesses, verification)"
+    )
     return "\n".join(lines)
 
 
@@ -363,8 +411,9 @@ def _check(args) -> int:
         if not result.ok:
             bad = [r.found for r in result.rows if r.name == "status" and not r.ok]
             codes.append(STATUS_EXIT.get(bad[0], EXIT_FAILED) if bad and bad[0] != "optimal" else EXIT_MISSED)
-    args.exit_code = next((c for c in (EXIT_INPUT, EXIT_FAILED, EXIT_OUT_OF_REACH, EXIT_MISSED) if c in codes),
-                          EXIT_OK)  # kept if the reader of the output goes away
+    args.exit_code = next(
+        (c for c in (EXIT_INPUT, EXIT_FAILED, EXIT_OUT_OF_REACH, EXIT_MISSED) if c in codes), EXIT_OK
+    )  # kept if the reader of the output goes away
     print(table(rows))
     missed = sum(not r.ok for r in rows)
     print(f"{len(files)} problems, {len(rows)} values, {missed} missed")
@@ -380,11 +429,13 @@ def _run(args) -> int:
         return _solve(args)
     if args.command == "check":
         return _check(args)
-    if args.command in ("sweep", "table", "aim", "battery"):
+    if args.command in ("sweep", "table", "aim", "battery", "dispersion"):
         from . import studycli
 
         if args.command == "battery":
             return studycli.run_battery_command(args, _output_path, parse_sets, STATUS_EXIT)
+        if args.command == "dispersion":
+            return studycli.run_dispersion_command(args, _output_path, parse_sets, STATUS_EXIT)
         if args.command == "sweep":
             return studycli.run_sweep_command(args, _output_path, parse_sets)
         if args.command == "table":
@@ -440,8 +491,11 @@ def _warnings_note(caught, casadi: list[str]) -> str:
         if text not in kinds:
             kinds.append(text)
     count = len(caught) + len(casadi)
-    return one_line(f"launchopt: note: {count} warning{'s' * (count != 1)} hidden: "
-                    + "; ".join(shorten(k) for k in kinds[:3]) + ("; ..." if len(kinds) > 3 else ""))
+    return one_line(
+        f"launchopt: note: {count} warning{'s' * (count != 1)} hidden: "
+        + "; ".join(shorten(k) for k in kinds[:3])
+        + ("; ..." if len(kinds) > 3 else "")
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -10,7 +10,7 @@ ball, never reached in a throw).
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import casadi as ca
 

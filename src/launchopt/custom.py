@@ -39,9 +39,9 @@ release (the launch block's rule, or its own ``end``)::
 
 from __future__ import annotations
 
-import casadi as ca
-
 from dataclasses import dataclass
+
+import casadi as ca
 
 from .expr import RESERVED_NAMES, Expression, ExpressionError, parse_comparison
 from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
@@ -95,7 +95,9 @@ def build_custom(sec: Section, outside: set[str] = frozenset()) -> Custom:
     try:
         symbols = Symbols(coordinates, list(defaults))
     except ValueError:
-        raise sec.error("coordinates", "coordinate, rate (D + coordinate) and parameter names must all differ") from None
+        raise sec.error(
+            "coordinates", "coordinate, rate (D + coordinate) and parameter names must all differ"
+        ) from None
     env = symbols.namespace()
     geometry_names = set(symbols.q) | set(symbols.p)
     every_name = set(env)
@@ -151,7 +153,9 @@ def build_custom(sec: Section, outside: set[str] = frozenset()) -> Custom:
 
     payload = sec.text("payload")
     if payload is not None and payload not in point_names:
-        raise sec.error("payload", f"no point {payload!r}; points: {', '.join(point_names)}{suggestion(payload, point_names)}")
+        raise sec.error(
+            "payload", f"no point {payload!r}; points: {', '.join(point_names)}{suggestion(payload, point_names)}"
+        )
     spin = sec.text("spin")
     if spin is not None and spin not in coordinates:
         raise sec.error("spin", f"not a coordinate: {spin!r}{suggestion(spin, coordinates)}")
@@ -266,8 +270,10 @@ def _phases(sec: Section, mechanism: Mechanism, parameters: set[str], drawable: 
             if isinstance(f_sec.data[fname], dict):
                 one = f_sec.section(fname)
                 t_sec = one.section("tension", required=True)
-                forces[fname] = Tension(t_sec.text("point", required=True, choices=points),
-                                        t_sec.text("anchor", required=True, choices=drawable))
+                forces[fname] = Tension(
+                    t_sec.text("point", required=True, choices=points),
+                    t_sec.text("anchor", required=True, choices=drawable),
+                )
                 t_sec.finish()
                 one.finish()
             else:

@@ -42,8 +42,9 @@ import math
 import numbers
 import operator
 import re
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, NamedTuple, NoReturn
+from typing import NamedTuple, NoReturn
 
 import casadi as ca
 

@@ -22,9 +22,9 @@ Nothing is typed in by hand per model.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np

@@ -21,7 +21,7 @@ LINE_LIMIT = 1000
 #: Longest run without a space that :func:`one_line` leaves whole (longer than any sane path).
 WORD_LIMIT = 300
 
-_LONG_WORD = re.compile(r"\S{%d,}" % (WORD_LIMIT + 1))
+_LONG_WORD = re.compile(rf"\S{{{WORD_LIMIT + 1},}}")
 
 
 def shorten(text: str, limit: int = ECHO_LIMIT) -> str:

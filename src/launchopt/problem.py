@@ -22,9 +22,10 @@ variable gives the variable's default guess (and the value ``simulate`` uses).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal, Mapping
+from typing import Literal
 
 import numpy as np
 
@@ -121,7 +122,7 @@ class Problem:
 
     # -- named parameters -------------------------------------------------------------
 
-    def with_parameters(self, overrides: Mapping[str, float | str], label: str = "override") -> "Problem":
+    def with_parameters(self, overrides: Mapping[str, float | str], label: str = "override") -> Problem:
         """A copy with named parameters replaced (values or expressions); ``label`` names
         the overrides in messages (the command line says ``--set``)."""
         params = dict(self.parameters)
@@ -268,7 +269,7 @@ class Problem:
 
     def simulate_launch(self) -> tuple[Phase, ...]:
         """Only the launch phases of a trebuchet, up to the release."""
-        from .simulate.run import run_phases, validate, _phase_record
+        from .simulate.run import _phase_record, run_phases, validate
 
         definition, P = self.definition(), self.input_values()
         if self.model.kind != "trebuchet":
@@ -347,7 +348,7 @@ class Problem:
             where=self._where(),
         )
 
-    def solve(self, warm=None, trajectory: bool = True, **options):
+    def solve(self, warm=None, trajectory: bool = True, sensitivities: bool = True, **options):
         """Solve the design block; returns a frozen :class:`~launchopt.optimize.Solution`.
 
         Parameters
@@ -356,6 +357,9 @@ class Problem:
             A previous :class:`~launchopt.optimize.Solution` to start from (no scan).
         trajectory
             False leaves the verified throw's histories out (studies keep the quantities).
+        sensitivities
+            Add the optimum's sensitivities (:mod:`launchopt.sensitivities`); sweeps leave
+            them out.
         **options
             Overrides of the solver options (``transcription="collocation"``, ``steps=200``...).
         """
@@ -364,12 +368,21 @@ class Problem:
         if self.design is None:
             raise ProblemError(f"{self._where()}: has no 'design' block: nothing to optimize")
         try:
-            opts = replace(self.solver_options, **options) if options else self.solver_options
+            opts = self.solver_options.changed(**options) if options else self.solver_options
         except (TypeError, ValueError) as err:
             raise ProblemError(f"{self._where()}: solver options: {err}") from None
         problem = self.design_problem(opts)
         try:
-            return solve_design(problem, warm=warm, trajectory=trajectory)
+            if self.design.scenarios:  # a robust design (launchopt.optimize.scenarios)
+                from .sensitivities import solve_robust
+
+                return solve_robust(self, problem, warm, trajectory, sensitivities)
+            sol = solve_design(problem, warm=warm, trajectory=trajectory)
+            if sensitivities:
+                from .sensitivities import with_sensitivities
+
+                sol = with_sensitivities(self, problem, sol)
+            return sol
         except InvalidThrow as err:
             raise ProblemError(f"{self._where()}: {err}") from None
 

@@ -10,6 +10,8 @@ Their contract for scripts::
     launchopt battery FILE (--targets X1,X2,... | --area START:STOP --containers N) [--launchers P1,P2,...]
                       [--param NAME] [--set ...] [--json PATH] [--plot PATH] [--store PATH] [--workers N]
                       [--scheduler ADDRESS]
+    launchopt dispersion FILE [--set ...] --sigma NAME=VALUE ... [--samples N] [--radius R] [--at NAME=VALUE ...]
+                         [--seed S] [--json PATH] [--plot PATH]
 
 ``battery`` exits 0 when every impact point is reached, 3 when some are out of reach, 4 when
 a solve failed or a worker died; ``sweep`` and ``table`` exit 0 once every case is stored
@@ -24,8 +26,8 @@ import json
 import math
 import statistics
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from .messages import shorten
 from .problem import Problem, load
@@ -72,6 +74,20 @@ def add_parsers(sub, output_path: Callable) -> None:
     battery.add_argument("--store", metavar="PATH", help="SQLite store of the solves (default out/batteries/...)")
     battery.add_argument("--json", metavar="PATH", help="write the battery and its shots as JSON")
     battery.add_argument("--plot", metavar="PATH", help="picture of the scene: launchers, trajectories, impacts")
+    disp = sub.add_parser("dispersion", help="landing dispersion: scattered parameters and pulses, linear and Monte "
+                                             "Carlo")
+    disp.add_argument("file", help="problem file (YAML)")
+    disp.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    disp.add_argument("--sigma", action="append", default=[], metavar="NAME=VALUE",
+                      help="standard deviation of a named parameter or design variable (VALUE%% relative); repeat")
+    disp.add_argument("--samples", type=int, default=None, metavar="N", help="Monte-Carlo throws (default 100000)")
+    disp.add_argument("--radius", type=float, default=1.0, metavar="R",
+                      help="share of throws landing within R of the target range (default 1)")
+    disp.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
+                      help="design values (every design variable) instead of the optimum")
+    disp.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    disp.add_argument("--json", metavar="PATH", help="write the statistics as JSON")
+    disp.add_argument("--plot", metavar="PATH", help="landing histogram with the target band and the linear estimate")
 
 
 def _common(parser) -> None:
@@ -238,18 +254,28 @@ def run_table_command(args, output_path: Callable, parse_sets: Callable) -> int:
 
 
 def table_text(problem: Problem, table) -> str:
-    """The firing table as text, with its limits."""
+    """The firing table as text, with its limits and how far a 1 % error of each design
+    variable and a change of 0.5 of K move each entry's landing (``dR ...`` columns)."""
+    from .study.table import K_CHANGE, PULSE_ERROR, landing_precision
+
     names = list(problem.design.names)
     p = table.parameter
     lo, hi = table.limits.get("min", math.nan), table.limits.get("max", math.nan)
     fmt = lambda v: f"{v:.6g}" if math.isfinite(v) else "not determined"  # noqa: E731
     lines = [f"{problem.name}: firing table over {p}  (reachable range {fmt(lo)} .. {fmt(hi)})"]
-    head = [p, "status", *names, "revolutions", "flight_time"]
+    errors = [f"dR {100 * PULSE_ERROR:g}%{n}" for n in names]
+    with_k = "K" in problem.parameters and "K" not in names
+    errors += [f"dR K+-{K_CHANGE:g}"] if with_k else []
+    head = [p, "status", *names, "revolutions", "flight_time", *errors]
     lines.append("  " + "".join(f"{h:>14}" for h in head))
     for r in sorted(table.all_rows, key=lambda r: r["parameters"][p]):
         q = r["quantities"]
         cells = [f"{r['parameters'][p]:.6g}", r["status"], *(f"{r['variables'].get(n, math.nan):.8g}" for n in names),
                  f"{q.get('revolutions', math.nan):.6g}", f"{q.get('flight_time', math.nan):.6g}"]
+        if r["status"] == "optimal":
+            case = problem.with_parameters({p: repr(float(r["parameters"][p]))})
+            precision = landing_precision(case, r["variables"])
+            cells += [f"{abs(precision.get(k, math.nan)):.4g}" for k in names + (["K"] if with_k else [])]
         lines.append("  " + "".join(f"{c:>14}" for c in cells))
     return "\n".join(lines)
 
@@ -257,7 +283,9 @@ def table_text(problem: Problem, table) -> str:
 def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_text: Callable,
                     status_exit: dict) -> int:
     """``launchopt aim``."""
-    from .study.table import Aimer, find_table, range_parameter
+    from dataclasses import replace
+
+    from .study.table import Aimer, find_table, landing_precision, precision_text, range_parameter
 
     json_path = output_path("--json", args.json, (".json",))
     plot_path = output_path("--plot", args.plot, (".png",))
@@ -273,6 +301,8 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
               "other solver options or another range parameter; solving directly", file=sys.stderr)
     sol = aimer.aim(args.range, trajectory=plot_path is not None)
     case = problem.with_parameters({aimer.parameter: repr(args.range)})
+    if sol.optimal:  # the answer's precision: how far pulse and drag errors move its landing
+        sol = replace(sol, sensitivities={**sol.sensitivities, "precision": landing_precision(case, sol.variables)})
     written = []
     if json_path:
         try:
@@ -288,6 +318,8 @@ def run_aim_command(args, output_path: Callable, parse_sets: Callable, solution_
     args.exit_code = status_exit[sol.status]  # kept if the reader of the output goes away
     if sol.constraints or sol.variables:  # after the files: a closed pipe (| head) loses nothing
         print(solution_text(case, sol))
+        if sol.optimal:
+            print(precision_text(sol.sensitivities.get("precision", {})))
     else:
         print(f"{problem.name}: {aimer.parameter} = {args.range:g}\n  status            {sol.status}: {sol.message}")
     for path in written:
@@ -389,3 +421,78 @@ def battery_text(problem: Problem, battery) -> str:
     lines.append(f"  solves            {len(r.rows)} distances ({r.solved} solved in {r.elapsed:.2f} s, {r.skipped} "
                  f"from the store, {r.backend}); store {r.store}")
     return "\n".join(lines)
+
+
+def _at_values(items, problem: Problem) -> dict[str, float]:
+    """``--at NAME=VALUE`` for every design variable."""
+    names = list(problem.variable_names)
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not math.isfinite(number):
+            raise ProblemError(f"--at {shorten(item)!r}: expected NAME=VALUE with a number, e.g. --at J1=700")
+        if name not in names:
+            from .yamlfile import suggestion
+
+            raise ProblemError(f"--at {shorten(name)}: not a design variable of {problem.name}{suggestion(name, names)}"
+                               f"; design variables: {', '.join(names) or 'none'}")
+        out[name] = number
+    missing = [n for n in names if n not in out]
+    if out and missing:
+        raise ProblemError(f"--at: give every design variable (missing {', '.join(missing)})")
+    return out
+
+
+def run_dispersion_command(args, output_path: Callable, parse_sets: Callable, status_exit: dict) -> int:
+    """``launchopt dispersion``."""
+    from .study.dispersion import DEFAULT_SAMPLES, MAX_SAMPLES, check_sigmas, dispersion, dispersion_text, parse_sigma
+
+    json_path = output_path("--json", args.json, (".json",))
+    plot_path = output_path("--plot", args.plot, (".png",))
+    sigmas = [parse_sigma(text) for text in args.sigma]
+    if not sigmas:
+        raise ProblemError("--sigma: give at least one, e.g. --sigma K=0.5 --sigma J1=1%")
+    samples = DEFAULT_SAMPLES if args.samples is None else args.samples
+    if not 2 <= samples <= MAX_SAMPLES:
+        raise ProblemError(f"--samples {samples}: expected 2 to {MAX_SAMPLES}")
+    if not (math.isfinite(args.radius) and args.radius > 0):
+        raise ProblemError(f"--radius {args.radius}: expected a positive distance")
+    problem = load(args.file, parse_sets(args.set), "--set")
+    check_sigmas(problem, sigmas)
+    design = _at_values(args.at, problem)
+    source = "given design values"
+    if not design and problem.design is not None:
+        print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
+        sol = problem.solve(trajectory=False, sensitivities=False)
+        if not sol.optimal:
+            print(f"{problem.name}: no optimum to scatter about: {sol.status}: {sol.message}")
+            return status_exit[sol.status]
+        design, source = dict(sol.variables), "the optimum"
+    elif not design:
+        source = "the file's values"
+    result = dispersion(problem, sigmas, design, samples, args.radius, args.seed, source)
+    written = []
+    if json_path:
+        try:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            json_path.write_text(json.dumps(result.to_dict(), indent=1))
+        except OSError as err:
+            raise ProblemError(f"--json {json_path}: cannot write ({err.strerror or err})") from None
+        written.append(json_path)
+    if plot_path:
+        from .plots.dispersion import save_dispersion_plot
+
+        try:
+            plot_path.parent.mkdir(parents=True, exist_ok=True)
+            written.append(save_dispersion_plot(result, plot_path, problem.name))
+        except OSError as err:
+            raise ProblemError(f"--plot {plot_path}: cannot write ({err.strerror or err})") from None
+    print(dispersion_text(problem, result))
+    for path in written:
+        print(f"  wrote {path}")
+    return 0

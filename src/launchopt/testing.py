@@ -9,12 +9,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Mapping
 
 from .checking import CheckRow, check_problem, table
-from .designfile import ExpectCase, Expectation
+from .designfile import Expectation, ExpectCase
 from .optimize.solution import Solution
 from .problem import load
 

@@ -25,8 +25,9 @@ A name none of these reaches is shown without a unit rather than with a guessed 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -167,7 +168,7 @@ def _model_units(model) -> dict[str, str]:
     return out
 
 
-def units_of(problem: "Problem") -> Units:
+def units_of(problem: Problem) -> Units:
     """The units of a problem's names (see the module docstring)."""
     system = getattr(problem, "units", "conditional") or "conditional"
     names: dict[str, str] = dict(QUANTITY_UNITS)

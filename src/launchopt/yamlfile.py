@@ -12,8 +12,9 @@ import difflib
 import math
 import os
 import stat
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import yaml
 
@@ -295,14 +296,14 @@ class Section:
                                   f"{suggestion(value, choices)}")
         return value
 
-    def section(self, key: str, required: bool = False) -> "Section | None":
+    def section(self, key: str, required: bool = False) -> Section | None:
         """The sub-mapping at ``key`` (None when absent and not required)."""
         value = self.raw(key, required=required)
         if key not in self.data:
             return None
         return Section(value, self.filename, self.key_path(key), self.line_of(key), self.locations)
 
-    def sub(self, key: str, data: Any) -> "Section":
+    def sub(self, key: str, data: Any) -> Section:
         """A section over ``data`` standing in for the (absent) key ``key``."""
         return Section(data, self.filename, self.key_path(key), self.line, self.locations)
 

@@ -11,7 +11,7 @@ counterweight trebuchet.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from ..throw.spec import Model, Preset, PulseScheme
 

@@ -54,7 +54,7 @@ VIRTUAL_TREBUCHET = dict(l1=0.5334, l2=2.0702016, l3=2.0826984, l4=0.6096, h=1.5
 def build() -> Model:
     """Derive the HCW from its geometry."""
     s = Symbols(["u", "v", "w"], ["m1", "m2", "ma", "Ia", "la", "Iw", "l1", "l2", "l3", "l4", "h"])
-    u, v = s.q["u"], s.q["v"]
+    u = s.q["u"]
     Du, Dv = s.qdot["u"], s.qdot["v"]
     m1, m2, ma, Ia, la, Iw, h = (s.p[n] for n in ("m1", "m2", "ma", "Ia", "la", "Iw", "h"))
     pivot = ca.vertcat(0, h)

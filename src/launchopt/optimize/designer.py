@@ -268,7 +268,7 @@ def _dips(ctx: _Context, nlp: DesignNLP, verified: _Verified) -> tuple[tuple[int
     its ends) that the NLP does not hold exactly yet: (constraint, phase) pairs, one per phase."""
     held = {k for _, k in nlp.dips}
     out = []
-    for j, con in enumerate(ctx.problem.design.path_constraints):
+    for j in range(len(ctx.problem.design.path_constraints)):
         if verified.path_gaps is None or not verified.path_gaps[j] > 0:
             continue
         k = verified.extreme_phase.get(j)
@@ -397,7 +397,8 @@ def _rescan(ctx: _Context, nlp: DesignNLP, run: RawResult) -> RawResult:
         new = _polish(ctx, target, ctx.start_w(target, z, durations, runs), run.start + ", rescanned",
                       _bracket(z, r, value, spacing), follow=r)
         new.iterations += run.iterations
-        if not (new.success and ctx.sign * new.objective < ctx.sign * run.objective - 1e-9 * max(1.0, abs(run.objective))):
+        better = ctx.sign * new.objective < ctx.sign * run.objective - 1e-9 * max(1.0, abs(run.objective))
+        if not (new.success and better):
             return run
         run = new
     return run
@@ -463,7 +464,7 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
         for z, _ in sorted(climbed, key=lambda zr: zr[1]):
             if all(np.max(np.abs(z - y) / span) > SAME_TOP for y in tops):
                 tops.append(z)
-        points = [guess] + tops[:max(count, POLISHED)]
+        points = [guess] + tops[: max(count, POLISHED)]
     for k, z in enumerate(points):
         label = "guess" if k == 0 else f"climbed {k}" if explore else f"start {k + 1}"
         if r is not None:
@@ -473,8 +474,15 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
                 zc[r] = value
                 branch, durations, runs = ctx.guess_run(zc)
                 nlp = ctx.nlp(branch)
-                out.append((f"{label}, scan {names[r]}={value:.4g}", nlp, ctx.start_w(nlp, zc, durations, runs),
-                            _bracket(z, r, value, spacing), None))
+                out.append(
+                    (
+                        f"{label}, scan {names[r]}={value:.4g}",
+                        nlp,
+                        ctx.start_w(nlp, zc, durations, runs),
+                        _bracket(z, r, value, spacing),
+                        None,
+                    )
+                )
             if out and out[-1][0].split(",")[0] == label:
                 continue
         branch, durations, runs = ctx.guess_run(z)
@@ -507,7 +515,7 @@ def _boundary_points(ctx: _Context, points: list[np.ndarray], r: int) -> list[np
         return []
     P = definition.P
     margins = definition.conditions(P)
-    fn = ca.Function("margins", [P], [margins, ca.jacobian(margins, P)[:, len(problem.named):]])
+    fn = ca.Function("margins", [P], [margins, ca.jacobian(margins, P)[:, len(problem.named) :]])
     lb, ub = ctx.lb, ctx.ub
     span = np.where(np.isfinite(ub - lb), ub - lb, 1.0)
     out = []
@@ -570,13 +578,19 @@ def _climb(ctx: _Context, z0: np.ndarray, r: int) -> tuple[np.ndarray, tuple]:
             z = np.asarray(z0, float).copy()
             z[others] = y
             found = _scan_candidates(ctx, None, z, r, 1)
-            cache[key] = ((found[0][1], found[0][0]) if found else ((True, math.inf), z0[r]))
+            cache[key] = (found[0][1], found[0][0]) if found else ((True, math.inf), z0[r])
         return cache[key][0]
 
     start = np.clip(np.asarray(z0, float)[others], low, high)
-    simplex = [start] + [np.clip(start + CLIMB_STEP * span[i] * np.eye(len(others))[i] *
-                                 (1 if start[i] + CLIMB_STEP * span[i] <= high[i] else -1), low, high)
-                         for i in range(len(others))]
+    simplex = [start] + [
+        np.clip(
+            start
+            + CLIMB_STEP * span[i] * np.eye(len(others))[i] * (1 if start[i] + CLIMB_STEP * span[i] <= high[i] else -1),
+            low,
+            high,
+        )
+        for i in range(len(others))
+    ]
     ranks = [rank(y) for y in simplex]
     for _ in range(CLIMB_EVALUATIONS):
         order = sorted(range(len(simplex)), key=lambda k: ranks[k])
@@ -594,7 +608,9 @@ def _climb(ctx: _Context, z0: np.ndarray, r: int) -> tuple[np.ndarray, tuple]:
         elif r_rank < ranks[-2]:
             simplex[-1], ranks[-1] = reflected, r_rank
         else:
-            inner = centre + 0.5 * (simplex[-1] - centre) if not r_rank < ranks[-1] else centre + 0.5 * (reflected - centre)
+            inner = (
+                centre + 0.5 * (simplex[-1] - centre) if not r_rank < ranks[-1] else centre + 0.5 * (reflected - centre)
+            )
             i_rank = rank(inner)
             if i_rank < min(ranks[-1], r_rank):
                 simplex[-1], ranks[-1] = inner, i_rank
@@ -654,8 +670,11 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
                     if candidate <= rank:
                         found[i] = (float(fine.values[k]), candidate)
     best = min(rank for _, rank in found)
-    found = [(v, rank) for v, rank in found
-             if rank[0] == best[0] and rank[1] - best[1] <= SCAN_MARGIN * max(abs(best[1]), 1e-12)]
+    found = [
+        (v, rank)
+        for v, rank in found
+        if rank[0] == best[0] and rank[1] - best[1] <= SCAN_MARGIN * max(abs(best[1]), 1e-12)
+    ]
     # the rank of a pick: feasible ones by objective, before infeasible ones by violation
     return sorted(found, key=lambda vr: vr[1])
 
@@ -716,10 +735,18 @@ def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = Tru
     design = problem.design
     P = problem.inputs(run.z)
     try:  # the NLP's flight time only sizes the first window: the landing is found independently
-        traj = simulate(problem.definition, VERIFY_INTEGRATOR, flight_time=run.flight_time, histories=histories,
-                        inputs=P, refine_extremes=bool(design.path_constraints))
+        traj = simulate(
+            problem.definition,
+            VERIFY_INTEGRATOR,
+            flight_time=run.flight_time,
+            histories=histories,
+            inputs=P,
+            refine_extremes=bool(design.path_constraints),
+        )
     except (SimulationError, InvalidThrow, ValueError) as err:
-        return _Verified(None, {}, {}, math.inf, math.nan, np.full(nlp.n_user, np.nan), message=f"re-simulation failed: {err}")
+        return _Verified(
+            None, {}, {}, math.inf, math.nan, np.full(nlp.n_user, np.nan), message=f"re-simulation failed: {err}"
+        )
     q = dict(traj.values)
     used = set(design.quantities_used(nlp.quantity_names)) | {"range", "flight_time"}
     deviation = {k: abs(run.quantities[k] - q[k]) for k in nlp.quantity_names if k in used}
@@ -738,8 +765,18 @@ def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = Tru
             gaps[i] = max(0.0, -gap) if math.isfinite(gap) else math.inf
             # relative to the history's own size (a tension of a thousand newtons, a height)
             path_violation = max(path_violation, -gap / max(1.0, abs(bounds[i]), magnitude))
-    return _Verified(traj, q, deviation, worst, float(f), np.asarray(g).ravel(), path_violation, path_gaps=gaps,
-                     extreme_phase=phases, interior=interior)
+    return _Verified(
+        traj,
+        q,
+        deviation,
+        worst,
+        float(f),
+        np.asarray(g).ravel(),
+        path_violation,
+        path_gaps=gaps,
+        extreme_phase=phases,
+        interior=interior,
+    )
 
 
 def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[float, float, int | None, bool]:
@@ -812,18 +849,27 @@ def _same_branch(record, branch: Branch) -> bool:
     """Whether a stored branch record is ``branch`` (a record without one is)."""
     if not record:
         return True
-    return [bool(a) for a in record.get("active", [])] == list(branch.active) and \
-        [int(s) for s in record.get("signs", [])] == list(branch.signs)
+    return [bool(a) for a in record.get("active", [])] == list(branch.active) and [
+        int(s) for s in record.get("signs", [])
+    ] == list(branch.signs)
 
 
 def _warm_record(best: RawResult, options: SolverOptions) -> dict:
-    return {"w": best.w, "durations": best.durations, "flight_time": best.flight_time, "lam_g": best.lam_g,
-            "lam_x": best.lam_x, "fscale": best.fscale, "mesh": {"steps": options.steps, "intervals": options.intervals},
-            "branch": _branch_record(best.branch)}
+    return {
+        "w": best.w,
+        "durations": best.durations,
+        "flight_time": best.flight_time,
+        "lam_g": best.lam_g,
+        "lam_x": best.lam_x,
+        "fscale": best.fscale,
+        "mesh": {"steps": options.steps, "intervals": options.intervals},
+        "branch": _branch_record(best.branch),
+    }
 
 
-def _report(ctx: _Context, nlp: DesignNLP, best: RawResult, verified: _Verified, solve_time, iterations, starts,
-            options) -> Solution:
+def _report(
+    ctx: _Context, nlp: DesignNLP, best: RawResult, verified: _Verified, solve_time, iterations, starts, options
+) -> Solution:
     q = verified.quantities or best.quantities
     rhs = _rhs_values(ctx, nlp, best, q)
     lhs = verified.lhs if verified.trajectory is not None else best.lhs
@@ -836,8 +882,10 @@ def _report(ctx: _Context, nlp: DesignNLP, best: RawResult, verified: _Verified,
         status, message = "failed", f"IPOPT converged but the design could not be verified ({verified.message})"
     elif verified.worst > options.verify_tol * 10 or worst_violation > FEASIBILITY_TOL:
         status = "failed"
-        message = (f"verification failed: the re-simulation deviates by {verified.worst:.2e} (relative) and breaks "
-                   f"the constraints by {worst_violation:.2e}")
+        message = (
+            f"verification failed: the re-simulation deviates by {verified.worst:.2e} (relative) and breaks "
+            f"the constraints by {worst_violation:.2e}"
+        )
     else:
         status = "optimal"
         message = f"verified: the CVODES re-simulation agrees to {verified.worst:.1e} (relative)"
@@ -870,13 +918,25 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
     named = dict(zip(problem.named, map(float, ctx.setting.theta)))
 
     def plain(status, message, best, verified=None, cons=()) -> Solution:
-        return Solution(status, message, math.nan, dict(zip(names, map(float, best.z))),
-                        verified.quantities if verified and verified.quantities else best.quantities,
-                        verified.deviation if verified else {}, cons, iterations, best.status, ctx.setup_time,
-                        time.perf_counter() - t0 - ctx.setup_time, _describe(nlp.options), len(runs) + 1,
-                        verified.trajectory if verified else None,
-                        {"w": best.w, "durations": best.durations, "flight_time": best.flight_time}, named,
-                        resimulated=bool(verified and verified.trajectory is not None))
+        return Solution(
+            status,
+            message,
+            math.nan,
+            dict(zip(names, map(float, best.z))),
+            verified.quantities if verified and verified.quantities else best.quantities,
+            verified.deviation if verified else {},
+            cons,
+            iterations,
+            best.status,
+            ctx.setup_time,
+            time.perf_counter() - t0 - ctx.setup_time,
+            _describe(nlp.options),
+            len(runs) + 1,
+            verified.trajectory if verified else None,
+            {"w": best.w, "durations": best.durations, "flight_time": best.flight_time},
+            named,
+            resimulated=bool(verified and verified.trajectory is not None),
+        )
 
     if nlp.n_user == 0:  # nothing the design must reach: the solver itself failed
         return plain("failed", f"IPOPT failed ({seed.status}) from every start", seed)
@@ -893,8 +953,12 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
             return _report(ctx, nlp, retry, verified, time.perf_counter() - t0, iterations, len(runs) + 2, nlp.options)
         best = retry
         message = f"IPOPT failed ({retry.status}) although the constraints can be met"
-        return plain("failed", message, best, cons=_constraint_reports(ctx, best.lhs, np.zeros(nlp.n_user),
-                                                                       _rhs_values(ctx, nlp, best, best.quantities)))
+        return plain(
+            "failed",
+            message,
+            best,
+            cons=_constraint_reports(ctx, best.lhs, np.zeros(nlp.n_user), _rhs_values(ctx, nlp, best, best.quantities)),
+        )
     if elastic.success:
         verified = _verify(ctx, nlp, elastic)
         if verified.path_violation > FEASIBILITY_TOL and ctx.elastic_backoffs < BACKOFFS and verified.trajectory:
@@ -905,12 +969,20 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
         rhs = _rhs_values(ctx, nlp, elastic, q)
         lhs = verified.lhs if verified.trajectory is not None else elastic.lhs
         cons = _constraint_reports(ctx, lhs, np.zeros(nlp.n_user), rhs)
-        missed = [f"{c.text} (best achievable {c.lhs:.8g})" for c in cons if c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))]
+        missed = [
+            f"{c.text} (best achievable {c.lhs:.8g})"
+            for c in cons
+            if c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))
+        ]
         return plain("out_of_reach", "out of reach within the bounds: " + "; ".join(missed), elastic, verified, cons)
     best = seed or elastic
     message = f"IPOPT failed ({seed.status if seed else elastic.status}); the elastic problem failed too"
-    return plain("failed", message, best, cons=_constraint_reports(ctx, best.lhs, np.zeros(nlp.n_user),
-                                                                   _rhs_values(ctx, nlp, best, best.quantities)))
+    return plain(
+        "failed",
+        message,
+        best,
+        cons=_constraint_reports(ctx, best.lhs, np.zeros(nlp.n_user), _rhs_values(ctx, nlp, best, best.quantities)),
+    )
 
 
 def _violations(nlp: DesignNLP, lhs: np.ndarray) -> list[float]:

@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..throw import ThrowDefinition
 from ..codegen import compiled_function, nlp_solver
+from ..throw import ThrowDefinition
 from .spec import Design, DesignProblem, SolverOptions
 from .transcription import Transcription, split_phase, transcription
 
@@ -342,7 +342,7 @@ class DesignNLP:
         P = np.concatenate([setting.theta, np.asarray(z, float)])
         splits = {k: self._split_guess(j, k, runs, P) for j, k in self.dips}
         parts = [zhat, np.asarray(durations, float), np.array([splits[k] for _, k in self.dips])]
-        for var, (k, taus, segment) in zip(self.graph.variables, self.graph.taus):
+        for k, taus, segment in self.graph.taus:
             nx = self.definition.phases[k].nx
             if segment:
                 sigma = splits[k]
@@ -473,22 +473,46 @@ class DesignNLP:
         solver = self.elastic_solver()
         n, m = self.n_user, self.n_elastic
         _, _, lhs0 = self.evaluate(setting, w0)
-        s0 = np.concatenate([np.maximum(lhs0 - np.asarray(self.ubg_user), 0), np.maximum(np.asarray(self.lbg_user) - lhs0, 0),
-                             np.zeros(m - 2 * n)])
+        s0 = np.concatenate(
+            [
+                np.maximum(lhs0 - np.asarray(self.ubg_user), 0),
+                np.maximum(np.asarray(self.lbg_user) - lhs0, 0),
+                np.zeros(m - 2 * n),
+            ]
+        )
         lbx, ubx = self._bounds(setting, lbz, ubz)
         lbx, ubx = np.concatenate([lbx, np.zeros(m)]), np.concatenate([ubx, np.full(m, np.inf)])
         end = self.rows.user.start
         lbg = np.concatenate([self.lbg[:end], self.lbg_user, np.zeros(self.n_path)])
         ubg = np.concatenate([self.ubg[:end], self.ubg_user, np.full(self.n_path, np.inf)])
         t0 = time.perf_counter()
-        res = solver(x0=np.clip(np.append(w0, s0), lbx, ubx),
-                     p=setting.parameters(1.0, len(self.design.path_constraints)), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        res = solver(
+            x0=np.clip(np.append(w0, s0), lbx, ubx),
+            p=setting.parameters(1.0, len(self.design.path_constraints)),
+            lbx=lbx,
+            ubx=ubx,
+            lbg=lbg,
+            ubg=ubg,
+        )
         stats = solver.stats()
         w = np.asarray(res["x"]).ravel()[: self.nw]
         q, f, lhs = self.evaluate(setting, w)
-        return RawResult(bool(stats.get("success")), str(stats.get("return_status")), int(stats.get("iter_count", 0)),
-                         w, w[: self.nz] * setting.scales, w[self.nz:self.nz + self.nD].copy(), f, q, lhs, np.zeros(n),
-                         float(res["f"]), time.perf_counter() - t0, "elastic", branch=self.branch)
+        return RawResult(
+            bool(stats.get("success")),
+            str(stats.get("return_status")),
+            int(stats.get("iter_count", 0)),
+            w,
+            w[: self.nz] * setting.scales,
+            w[self.nz : self.nz + self.nD].copy(),
+            f,
+            q,
+            lhs,
+            np.zeros(n),
+            float(res["f"]),
+            time.perf_counter() - t0,
+            "elastic",
+            branch=self.branch,
+        )
 
 
 _RATES: dict[tuple[int, str], ca.Function] = {}

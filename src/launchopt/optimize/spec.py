@@ -27,6 +27,11 @@ TRANSCRIPTIONS = ("multiple_shooting", "collocation")
 SHOOTING_INTEGRATORS = ("rk", "cvodes")
 HESSIANS = ("limited-memory", "exact")
 
+#: Intervals per phase when a transcription or shooting integrator is chosen without them:
+#: collocation needs a mesh (one interval of degree 3 cannot follow a throw); CVODES shooting
+#: a few nodes; RK4 shooting is single shooting.
+COLLOCATION_INTERVALS, CVODES_INTERVALS = 40, 4
+
 
 @dataclass(frozen=True)
 class Variable:
@@ -67,16 +72,36 @@ class PathConstraint:
         return ("min_" if self.op == ">=" else "max_") + self.history
 
 
+#: How a robust design's scenarios combine an objective that differs between them.
+COMBINE = ("worst", "mean")
+
+
 @dataclass(frozen=True)
 class Design:
     """The design block: variables, the objective (``minimize`` or ``maximize``), constraints
-    on quantities, and path constraints on histories."""
+    on quantities, and path constraints on histories.
+
+    ``scenarios`` (a robust design): named parameters and the values each takes, the
+    scenarios being every combination of them; the variables are shared, every constraint
+    holds in every scenario, and an objective that differs between scenarios is their
+    ``combine``: the ``worst`` one (the largest when minimizing, the smallest when
+    maximizing) or their ``mean``."""
 
     variables: tuple[Variable, ...]
     sense: Literal["minimize", "maximize"]
     objective: Expression
     constraints: tuple[Constraint, ...] = ()
     path_constraints: tuple[PathConstraint, ...] = ()
+    scenarios: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    combine: Literal["worst", "mean"] = "worst"
+
+    def scenario_values(self) -> list[dict[str, float]]:
+        """Every scenario: {name: value}, the last name varying fastest (none without scenarios)."""
+        import itertools
+
+        names = [n for n, _ in self.scenarios]
+        return [dict(zip(names, combo)) for combo in itertools.product(*[v for _, v in self.scenarios])] \
+            if self.scenarios else []
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -92,8 +117,11 @@ class Design:
 
     def key(self) -> str:
         """Everything an NLP of this design depends on, as text."""
-        return repr((self.names, self.sense, self.objective.text, [c.text for c in self.constraints],
-                     [(c.history, c.op, c.bound.text, c.phases) for c in self.path_constraints]))
+        key = (self.names, self.sense, self.objective.text, [c.text for c in self.constraints],
+               [(c.history, c.op, c.bound.text, c.phases) for c in self.path_constraints])
+        if self.scenarios:
+            key += (tuple(n for n, _ in self.scenarios), tuple(len(v) for _, v in self.scenarios), self.combine)
+        return repr(key)
 
 
 @dataclass(frozen=True)
@@ -159,7 +187,19 @@ class SolverOptions:
         if not (self.tol > 0 and self.verify_tol > 0):
             raise ValueError("tol and verify_tol must be positive")
 
-    def refined(self, factor: int = 2) -> "SolverOptions":
+    def changed(self, **changes) -> SolverOptions:
+        """These options with ``changes``; a change of transcription or shooting integrator
+        that does not give ``intervals`` takes that method's own (COLLOCATION_INTERVALS,
+        CVODES_INTERVALS, 1 for RK4 shooting)."""
+        from dataclasses import replace
+
+        method = (self.transcription, self.integrator)
+        new = replace(self, **changes)
+        if "intervals" not in changes and (new.transcription, new.integrator) != method:
+            new = replace(new, intervals=default_intervals(new.transcription, new.integrator))
+        return new
+
+    def refined(self, factor: int = 2) -> SolverOptions:
         """The same options on a mesh ``factor`` times as fine."""
         from dataclasses import replace
 
@@ -168,6 +208,13 @@ class SolverOptions:
         if self.integrator == "rk":
             return replace(self, steps=factor * self.steps)
         return replace(self, intervals=factor * self.intervals)
+
+
+def default_intervals(transcription: str, integrator: str) -> int:
+    """Intervals per phase of a transcription and shooting integrator when none are given."""
+    if transcription == "collocation":
+        return COLLOCATION_INTERVALS
+    return CVODES_INTERVALS if integrator == "cvodes" else 1
 
 
 @dataclass(frozen=True)
@@ -182,7 +229,7 @@ class DesignProblem:
     """
 
     name: str
-    definition: "ThrowDefinition"
+    definition: ThrowDefinition
     design: Design
     named: tuple[str, ...]
     theta: np.ndarray

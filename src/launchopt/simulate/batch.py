@@ -104,7 +104,9 @@ def _hermite_locate(ph: PhaseDefinition) -> ca.Function:
             + (s**3 - s**2) * d1
 
     def slope(s, y0, y1, d0, d1):
-        return (6 * s**2 - 6 * s) * y0 + (3 * s**2 - 4 * s + 1) * d0 + (-6 * s**2 + 6 * s) * y1 + (3 * s**2 - 2 * s) * d1
+        return (
+            (6 * s**2 - 6 * s) * y0 + (3 * s**2 - 4 * s + 1) * d0 + (-6 * s**2 + 6 * s) * y1 + (3 * s**2 - 2 * s) * d1
+        )
 
     s = ca.fmin(ca.fmax(ga / ca.if_else(ga != gb, ga - gb, 1), 0), 1)
     for _ in range(LOCATE_ITERATIONS):
@@ -118,8 +120,9 @@ def _pad(A: np.ndarray, n: int) -> np.ndarray:
     return A if A.shape[1] == n else np.hstack([A, np.repeat(A[:, -1:], n - A.shape[1], axis=1)])
 
 
-def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_time: float,
-             history: str | None = None) -> dict[str, np.ndarray]:
+def to_event(
+    ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_time: float, history: str | None = None
+) -> dict[str, np.ndarray]:
     """Integrate every column of ``X0`` (nx x N, inputs ``P`` np x N, or np x 1 for the same
     inputs everywhere) to the first crossing of the phase's event in its direction, with RK4
     steps of ``h``.
@@ -152,8 +155,14 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
         t = 0.0
         while not done.all() and t < max_time:
             res = [np.asarray(r) for r in steps(x, Pb, h, g[None, :])]
-            x_last, g_last, found, k, xa, xb = res[0], res[1].ravel(), res[2].ravel() > 0, res[3].ravel(), \
-                res[4], res[5]
+            x_last, g_last, found, k, xa, xb = (
+                res[0],
+                res[1].ravel(),
+                res[2].ravel() > 0,
+                res[3].ravel(),
+                res[4],
+                res[5],
+            )
             live = ~done
             hmax = np.where(live, np.maximum(hmax, res[8].ravel()), hmax)
             hmin = np.where(live, np.minimum(hmin, res[9].ravel()), hmin)
@@ -181,8 +190,9 @@ def to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, h: float, max_t
     return out
 
 
-def _exact_to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, max_time: float,
-                    history: str | None) -> dict[str, np.ndarray]:
+def _exact_to_event(
+    ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, max_time: float, history: str | None
+) -> dict[str, np.ndarray]:
     """The landing of a flight that has a closed form (a point under linear drag), for every
     column in one call of its compiled landing Function (Newton on the closed form)."""
     N = X0.shape[1]
@@ -192,7 +202,8 @@ def _exact_to_event(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, max_time
     out = {"time": t, "end": np.where(np.isfinite(t)[None, :], end, np.nan)}
     if history is not None:
         out["max"] = apex.ravel()
-        out["min"] = np.minimum(X0[1], out["end"][1])
+        height = mapped(ph.heights["height"], N)
+        out["min"] = np.minimum(np.asarray(height(X0, P)).ravel(), np.asarray(height(out["end"], P)).ravel())
     return out
 
 
@@ -224,3 +235,128 @@ def _blocked(functions: dict, xa: np.ndarray, xb: np.ndarray, P: np.ndarray, h: 
 def steps_for(duration: float, h: float) -> int:
     """Number of RK4 steps of about ``h`` in a span."""
     return max(1, math.ceil(duration / h - 1e-9))
+
+
+#: RK4 steps of the launch phases of batched throws (time units; the sling whips just before
+#: release) and of flights without a closed form.
+LAUNCH_STEP, FLIGHT_STEP = 1e-3, 0.01
+
+_TIMED: dict[int, tuple] = {}
+
+
+def _timed_steps(ph: PhaseDefinition) -> ca.Function:
+    """``(x, P, h) -> x after STEPS RK4 steps of h``, compiled once per phase."""
+    if id(ph.ode) not in _TIMED:
+        step = rk4_step(ph.ode, f"{ph.name}_timed")
+        x, P, h = ca.SX.sym("x", ph.nx), ca.SX.sym("P", ph.ode.size1_in(1)), ca.SX.sym("h")
+        xk = x
+        for _ in range(STEPS):
+            xk = step(xk, P, h)
+        _TIMED[id(ph.ode)] = (ph.ode, compiled_function(ca.Function(f"batch_{ph.name}_timed", [x, P, h], [xk])))
+    return _TIMED[id(ph.ode)][1]
+
+
+def to_time(ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, durations: np.ndarray, h: float) -> np.ndarray:
+    """Integrate every column of ``X0`` over its own duration (RK4, the same number of steps
+    for every column, each of at most about ``h``); returns the end states (nx x N)."""
+    durations = np.asarray(durations, float).ravel()
+    N = X0.shape[1]
+    longest = float(np.nanmax(durations)) if durations.size else 0.0
+    calls = max(1, math.ceil(steps_for(max(longest, 0.0), h) / STEPS))
+    hc = np.where(np.isfinite(durations), np.maximum(durations, 0.0), 0.0) / (calls * STEPS)
+    fn = mapped(_timed_steps(ph), N)
+    x = np.asarray(X0, float)
+    for _ in range(calls):
+        x = np.asarray(fn(x, P, hc[None, :]))
+    return np.where(np.isfinite(durations)[None, :], x, np.nan)
+
+
+def throws(
+    definition, P: np.ndarray, flight_step: float = FLIGHT_STEP, launch_step: float = LAUNCH_STEP, max_time: float = 1e4
+) -> dict[str, np.ndarray]:
+    """Many whole throws at once: every column of the inputs ``P`` (np x N), phase after
+    phase (compiled RK4 blocks, a flight's closed form where it has one), each event located
+    in its step; returns every point quantity of the definition per column (NaN where a
+    throw does not complete).
+
+    Phases that do not take place in a column keep its state; start rules (``if`` in an
+    initial state) are evaluated column by column by the definition's own Functions.
+    """
+    P = np.asarray(P, float)
+    N = P.shape[1]
+    phases = definition.phases
+    if len(phases) == 1 and phases[0].exact_landing is not None:  # a body whose flight has a closed form
+        return _closed_form_throws(definition, P)
+    starts, ends, times = [], [], []
+    t = np.zeros(N)
+    for k, ph in enumerate(definition.phases):
+        start = mapped(ph.start, N)
+        x0 = np.asarray(start(P) if k == 0 else start(ends[-1], P))
+        if ph.active is not None:
+            margin = np.asarray(mapped(ph.active, N)(P)).ravel()
+            active = margin >= 0 if ph.active_inclusive else margin > 0
+        else:
+            active = np.ones(N, bool)
+        h = flight_step if ph.is_flight else launch_step
+        if ph.end == "time":
+            duration = np.asarray(mapped(ph.end_time, N)(P)).ravel() - t
+            duration = np.where(duration >= 0, duration, np.nan)
+            xe = to_time(ph, x0, P, np.where(active, duration, 0.0), h)
+        else:
+            out = to_event(ph, x0, P, h, max_time)
+            duration, xe = out["time"], out["end"]
+        duration = np.where(active, duration, 0.0)
+        xe = np.where(active[None, :], xe, x0)
+        t = t + duration
+        starts.append(x0)
+        ends.append(xe)
+        times.append(t.copy())
+    Q = np.asarray(mapped(definition.quantities, N)(*starts, *ends, *[tk[None, :] for tk in times], P))
+    done = np.all(np.isfinite(ends[-1]), axis=0) & np.isfinite(t)
+    return {name: np.where(done, Q[i], np.nan) for i, name in enumerate(definition.point_quantity_names)}
+
+
+#: Columns of one call of a closed-form throw.
+CLOSED_BLOCK = 4096
+
+_CLOSED: dict[int, tuple] = {}
+
+
+def _closed_form_function(definition):
+    """``P -> quantities`` of a throw that is one closed-form flight, compiled and mapped over
+    CLOSED_BLOCK columns, with a buffer that reads and writes numpy memory directly."""
+    key = id(definition)
+    if key not in _CLOSED:
+        ph = definition.phases[0]
+        P = ca.SX.sym("P", definition.P.numel())
+        x0 = ph.start(P)
+        t, x1, _ = ph.exact_landing(x0, P)
+        q = definition.quantities(x0, x1, t, P)
+        fn = compiled_function(ca.Function(f"closed_throw_{ph.mechanism.name}", [P], [q])).map(CLOSED_BLOCK)
+        buffer, run = fn.buffer()
+        _CLOSED[key] = (definition, buffer, run, len(definition.point_quantity_names))
+    return _CLOSED[key][1:]
+
+
+def _closed_form_throws(definition, P: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`throws` of a body whose flight has a closed form: one compiled call per block."""
+    buffer, run, nq = _closed_form_function(definition)
+    N = P.shape[1]
+    columns = np.ascontiguousarray(P.T)  # C order (N x np): CasADi's column-major np x N
+    out = np.empty((N, nq))
+    block_in = np.empty((CLOSED_BLOCK, P.shape[0]))
+    block_out = np.empty((CLOSED_BLOCK, nq))
+    for b in range(0, N, CLOSED_BLOCK):
+        n = min(CLOSED_BLOCK, N - b)
+        if n == CLOSED_BLOCK:  # whole blocks are read and written in place
+            src, dst = columns[b : b + n], out[b : b + n]
+        else:
+            block_in[:n], block_in[n:] = columns[b : b + n], columns[b + n - 1]
+            src, dst = block_in, block_out
+        buffer.set_arg(0, memoryview(src))
+        buffer.set_res(0, memoryview(dst))
+        run()
+        if dst is block_out:
+            out[b : b + n] = block_out[:n]
+    done = np.all(np.isfinite(out), axis=1)
+    return {name: np.where(done, out[:, i], np.nan) for i, name in enumerate(definition.point_quantity_names)}

@@ -124,7 +124,8 @@ class Propagator:
             if stiff:  # BDF with Newton iterations
                 opts.update(max_num_steps=1_000_000)
             else:
-                opts.update(max_num_steps=20_000, linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+                opts.update(max_num_steps=20_000, linear_multistep_method="adams",
+                            nonlinear_solver_iteration="functional")
             dae = {"x": self._x, "p": self._params, "ode": self._scaled}
             grid = np.linspace(0.0, 1.0, n + 1)[1:]
             self._cvodes[n, stiff] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)

@@ -12,7 +12,7 @@ Functions the optimizer transcribes.
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -26,6 +26,10 @@ from .trajectory import Phase, State, Trajectory
 
 #: Length of one window of integration towards an event, in time units.
 WINDOW = 2.0
+
+#: The first window of a phase without a hint (the next ones double up to WINDOW), and the
+#: most windows of one phase.
+FIRST_WINDOW, MAX_WINDOWS = 0.25, 100_000
 
 #: Sub-samples used to find a crossing within the first output interval of a phase.
 FIRST_INTERVAL_SAMPLES = 64
@@ -230,15 +234,18 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
         raise SimulationError(f"starts on the ground (height {_ground(ph, x0, P):.6g}) without rising: "
                               "nothing is thrown")
     times, states = [np.array([t0])], [x0[None, :]]
-    first = WINDOW
+    first = FIRST_WINDOW
     if hint is not None and math.isfinite(hint) and hint > 0:
         first = hint + 2 * spacing
     first = min(first, limit)
-    windows = 1 + max(0, math.ceil((limit - first) / WINDOW - 1e-12))
+    # windows that double from the first up to WINDOW (a lift-off after 0.7 s is not paid
+    # for 2 s of integration and events), then WINDOW each, to the limit
+    spans = [first]
+    while sum(spans) < limit - 1e-12 and len(spans) < MAX_WINDOWS:
+        spans.append(min(max(WINDOW, spans[-1]) if spans[-1] >= WINDOW else 2 * spans[-1], limit - sum(spans)))
     x_start, risen = x0, g0 * d < 0
-    for w in range(windows):  # a counted loop: it ends whatever the rounding of the times
-        start = 0.0 if w == 0 else first + (w - 1) * WINDOW
-        span = first if w == 0 else min(WINDOW, limit - start)
+    for w, span in enumerate(spans):  # a counted loop: it ends whatever the rounding of the times
+        start = sum(spans[:w])
         n = prop.samples(span, spacing)
         X = prop.grid(x_start, P, span, n, stiff)
         t = t0 + start + np.linspace(0.0, span, n + 1)
@@ -336,10 +343,13 @@ def _mapped(fn, X: np.ndarray, P) -> np.ndarray:
     return np.asarray(mapped(fn, X.shape[0])(X.T, P))
 
 
-def _phase_record(ph: PhaseDefinition, t: np.ndarray, X: np.ndarray, P, histories: bool) -> Phase:
+def _phase_record(ph: PhaseDefinition, t: np.ndarray, X: np.ndarray, P, histories: bool,
+                  values: dict | None = None) -> Phase:
+    """The record of one integrated phase; ``values``: its histories already evaluated on X."""
     nq = ph.mechanism.nq
     com = _mapped(ph.com, X, P).T
-    forces = {name: _mapped(fn, X, P).ravel() for name, fn in ph.forces.items()}
+    values = values or {}
+    forces = {name: values[name] if name in values else _mapped(fn, X, P).ravel() for name, fn in ph.forces.items()}
     drift = float(np.max(np.abs(_mapped(ph.drift, X, P)))) if ph.constraint_names else 0.0
     if not histories:
         return Phase(ph.name, t, ph.mechanism.coordinates, X[:, :nq].copy(), X[:, nq:].copy(), {}, com,
@@ -386,10 +396,12 @@ def _refined_extreme(prop: Propagator, fn, P, t: np.ndarray, X: np.ndarray, valu
 
 
 def path_extremes(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
-                  refine: bool = False) -> dict[str, float]:
+                  refine: bool = False, cache: dict | None = None) -> dict[str, float]:
     """``max_height`` and the ``min_``/``max_`` of every history over the phases that define it
-    (from the grid, or refined between its samples)."""
+    (from the grid, or refined between its samples); ``cache``: (phase index, history) ->
+    values on the phase's grid, filled as they are evaluated."""
     out: dict[str, float] = {}
+    cache = {} if cache is None else cache
     for name in definition.path_quantity_names:
         prefix, history = name.split("_", 1)
         sign = 1.0 if prefix == "max" else -1.0
@@ -401,7 +413,9 @@ def path_extremes(definition: ThrowDefinition, P, runs, options: IntegratorOptio
             if not ph.takes_place(P) or X.shape[0] < 1:
                 continue
             fn = ph.histories[history]
-            values = _mapped(fn, X, P).ravel()
+            if (k, history) not in cache:
+                cache[(k, history)] = _mapped(fn, X, P).ravel()
+            values = cache[(k, history)]
             if refine and X.shape[0] > 2:
                 prop = propagator(ph.ode, options)
                 found.append(_refined_extreme(prop, fn, P, t, X, values, sign, prop.stiff(X[0], P)))
@@ -469,8 +483,10 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
     times = [float(t[-1]) for t, _ in runs]
     point = np.asarray(definition.quantities(*starts, *ends, *times, P)).ravel()
     values = dict(zip(definition.point_quantity_names, map(float, point)))
-    values.update(path_extremes(definition, P, runs, options, refine_extremes))
-    records = tuple(_phase_record(ph, t, X, P, histories) for ph, (t, X) in zip(phases, runs))
+    evaluated: dict = {}
+    values.update(path_extremes(definition, P, runs, options, refine_extremes, evaluated))
+    records = tuple(_phase_record(ph, t, X, P, histories, {h: v for (j, h), v in evaluated.items() if j == k})
+                    for k, (ph, (t, X)) in enumerate(zip(phases, runs)))
     flight = phases[-1]
     departure = _state(times[-2] if len(phases) > 1 else 0.0, np.asarray(flight.body(starts[-1], P)).ravel())
     landing = _state(times[-1], np.asarray(flight.body(ends[-1], P)).ravel())

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -114,7 +115,7 @@ class Phase:
         }
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "Phase":
+    def from_dict(cls, d: Mapping[str, Any]) -> Phase:
         """Inverse of :meth:`to_dict`."""
         nq = len(d["coordinates"])
         arr = lambda v, *shape: np.asarray(v, dtype=float).reshape(*shape)  # noqa: E731
@@ -276,7 +277,7 @@ class Trajectory:
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "Trajectory":
+    def from_dict(cls, d: Mapping[str, Any]) -> Trajectory:
         """Inverse of :meth:`to_dict` (with arrays)."""
         return cls(
             model=d["model"],
@@ -308,7 +309,7 @@ class Trajectory:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1))
 
     @classmethod
-    def load(cls, path: str | Path) -> "Trajectory":
+    def load(cls, path: str | Path) -> Trajectory:
         """Read a trajectory written by :meth:`save` (or ``launchopt simulate --json``)."""
         return cls.from_dict(json.loads(Path(path).read_text()))
 

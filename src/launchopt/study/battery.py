@@ -22,9 +22,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from ..messages import shorten
 from ..problem import Problem
@@ -267,7 +268,7 @@ def assign(target: float, launchers: Sequence[float], rows: Mapping[float, Mappi
         return Shot(target, k, p, distance_of(target, p), "optimal", float(row["objective"]), dict(row["variables"]),
                     dict(row["quantities"]), row.get("message", ""))
     statuses = []
-    for k, p in enumerate(launchers):
+    for p in launchers:
         row = rows.get(distance_of(target, p))
         statuses.append(row["status"] if row is not None else "error")
     status = min(statuses, key=lambda s: STATUS_ORDER.index(s) if s in STATUS_ORDER else len(STATUS_ORDER))

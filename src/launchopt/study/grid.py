@@ -16,8 +16,8 @@ back end solves every case from the same warm start and returns the same results
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Mapping, Sequence
 
 from ..designfile import MAX_CASES, parse_range
 from ..messages import shorten

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Any
 
-from ..problem import Problem
 from ..messages import shorten
+from ..problem import Problem
 from ..yamlfile import ProblemError, suggestion
 from .grid import Grid, Path
 from .paths import ProblemRef, problem_of, problem_ref, solve_path
@@ -131,8 +131,16 @@ def check_axes(problem: Problem, grid: Grid) -> None:
                                f"{shorten(name)!r}{hint}")
 
 
-def run_sweep(problem: Problem, grid: Grid, store_path: str | FilePath, workers: int | None = None, scheduler: str | Any | None = None, progress: Progress | None = None,
-              kind: str = "sweep", warm_starts: bool = True) -> SweepResult:
+def run_sweep(
+    problem: Problem,
+    grid: Grid,
+    store_path: str | FilePath,
+    workers: int | None = None,
+    scheduler: str | Any | None = None,
+    progress: Progress | None = None,
+    kind: str = "sweep",
+    warm_starts: bool = True,
+) -> SweepResult:
     """Solve every case of ``grid`` not yet in the store at ``store_path``.
 
     Parameters
@@ -242,7 +250,9 @@ def _deferred_interrupts():
         flag.append(signum)
 
     if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) in (
-            signal.SIG_IGN, None):  # not ours to handle (e.g. a background job of a shell script)
+        signal.SIG_IGN,
+        None,
+    ):  # not ours to handle (e.g. a background job of a shell script)
         yield lambda: False
         return
     previous = signal.signal(signal.SIGINT, handler)
@@ -257,8 +267,9 @@ _STORES: dict[str, Store] = {}
 _LOCK = threading.Lock()
 
 
-def _pool_task(ref: ProblemRef, path: Path, warm_rows, store_path: str, identity: StudyIdentity,
-               warm_starts: bool) -> int:
+def _pool_task(
+    ref: ProblemRef, path: Path, warm_rows, store_path: str, identity: StudyIdentity, warm_starts: bool
+) -> int:
     """A pool worker: solve a path, storing each case as it finishes."""
     with _LOCK:  # solvers are not thread-safe: one path at a time per process
         if store_path not in _STORES:
@@ -278,8 +289,17 @@ def _pool_context():
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 
 
-def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, workers: int,
-              store_path: FilePath, identity: StudyIdentity, warm_starts: bool) -> None:
+def _run_pool(
+    ref: ProblemRef,
+    first,
+    later,
+    store: Store,
+    progress: Progress,
+    workers: int,
+    store_path: FilePath,
+    identity: StudyIdentity,
+    warm_starts: bool,
+) -> None:
     _prepare(problem_of(ref))  # built before the fork: every worker inherits it
     waiting = list(first) + list(later)
     running: dict = {}
@@ -292,8 +312,9 @@ def _run_pool(ref: ProblemRef, first, later, store: Store, progress: Progress, w
                 waiting.remove(path)
                 todo = _remaining(path, store, done)
                 if todo is not None:
-                    running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity,
-                                        warm_starts)] = path
+                    running[pool.submit(_pool_task, ref, todo[0], todo[1], str(store_path), identity, warm_starts)] = (
+                        path
+                    )
             finished, _ = wait(list(running), timeout=POLL_INTERVAL, return_when=FIRST_COMPLETED)
             if store.count() != len(statuses):  # workers store their cases themselves
                 now = store.statuses()
@@ -422,8 +443,11 @@ def _probe(address: str, timeout: float) -> None:
         try:
             socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
         except (OSError, UnicodeError, ValueError) as err:
-            reason = f"no answer within {timeout:g} s" if isinstance(err, TimeoutError) else \
-                shorten(getattr(err, "strerror", None) or str(err) or type(err).__name__)
+            reason = (
+                f"no answer within {timeout:g} s"
+                if isinstance(err, TimeoutError)
+                else shorten(getattr(err, "strerror", None) or str(err) or type(err).__name__)
+            )
             raise SchedulerError(address, f"cannot connect ({reason})") from None
 
     async def identity() -> Any:
@@ -502,4 +526,3 @@ def _dask_task(ref: ProblemRef, path: Path, warm_rows, warm_starts: bool) -> lis
 def default_workers() -> int:
     """One process per core."""
     return os.cpu_count() or 1
-

@@ -17,9 +17,10 @@ import json
 import math
 import sqlite3
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..messages import shorten
 from ..yamlfile import ProblemError
@@ -186,7 +187,7 @@ class Store:
         """Close the database."""
         self._db.close()
 
-    def __enter__(self) -> "Store":
+    def __enter__(self) -> Store:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -5,8 +5,24 @@ CasADi Functions that the simulator, every NLP transcription and the release sca
 """
 
 from .definition import BASE_QUANTITIES, PhaseDefinition, ThrowDefinition, ThrowSpec, define, point_mass_mechanism
-from .spec import (AtTime, CdTable, Condition, Contact, Drag, LaunchPhase, Model, OnEvent, Preset, Pulses,
-                   PulseScheme, Release, Tension, Throw, Value, as_expression)
+from .spec import (
+                   AtTime,
+                   CdTable,
+                   Condition,
+                   Contact,
+                   Drag,
+                   LaunchPhase,
+                   Model,
+                   OnEvent,
+                   Preset,
+                   Pulses,
+                   PulseScheme,
+                   Release,
+                   Tension,
+                   Throw,
+                   Value,
+                   as_expression,
+)
 
 __all__ = [
     "AtTime", "BASE_QUANTITIES", "CdTable", "Condition", "Contact", "Drag", "LaunchPhase", "Model", "OnEvent",

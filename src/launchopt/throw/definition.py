@@ -20,15 +20,18 @@ flight; it ends at the landing: the flying body's height crossing the ground dow
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from ..errors import InvalidThrow
 from ..expr import Expression, ExpressionError
 from ..mechanics import RATE_PREFIX, Constraint, Mechanism, Point, Symbols
 from .drag import drag_forces
+from .rigid import is_rigid, rigid_flight
 from .spec import AtTime, CdTable, Condition, Drag, Model, OnEvent, Pulses, Release, Tension, Value, as_expression
 
 #: Quantities of every throw, in the order they are reported (see :func:`quantity_names`).
@@ -234,9 +237,13 @@ class ThrowDefinition:
             value = getattr(drag, name)
             if value is None or (drag.law == "none" and name == "K"):
                 continue
-            self.drag_values[name] = ca.Function(f"drag_{name}", [self.P], [self._value(value, self.env, f"drag {name}")])
-        if drag.physical and not isinstance(drag.Cd, CdTable) and not (
-                isinstance(drag.Cd, Expression) and drag.Cd.names & {"Re", "speed"}):
+            expression = self._value(value, self.env, f"drag {name}")
+            self.drag_values[name] = ca.Function(f"drag_{name}", [self.P], [expression])
+        if (
+            drag.physical
+            and not isinstance(drag.Cd, CdTable)
+            and not (isinstance(drag.Cd, Expression) and drag.Cd.names & {"Re", "speed"})
+        ):
             self.drag_values["Cd"] = ca.Function("drag_Cd", [self.P], [self._value(drag.Cd, self.env, "drag Cd")])
 
     def drag_info(self, P) -> dict:
@@ -289,9 +296,22 @@ class ThrowDefinition:
 
     # -- phases --------------------------------------------------------------------------
 
-    def _phase(self, name: str, mech: Mechanism, pvec: ca.SX, xdot: ca.SX, forces: dict, heights: dict,
-               drift: ca.SX, body: ca.SX, end: dict, start: ca.Function, active: ca.Function | None = None,
-               rename: Mapping[str, str] | None = None, constraints: tuple[str, ...] = ()) -> PhaseDefinition:
+    def _phase(
+        self,
+        name: str,
+        mech: Mechanism,
+        pvec: ca.SX,
+        xdot: ca.SX,
+        forces: dict,
+        heights: dict,
+        drift: ca.SX,
+        body: ca.SX,
+        end: dict,
+        start: ca.Function,
+        active: ca.Function | None = None,
+        rename: Mapping[str, str] | None = None,
+        constraints: tuple[str, ...] = (),
+    ) -> PhaseDefinition:
         """A phase's Functions of (x, P), from expressions in the mechanism's symbols and the
         inputs (its parameter symbols replaced by their values ``pvec``)."""
         x, P = mech.state, self.P
@@ -301,35 +321,60 @@ class ThrowDefinition:
 
         kind = end.pop("kind")
         if kind == "time":
-            ends = dict(end="time", direction=0, event=None, event_rate=None, guard=None,
-                        end_time=ca.Function(f"{name}_end_time", [P], [ca.substitute(end.pop("time"), mech.p, pvec)]))
+            ends = dict(
+                end="time",
+                direction=0,
+                event=None,
+                event_rate=None,
+                guard=None,
+                end_time=ca.Function(f"{name}_end_time", [P], [ca.substitute(end.pop("time"), mech.p, pvec)]),
+            )
         else:
             g = end.pop("g")
             guard = end.pop("guard", None)
-            ends = dict(end="event", direction=end.pop("direction"), end_time=None, event=fn("event", g),
-                        event_rate=fn("event_rate", ca.jtimes(g, x, xdot)),
-                        guard=fn("guard", guard) if guard is not None and guard.numel() else None)
+            ends = dict(
+                end="event",
+                direction=end.pop("direction"),
+                end_time=None,
+                event=fn("event", g),
+                event_rate=fn("event_rate", ca.jtimes(g, x, xdot)),
+                guard=fn("guard", guard) if guard is not None and guard.numel() else None,
+            )
         drawing = ca.horzcat(*[pt.position for pt in mech.points], *[r for _, r in mech.markers])
         return PhaseDefinition(
-            name=name, mechanism=mech, nx=x.numel(), ode=fn("ode", xdot), event_name=end.pop("name"), **ends,
-            start=start, active=active,
+            name=name,
+            mechanism=mech,
+            nx=x.numel(),
+            ode=fn("ode", xdot),
+            event_name=end.pop("name"),
+            **ends,
+            start=start,
+            active=active,
             forces={k: fn(k, v) for k, v in forces.items()},
             heights={k: fn(k, v) for k, v in heights.items()},
-            drift=fn("drift", drift), energy=fn("energy", mech.E), kinetic=fn("kinetic", mech.T),
+            drift=fn("drift", drift),
+            energy=fn("energy", mech.E),
+            kinetic=fn("kinetic", mech.T),
             drawing=fn("drawing", drawing),
             com=fn("com", sum(pt.mass * pt.position for pt in mech.points) / mech.total_mass),
             drawing_names=tuple((rename or {}).get(n, n) for n in mech.drawing_names),
-            body=fn("body", body), is_flight=name == "flight", constraint_names=constraints,
+            body=fn("body", body),
+            is_flight=name == "flight",
+            constraint_names=constraints,
         )
 
     def _end(self, end, env: Mapping[str, Any], phase: str) -> dict:
         """An end as expressions: ``{kind: time, time}`` or ``{kind: event, g, direction}``."""
         if isinstance(end, AtTime):
-            return dict(kind="time", time=self._value(end.time, self.env, f"end time of phase {phase}"),
-                        name=end.name)
+            return dict(kind="time", time=self._value(end.time, self.env, f"end time of phase {phase}"), name=end.name)
         guard = [self._margin(c, f"guard of the end of phase {phase}", env) for c in end.guard]
-        return dict(kind="event", g=self._value(end.expression, env, f"end event of phase {phase}", margins=False),
-                    direction=end.direction, name=end.name, guard=ca.vertcat(*guard) if guard else None)
+        return dict(
+            kind="event",
+            g=self._value(end.expression, env, f"end event of phase {phase}", margins=False),
+            direction=end.direction,
+            name=end.name,
+            guard=ca.vertcat(*guard) if guard else None,
+        )
 
     def _release_end(self, phase_end, mech: Mechanism, env: Mapping[str, Any], phase: str) -> dict:
         """The end of the last launch phase: the throw's release rule, else the phase's own
@@ -344,8 +389,11 @@ class ThrowDefinition:
             if needed not in self._env:
                 what = "release angle" if needed == "release_angle" else "release time"
                 raise InvalidThrow(f"trebuchet {self.model.name!r} needs a {what} ({needed})")
-            launch = Release(angle=as_expression(needed)) if needed == "release_angle" else \
-                Release(t_release=as_expression(needed))
+            launch = (
+                Release(angle=as_expression(needed))
+                if needed == "release_angle"
+                else Release(t_release=as_expression(needed))
+            )
         if launch.t_release is not None:
             return self._end(AtTime(launch.t_release, "release"), env, phase)
         if launch.event is not None:
@@ -356,8 +404,9 @@ class ThrowDefinition:
         # when it moves backwards, does not count)
         angle = self._value(launch.angle, self.env, "release angle")
         v = mech.velocities[mech.point(self.model.payload)]
-        return dict(kind="event", g=ca.atan2(v[1], v[0]) - angle, direction=-1, name="release",
-                    guard=ca.vertcat(v[0], v[1]))
+        return dict(
+            kind="event", g=ca.atan2(v[1], v[0]) - angle, direction=-1, name="release", guard=ca.vertcat(v[0], v[1])
+        )
 
     def _launch_phases(self, x0: ca.SX) -> list[PhaseDefinition]:
         model, mech = self.model, self.model.mechanism
@@ -382,18 +431,31 @@ class ThrowDefinition:
                 raise InvalidThrow(f"phase {lp.name!r} of {model.name!r} has no end (only the last one is released)")
             if not last:
                 end = self._end(end, env, lp.name)
-            start = ca.Function(f"{lp.name}_start", [self.P], [x0]) if k == 0 else \
-                ca.Function(f"{lp.name}_start", [mech.state, self.P], [mech.state])
+            start = (
+                ca.Function(f"{lp.name}_start", [self.P], [x0])
+                if k == 0
+                else ca.Function(f"{lp.name}_start", [mech.state, self.P], [mech.state])
+            )
             active = None
             if lp.when is not None:  # positive where the phase takes place
                 margin = self._margin(lp.when, f"condition of phase {lp.name}")
                 if not any(ca.is_equal(margin, k, 50) for k in self._margins):
                     self._margins.append(margin)
                 active = ca.Function(f"{lp.name}_active", [self.P], [margin])
-            phase = self._phase(lp.name, mech, pvec, ca.vertcat(mech.qdot, dyn.qdd), forces,
-                                {"payload_height": r_pay[1]}, ca.vertcat(dyn.residuals, dyn.rates),
-                                ca.vertcat(r_pay, v_pay), end, start, active,
-                                constraints=tuple(c.name for c in constraints))
+            phase = self._phase(
+                lp.name,
+                mech,
+                pvec,
+                ca.vertcat(mech.qdot, dyn.qdd),
+                forces,
+                {"payload_height": r_pay[1]},
+                ca.vertcat(dyn.residuals, dyn.rates),
+                ca.vertcat(r_pay, v_pay),
+                end,
+                start,
+                active,
+                constraints=tuple(c.name for c in constraints),
+            )
             phase.active_inclusive = lp.when is not None and lp.when.op in (">=", "<=")
             out.append(phase)
         return out
@@ -402,8 +464,9 @@ class ThrowDefinition:
         """A contact as a constraint: the point's position in the curve, and its normal."""
         i = self._point_index(mech, con.point, f"contact {con.name} of phase {phase}")
         X, Y = ca.SX.sym("X"), ca.SX.sym("Y")
-        curve = self._value(con.curve, {**self.env, "x": X, "y": Y}, f"contact {con.name} of phase {phase}",
-                            margins=False)
+        curve = self._value(
+            con.curve, {**self.env, "x": X, "y": Y}, f"contact {con.name} of phase {phase}", margins=False
+        )
         r = mech.points[i].position
         normal = ca.substitute(ca.gradient(curve, ca.vertcat(X, Y)), ca.vertcat(X, Y), r)
         return Constraint(con.name, ca.substitute(curve, ca.vertcat(X, Y), r), mech.points[i].name, normal)
@@ -421,8 +484,9 @@ class ThrowDefinition:
             return mech.point(name)
         except KeyError:
             names = [pt.name for pt in mech.points]
-            raise InvalidThrow(f"{what} names no point of the mechanism: {name!r} "
-                               f"(points: {', '.join(names)})") from None
+            raise InvalidThrow(
+                f"{what} names no point of the mechanism: {name!r} (points: {', '.join(names)})"
+            ) from None
 
     def _tension(self, mech: Mechanism, f: Tension, dyn, constraints: Sequence[Constraint], phase: str) -> ca.SX:
         """The force of a massless link on a point mass, from the point's equation of motion,
@@ -430,8 +494,10 @@ class ThrowDefinition:
         i = self._point_index(mech, f.point, f"tension in phase {phase}")
         anchors = {pt.name: pt.position for pt in mech.points} | dict(mech.markers)
         if f.anchor not in anchors:
-            raise InvalidThrow(f"tension in phase {phase} names no point or marker as its anchor: {f.anchor!r} "
-                               f"(known: {', '.join(anchors)})")
+            raise InvalidThrow(
+                f"tension in phase {phase} names no point or marker as its anchor: {f.anchor!r} "
+                f"(known: {', '.join(anchors)})"
+            )
         point = mech.points[i]
         a = mech.acceleration_of(i, dyn.qdd)
         reaction = ca.SX.zeros(2)
@@ -452,8 +518,9 @@ class ThrowDefinition:
             raise InvalidThrow(f"unknown pulse convention {launch.convention!r}; expected paper or impulse")
         expected = scheme.paper if launch.convention == "paper" else scheme.impulse
         if set(launch.values) != set(expected):
-            raise InvalidThrow(f"{launch.convention} pulses of {model.name!r} are {sorted(expected)}, "
-                               f"got {sorted(launch.values)}")
+            raise InvalidThrow(
+                f"{launch.convention} pulses of {model.name!r} are {sorted(expected)}, got {sorted(launch.values)}"
+            )
         if launch.convention == "paper":
             if launch.directions:
                 raise InvalidThrow("pulse directions belong to the impulse convention; the paper convention sets rates")
@@ -475,8 +542,9 @@ class ThrowDefinition:
         """A free body's first state: the pulses' rates from rest, or the initial rates."""
         mech = self.model.mechanism
         if isinstance(self.spec.launch, Release):
-            raise InvalidThrow(f"{self.model.name!r} is a free body: launch it by pulses or initial rates, "
-                               "not a release")
+            raise InvalidThrow(
+                f"{self.model.name!r} is a free body: launch it by pulses or initial rates, not a release"
+            )
         if isinstance(self.spec.launch, Pulses):
             return ca.vertcat(x0[: mech.nq], self._pulse_rates(x0[: mech.nq]))
         return x0
@@ -495,8 +563,9 @@ class ThrowDefinition:
             pvec = ca.vertcat(*[mass if n == "m" else self._pvalues["g"] for n in mech.parameters])
             rename = {"body": model.payload}
             last = launch[-1]
-            start = ca.Function("flight_start", [last.mechanism.state, self.P],
-                                [last.body(last.mechanism.state, self.P)])
+            start = ca.Function(
+                "flight_start", [last.mechanism.state, self.P], [last.body(last.mechanism.state, self.P)]
+            )
             body = mech.state
         else:
             mech, pvec, rename = model.mechanism, self._pvec, None
@@ -508,41 +577,88 @@ class ThrowDefinition:
         dyn = mech.dynamics(forces)
         landing = body[1] - self._terrain_under(body[0], x0)
         end = dict(kind="event", g=landing, direction=-1, name="landing")
-        phase = self._phase("flight", mech, pvec, ca.vertcat(mech.qdot, dyn.qdd), {}, {"height": body[1]},
-                            ca.SX(0, 1), body, end, start, rename=rename)
+        phase = self._phase(
+            "flight",
+            mech,
+            pvec,
+            ca.vertcat(mech.qdot, dyn.qdd),
+            {},
+            {"height": body[1]},
+            ca.SX(0, 1),
+            body,
+            end,
+            start,
+            rename=rename,
+        )
         drag = self.spec.drag
-        if model.kind == "trebuchet" and not drag.physical and drag.law in ("none", "linear") and \
-                not self.terrain_varies:  # the closed-form landing's Newton assumes level ground
+        if (
+            model.kind == "trebuchet"
+            and not drag.physical
+            and drag.law in ("none", "linear")
+            and not self.terrain_varies
+        ):  # the closed-form landing's Newton assumes level ground
             phase.exact, phase.apex = self._linear_flight(pvec[0], self._pvalues["g"])
             phase.exact_landing = self._exact_landing(phase, self._pvalues["g"])
+        elif (
+            model.kind == "body"
+            and not drag.physical
+            and drag.law in ("none", "linear")
+            and (drag.split == "mass" or len(mech.points) == 1)
+        ):
+            self._rigid_exact(phase, mech, pvec)
         return phase
+
+    def _rigid_exact(self, phase: PhaseDefinition, mech: Mechanism, pvec: ca.SX) -> None:
+        """The closed-form flight of a rigid body under mass-split linear drag (see
+        :mod:`launchopt.throw.rigid`), when the mechanism is one."""
+        defaults = np.array([float(self.model.defaults.get(n, 1.0)) for n in mech.parameters])
+        try:
+            if not is_rigid(mech, self.model.spin, defaults):
+                return
+        except RuntimeError:  # an expression CasADi cannot evaluate at a random state: not a known rigid body
+            return
+        M = ca.substitute(mech.total_mass, mech.p, pvec)
+        point_exact, point_apex = self._linear_flight(M, self._pvalues["g"])
+        drag = self.spec.drag
+        K = self._value(drag.K, self.env, "drag K", margins=False) if drag.law == "linear" else ca.SX(0)
+        phase.exact = rigid_flight(mech, self.model.spin, pvec, self.P, point_exact, K / M)
+        x0 = ca.SX.sym("x0", phase.nx)
+        phase.apex = ca.Function("flight_apex", [x0, self.P], [point_apex(phase.body(x0, self.P), self.P)])
+        phase.exact_landing = self._exact_landing(phase, self._pvalues["g"], point_exact)
 
     #: Newton steps of the closed-form landing (from the drag-free time, an upper bound from
     #: which the concave height converges monotonically; quadratically near the root).
     LANDING_NEWTON = 24
 
-    def _exact_landing(self, phase: PhaseDefinition, g: ca.SX) -> ca.Function:
+    def _exact_landing(self, phase: PhaseDefinition, g: ca.SX, centre: ca.Function | None = None) -> ca.Function:
         """``(x0, P) -> (flight time, landing state, apex height)`` of the closed-form flight:
         Newton on the height above the ground, unrolled, from the drag-free landing time (NaN
-        where the point never comes down to the ground)."""
-        x0 = ca.SX.sym("x0", 4)
+        where the point never comes down to the ground). ``centre``: the closed form of a
+        body's centre of mass (``phase.exact`` is the point's own by default), on which the
+        Newton steps run before the body's state is made once at the landing."""
+        x0 = ca.SX.sym("x0", phase.nx)
+        c0 = phase.body(x0, self.P)  # the point, or a body's centre of mass
         h0 = phase.event(x0, self.P)  # height above the ground at release
-        vy0 = x0[3]
+        vy0 = c0[3]
+        fly = centre if centre is not None else phase.exact
         disc = vy0 * vy0 + 2 * g * h0
         t = (vy0 + ca.sqrt(ca.fmax(disc, 0))) / g
         for _ in range(self.LANDING_NEWTON):
-            x = phase.exact(x0, self.P, t)
-            height, vy = phase.event(x, self.P), x[3]
+            c = fly(c0, self.P, t)
+            height, vy = h0 + c[1] - c0[1], c[3]
             t = t - ca.if_else(vy < 0, height / ca.if_else(vy < 0, vy, 1), 0)
         x = phase.exact(x0, self.P, t)
-        ok = ca.logic_and(ca.logic_and(disc >= 0, h0 >= 0), ca.logic_and(t > 0, ca.fabs(phase.event(x, self.P))
-                                                                         <= 1e-9 * ca.fmax(1, ca.fabs(h0))))
+        ok = ca.logic_and(
+            ca.logic_and(disc >= 0, h0 >= 0),
+            ca.logic_and(t > 0, ca.fabs(phase.event(x, self.P)) <= 1e-9 * ca.fmax(1, ca.fabs(h0))),
+        )
         ok = ca.logic_and(ok, ca.logic_not(ca.logic_and(h0 == 0, vy0 <= 0)))
         nan = ca.SX(float("nan"))
         apex_t = ca.fmin(ca.fmax(phase.apex(x0, self.P), 0), t)
-        apex = ca.fmax(ca.fmax(x0[1], phase.exact(x0, self.P, apex_t)[1]), x[1])
-        return ca.Function("flight_landing", [x0, self.P], [ca.if_else(ok, t, nan), ca.if_else(ok, x, nan),
-                                                            ca.if_else(ok, apex, nan)])
+        apex = ca.fmax(ca.fmax(c0[1], fly(c0, self.P, apex_t)[1]), phase.body(x, self.P)[1])
+        return ca.Function(
+            "flight_landing", [x0, self.P], [ca.if_else(ok, t, nan), ca.if_else(ok, x, nan), ca.if_else(ok, apex, nan)]
+        )
 
     def _linear_flight(self, mass: ca.SX, g: ca.SX) -> tuple[ca.Function, ca.Function]:
         """The released point's flight under linear drag relative to the air, in closed form
@@ -563,8 +679,12 @@ class ThrowDefinition:
         psi = ca.if_else(u < 1e-2, 0.5 - u / 6 + u**2 / 24 - u**3 / 120 + u**4 / 720, (u + ca.expm1(-u)) / u**2)
         X0, Y0, VX0, VY0 = x0[0], x0[1], x0[2], x0[3]
         decay = 1 - u * phi  # e^{-kt}
-        state = ca.vertcat(X0 + wind * t + (VX0 - wind) * t * phi, Y0 + VY0 * t * phi - g * t**2 * psi,
-                           wind + (VX0 - wind) * decay, VY0 * decay - g * t * phi)
+        state = ca.vertcat(
+            X0 + wind * t + (VX0 - wind) * t * phi,
+            Y0 + VY0 * t * phi - g * t**2 * psi,
+            wind + (VX0 - wind) * decay,
+            VY0 * decay - g * t * phi,
+        )
         exact = ca.Function("flight_exact", [x0, self.P, t], [state])
         up = ca.fmax(VY0, 0)
         apex = ca.if_else(k * up / g < 1e-8, up / g, ca.log1p(k * up / g) / ca.fmax(k, 1e-300))
@@ -632,9 +752,16 @@ class ThrowDefinition:
         # the launch position of the payload, or of the centre of mass (the pulses move no mass)
         origin = phases[0].body(starts[0], self.P)[0] if model.range_from == "launch" else ca.SX(0)
         q = dict.fromkeys(BASE_QUANTITIES, ca.SX(0))
-        q.update(range=b1[0] - origin, flight_time=times[-1] - t_free, release_time=t_free,
-                 release_speed=ca.norm_2(b0[2:4]), release_angle=ca.atan2(b0[3], b0[2]),
-                 impact_speed=ca.norm_2(b1[2:4]), landing_x=b1[0], landing_y=b1[1])
+        q.update(
+            range=b1[0] - origin,
+            flight_time=times[-1] - t_free,
+            release_time=t_free,
+            release_speed=ca.norm_2(b0[2:4]),
+            release_angle=ca.atan2(b0[3], b0[2]),
+            impact_speed=ca.norm_2(b1[2:4]),
+            landing_x=b1[0],
+            landing_y=b1[1],
+        )
         if model.kind == "body" and model.spin:
             k = model.mechanism.coordinates.index(model.spin)
             nq = model.mechanism.nq
@@ -677,8 +804,14 @@ def path_quantity_names_of(model: Model) -> tuple[str, ...]:
 def quantity_names_of(model: Model) -> tuple[str, ...]:
     """Every quantity of a throw of ``model`` (those of :attr:`ThrowDefinition.quantity_names`)."""
     names = [q for q in BASE_QUANTITIES if q != "max_height"]
-    events = [("release" if k == len(model.phases) - 1 else (ph.end.name if ph.end else "release"))
-              for k, ph in enumerate(model.phases)] if model.kind == "trebuchet" else []
+    events = (
+        [
+            ("release" if k == len(model.phases) - 1 else (ph.end.name if ph.end else "release"))
+            for k, ph in enumerate(model.phases)
+        ]
+        if model.kind == "trebuchet"
+        else []
+    )
     for event in [*events, "landing"]:
         if f"{event}_time" not in names:
             names.append(f"{event}_time")

@@ -12,7 +12,7 @@ the centre of mass then feels exactly the drag of the whole body) or 1 / n (``eq
 
 from __future__ import annotations
 
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import casadi as ca
 

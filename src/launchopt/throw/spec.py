@@ -15,14 +15,15 @@ phase, the state: see :data:`STATE_NAMES_DOC`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal, Mapping, Union
+from typing import Literal
 
 from ..expr import Expression, parse
 from ..mechanics import Mechanism
 
 #: A value of a throw: a number or an expression of the throw's inputs and model parameters.
-Value = Union[float, Expression]
+Value = float | Expression
 
 STATE_NAMES_DOC = """Names an expression along a phase may use, besides the inputs and model parameters:
 the coordinates and their rates (``u``, ``Du``); for every point and marker P its position
