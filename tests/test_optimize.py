@@ -399,3 +399,40 @@ def test_min_paper_pulses_match_the_closed_form():
     py = _golden_max(lambda p: -(px(p) ** 2 + p**2), 1.0, 30.0)
     assert rel(sol.variables["Py"], py) < 1e-6 and rel(sol.variables["Px"], px(py)) < 1e-6
     assert py * _decay(_landing(M2_DB * H_DB * py / M_DB)) / (2 * math.pi) > 3  # the spin constraint is slack
+
+
+# -- time limit ----------------------------------------------------------------------------
+
+
+def test_a_time_limit_ends_the_design_solve_promptly(capsys):
+    """solver.time_limit in the problem file: the M1 design (scans, climbs and IPOPT runs for
+    tens of seconds) stops by its deadline and says so; no IPOPT run outlives it by much."""
+    import time
+
+    text = (PROBLEMS / "vehicle_trebuchet_design.yaml").read_text()
+    text = text.replace("solver: {starts: 24}", "solver: {starts: 24, time_limit: 0.5}")
+    problem = launchopt.loads(text)
+    assert problem.solver_options.time_limit == 0.5
+    t0 = time.perf_counter()
+    sol = problem.solve(sensitivities=False)
+    elapsed = time.perf_counter() - t0
+    assert sol.status == "failed"
+    assert sol.message.startswith("time limit of 0.5 s reached"), sol.message
+    assert elapsed < 5.0, elapsed  # generous: the solve alone takes far longer
+    assert set(sol.variables) == set(problem.design.names)
+
+
+def test_a_generous_time_limit_changes_nothing():
+    problem = load("dumbbell_min_pulse")
+    free, timed = problem.solve(sensitivities=False), problem.solve(sensitivities=False, time_limit=600)
+    assert timed.status == free.status == "optimal", timed.message
+    assert rel(timed.objective, free.objective) < 1e-10
+    assert design_nlp(problem.design_problem(problem.solver_options.changed(time_limit=600))) is \
+        design_nlp(problem.design_problem())  # the limit bounds the solve, not the NLP
+
+
+@pytest.mark.parametrize("value", [0, -1, "soon"])
+def test_a_bad_time_limit_is_bad_input(value):
+    text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text() + f"\nsolver: {{time_limit: {value}}}\n"
+    with pytest.raises(launchopt.InputError, match=r"solver\.time_limit: expected a (positive )?number"):
+        launchopt.loads(text)

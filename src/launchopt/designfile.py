@@ -44,7 +44,7 @@ from .yamlfile import Section, describe, suggestion
 
 #: Keys of ``solver`` that configure the NLP (the others configure simulation).
 NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "starts", "scan", "tol", "max_iter",
-            "verify_tol", "refinements", "jit")
+            "verify_tol", "refinements", "jit", "time_limit")
 
 #: Names an ``expect`` block may pin besides design variables and quantities.
 EXPECT_EXTRA = ("objective",)
@@ -283,7 +283,7 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "refinements" else 1):
                 raise sec.error(key, f"expected a positive whole number, got {describe(value)}")
             values[key] = value
-    for key in ("tol", "verify_tol"):
+    for key in ("tol", "verify_tol", "time_limit"):
         if key in sec:
             values[key] = sec.number(key, positive=True)
     if "hessian" in sec:

@@ -24,6 +24,9 @@ Strategy (global before local):
    it cannot reach zero the target is ``out_of_reach`` and the constraints report the best
    achievable values; otherwise IPOPT restarts from the feasible point, and a second
    failure is ``failed``.
+5. ``time_limit``: every IPOPT run stops by the solve's deadline (its ``max_wall_time``)
+   and the deadline is checked before every run and scan; a solve that runs out is
+   ``failed`` ("time limit of N s reached"), with the last verified design if it held.
 """
 
 from __future__ import annotations
@@ -107,7 +110,7 @@ def design_nlp(problem: DesignProblem, options: SolverOptions | None = None, bra
                dips: tuple[tuple[int, int], ...] = ()) -> DesignNLP:
     """The problem's NLP for these options, branch (default: the guess's) and dips held
     exactly, built once per process and kept by everything it depends on."""
-    options = options or problem.options
+    options = (options or problem.options).untimed()
     if branch is None:
         branch = branch_at(problem.definition, problem.inputs(problem.guess))
     key = nlp_key(problem, options, branch, dips)
@@ -139,8 +142,17 @@ def _describe(options: SolverOptions) -> str:
     return f"multiple_shooting/rk intervals={options.intervals} steps={options.steps}"
 
 
+class TimeLimitReached(Exception):
+    """The solve's ``time_limit`` ran out (raised inside a solve, reported by :func:`solve_design`)."""
+
+
+#: IPOPT's status of a run stopped by its wall-time limit.
+WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
+
+
 class _Context:
-    """What one solve works with: the problem, its setting, its bounds, the NLPs it built."""
+    """What one solve works with: the problem, its setting, its bounds, the NLPs it built,
+    its deadline and what it found so far."""
 
     def __init__(self, problem: DesignProblem, options: SolverOptions):
         self.problem, self.options = problem, options
@@ -149,6 +161,30 @@ class _Context:
         self.setup_time = 0.0
         self.sign = 1.0 if problem.design.sense == "minimize" else -1.0
         self.elastic_backoffs = 0
+        self.t0 = time.perf_counter()
+        self.deadline = None if options.time_limit is None else self.t0 + options.time_limit
+        self.iterations, self.ipopt_time = 0, 0.0  # of every run (a time-out's report)
+        self.best_run: tuple[DesignNLP, RawResult] | None = None  # the best successful run so far
+        self.verified: tuple | None = None  # (nlp, run, _Verified, options) of the last verification
+
+    def check(self) -> None:
+        """Raise :class:`TimeLimitReached` once the deadline has passed."""
+        if self.deadline is not None and time.perf_counter() >= self.deadline:
+            raise TimeLimitReached
+
+    def solve(self, nlp: DesignNLP, lb, ub, w0, warm: RawResult | None = None, start: str = "") -> RawResult:
+        """One IPOPT run by the deadline (see :meth:`DesignNLP.solve`); the best successful
+        run is kept for a time-out's report."""
+        self.check()
+        run = nlp.solve(self.setting, lb, ub, w0, warm=warm, start=start, deadline=self.deadline)
+        self.iterations += run.iterations
+        self.ipopt_time += run.solve_time
+        best = self.best_run
+        if run.success and (best is None or self.sign * run.objective < self.sign * best[1].objective):
+            self.best_run = (nlp, run)
+        if run.status == WALL_TIME_STATUS:
+            raise TimeLimitReached
+        return run
 
     def back_off(self, gaps: np.ndarray) -> None:
         """Hold the path constraints further inside their bounds by their shortfalls."""
@@ -189,13 +225,49 @@ def solve_design(problem: DesignProblem, warm: Solution | None = None, trajector
     ``trajectory=False`` leaves the verified throw's histories out of the solution (studies
     keep only its quantities).
     """
-    sol = _solve_design(problem, warm, problem.options, trajectory)
+    ctx = _Context(problem, problem.options)
+    try:
+        sol = _solve_design(ctx, warm, problem.options, trajectory)
+    except TimeLimitReached:
+        sol = _timed_out(ctx)
     return sol if trajectory else replace(sol, trajectory=None)
 
 
-def _solve_design(problem: DesignProblem, warm: Solution | None, options: SolverOptions, histories: bool) -> Solution:
-    ctx = _Context(problem, options)
-    t0 = time.perf_counter()
+def _timed_out(ctx: _Context) -> Solution:
+    """The report of a solve whose time limit ran out: ``failed``, with the last verified
+    design when it held (the best verified so far), else the best unverified run's design."""
+    limit = f"time limit of {ctx.options.time_limit:g} s reached"
+    elapsed = time.perf_counter() - ctx.t0
+    if ctx.verified is not None:
+        nlp, run, verified, options = ctx.verified
+        sol = _report(ctx, nlp, run, verified, elapsed, ctx.iterations, 1, options)
+        if sol.status == "optimal":
+            return replace(sol, status="failed", ipopt_time=ctx.ipopt_time,
+                           message=f"{limit}; the best verified design so far ({sol.message})")
+    names = ctx.problem.design.names
+    found = ctx.best_run
+    z = found[1].z if found else np.clip(ctx.problem.guess, ctx.lb, ctx.ub)
+    return Solution(
+        "failed",
+        limit + ("; the best design so far is not verified" if found else " before any design was found"),
+        math.nan,
+        dict(zip(names, map(float, z))),
+        dict(found[1].quantities) if found else {},
+        {},
+        (),
+        ctx.iterations,
+        found[1].status if found else WALL_TIME_STATUS,
+        ctx.setup_time,
+        elapsed - ctx.setup_time,
+        _describe(found[0].options if found else ctx.options),
+        ipopt_time=ctx.ipopt_time,
+        parameters=dict(zip(ctx.problem.named, map(float, ctx.setting.theta))),
+    )
+
+
+def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, histories: bool) -> Solution:
+    problem = ctx.problem
+    t0 = ctx.t0
     starts = _starts(ctx, warm)
     runs = []
     follow = problem.design.names.index(problem.release_variable) if problem.release_variable else None
@@ -331,7 +403,7 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
     on_edge = np.zeros(len(z0), dtype=bool)
     for _ in range(TRUST_STEPS):
         blb, bub = np.maximum(lb, low), np.minimum(ub, high)
-        run = nlp.solve(setting, blb, bub, w0, warm=warm, start=label)
+        run = ctx.solve(nlp, blb, bub, w0, warm=warm, start=label)
         warm = None
         iterations += run.iterations
         if not run.success:
@@ -352,7 +424,7 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
         low, high = run.z - half, run.z + half
         w0 = run.w
     if current is None:  # no feasible point near the start: the full bounds
-        current = nlp.solve(setting, lb, ub, w0, start=label + ", unboxed")
+        current = ctx.solve(nlp, lb, ub, w0, start=label + ", unboxed")
         iterations += current.iterations
     current.iterations = iterations
     return current
@@ -361,7 +433,7 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
 def _beyond_box(ctx: _Context, nlp: DesignNLP, edge: RawResult) -> RawResult:
     """A trust region's optimum on its edge, when the wider box failed: IPOPT in the full
     bounds from there. If that fails too the edge point is no optimum and the run fails."""
-    full = nlp.solve(ctx.setting, ctx.lb, ctx.ub, edge.w, start=edge.start + ", unboxed")
+    full = ctx.solve(nlp, ctx.lb, ctx.ub, edge.w, start=edge.start + ", unboxed")
     if full.success and ctx.sign * full.objective <= ctx.sign * edge.objective:
         return full
     failed = replace(edge, success=False, status=f"{full.status} (beyond the trust region at {edge.z})")
@@ -631,6 +703,7 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
     A first scan over the bounds finds the peaks; a second, finer one around each of the
     best ``count`` reads its top to a tenth of the first's spacing (a climb compares designs
     by these tops)."""
+    ctx.check()
     problem = ctx.problem
     lo, hi = ctx.lb[r], ctx.ub[r]
     if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -730,7 +803,14 @@ def _scan_merit(ctx: _Context, nlp: DesignNLP, z, r: int, scan) -> tuple[np.ndar
     return merit, feasible
 
 
-def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = True) -> _Verified:
+def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = True,
+            options: SolverOptions | None = None) -> _Verified:
+    verified = _resimulate(ctx, nlp, run, histories)
+    ctx.verified = (nlp, run, verified, options or nlp.options)
+    return verified
+
+
+def _resimulate(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = True) -> _Verified:
     problem = ctx.problem
     design = problem.design
     P = problem.inputs(run.z)
@@ -941,12 +1021,15 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
     if nlp.n_user == 0:  # nothing the design must reach: the solver itself failed
         return plain("failed", f"IPOPT failed ({seed.status}) from every start", seed)
     w0 = seed.w if seed is not None else starts[0][2]
-    elastic = nlp.solve_elastic(ctx.setting, ctx.lb, ctx.ub, w0)
+    ctx.check()
+    elastic = nlp.solve_elastic(ctx.setting, ctx.lb, ctx.ub, w0, deadline=ctx.deadline)
+    if elastic.status == WALL_TIME_STATUS:
+        raise TimeLimitReached
     iterations += elastic.iterations
     total = float(sum(max(0.0, v) for v in _violations(nlp, elastic.lhs)))
     scale = max([1.0] + [abs(v) for v in elastic.lhs])
     if elastic.success and total <= FEASIBILITY_TOL * scale:
-        retry = nlp.solve(ctx.setting, ctx.lb, ctx.ub, elastic.w, start="from the elastic solution")
+        retry = ctx.solve(nlp, ctx.lb, ctx.ub, elastic.w, start="from the elastic solution")
         iterations += retry.iterations
         if retry.success:
             verified = _verify(ctx, nlp, retry)

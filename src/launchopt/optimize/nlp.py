@@ -37,6 +37,10 @@ MIN_DURATION, MAX_DURATION = 1e-6, 1e4
 #: A split of a phase (a path constraint's dip) stays this far (normalized time) from its ends.
 MIN_SPLIT = 1e-3
 
+#: IPOPT's wall-time limit under a deadline is the time left rounded up to a power of this
+#: (one solver per power, not one per run).
+TIMED_STEP = 1.5
+
 #: Grading of the mesh of the phase that ends at the release, towards its end
 #: (1 - (1 - k/n)**1.5): the sling whips just before release; on M1 and M2 this cuts RK4's
 #: error 50-fold at the same step count.
@@ -315,6 +319,7 @@ class DesignNLP:
         self._nlp, self._ipopt_options, self._warm = nlp, ipopt, None
         self._name, self._jit = name, options.jit and shooting_rk
         self._elastic = None
+        self._timed_solvers: dict[tuple[int, float], ca.Function] = {}
         self.setup_time = time.perf_counter() - t0
 
     def _parameter_env(self, P, theta, z) -> dict:
@@ -387,9 +392,10 @@ class DesignNLP:
         return lbx, ubx
 
     def solve(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
-              warm: RawResult | None = None, start: str = "") -> RawResult:
+              warm: RawResult | None = None, start: str = "", deadline: float | None = None) -> RawResult:
         """One IPOPT run from ``w0``; with ``warm`` (a previous run of this NLP) IPOPT also
-        starts from its multipliers."""
+        starts from its multipliers; with ``deadline`` (a ``time.perf_counter()`` instant) it
+        stops by then (``Maximum_WallTime_Exceeded``)."""
         f0 = float(self.objective_fn(w0, setting.theta, setting.scales))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
         lbx, ubx = self._bounds(setting, lbz, ubz)
@@ -401,6 +407,8 @@ class DesignNLP:
             ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
             args.update(lam_g0=warm.lam_g * ratio, lam_x0=warm.lam_x * ratio)
             solver = self._warm_solver()
+        if deadline is not None:
+            solver = self._timed(solver, deadline)
         t0 = time.perf_counter()
         res = solver(**args)
         elapsed = time.perf_counter() - t0
@@ -440,8 +448,25 @@ class DesignNLP:
                                                "ipopt.nlp_scaling_method": "none",
                                                "ipopt.warm_start_bound_push": 1e-9,
                                                "ipopt.warm_start_mult_bound_push": 1e-9})
+            self._warm_options = opts
             self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
         return self._warm
+
+    def _timed(self, solver: ca.Function, deadline: float) -> ca.Function:
+        """``solver`` with IPOPT's ``max_wall_time`` set to the time left before ``deadline``,
+        rounded up to a power of TIMED_STEP (so that a solve builds few of them)."""
+        left = max(deadline - time.perf_counter(), 1e-3)
+        wall = TIMED_STEP ** math.ceil(math.log(left, TIMED_STEP))
+        key = (id(solver), wall)
+        if key not in self._timed_solvers:
+            timed = {"ipopt.max_wall_time": wall}
+            if solver is self._elastic:
+                built = nlp_solver("elastic", self._elastic_nlp, dict(self._elastic_options, **timed), jit=False)
+            else:
+                opts = self._ipopt_options if solver is self.solver else self._warm_options
+                built = nlp_solver(self._name, self._nlp, dict(opts, **timed), jit=self._jit, library=self._library)
+            self._timed_solvers[key] = built[0]
+        return self._timed_solvers[key]
 
     @property
     def n_elastic(self) -> int:
@@ -466,11 +491,16 @@ class DesignNLP:
                     "ipopt.max_iter": self.options.max_iter, "ipopt.hessian_approximation": "limited-memory",
                     "error_on_fail": False, "show_eval_warnings": False}
             self._elastic, _ = nlp_solver("elastic", nlp, opts, jit=False)
+            self._elastic_nlp, self._elastic_options = nlp, opts
         return self._elastic
 
-    def solve_elastic(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray) -> RawResult:
-        """Minimize the total violation of the user's constraints (see :meth:`elastic_solver`)."""
+    def solve_elastic(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
+                      deadline: float | None = None) -> RawResult:
+        """Minimize the total violation of the user's constraints (see :meth:`elastic_solver`),
+        by ``deadline`` if given."""
         solver = self.elastic_solver()
+        if deadline is not None:
+            solver = self._timed(solver, deadline)
         n, m = self.n_user, self.n_elastic
         _, _, lhs0 = self.evaluate(setting, w0)
         s0 = np.concatenate(
@@ -537,7 +567,8 @@ def _mx(value) -> ca.MX:
 def nlp_key(problem: DesignProblem, options: SolverOptions, branch: Branch, dips: tuple = ()) -> str:
     """Everything an NLP depends on: the throw's structure, the design block, the named
     parameters' names, the solver options, the branch and the dips held exactly."""
-    return repr((problem.definition.spec.key(), problem.design.key(), problem.named, options, branch, tuple(dips)))
+    return repr((problem.definition.spec.key(), problem.design.key(), problem.named, options.untimed(), branch,
+                 tuple(dips)))
 
 
 def design_key(design: Design) -> str:

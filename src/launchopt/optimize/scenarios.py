@@ -355,6 +355,8 @@ def solve_scenarios(problem: DesignProblem, thetas: np.ndarray, labels: list[dic
         options = replace(options, **{k: int(v) for k, v in mesh.items()})
     else:
         nominal = solve_design(replace(problem, design=replace(problem.design, scenarios=())), trajectory=False)
+        if nominal.message.startswith("time limit"):  # solver.time_limit ran out in the nominal solve
+            return replace(nominal, message=f"{nominal.message} (in the nominal solve of the robust design)")
         iterations += nominal.iterations
         setup += nominal.setup_time
         z0 = np.array([nominal.variables[n] for n in problem.design.names]) if nominal.variables \

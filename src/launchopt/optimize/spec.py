@@ -8,6 +8,7 @@ one NLP serves every parameter value of a study.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
@@ -153,6 +154,10 @@ class SolverOptions:
         How many times the mesh may be doubled to meet ``verify_tol``.
     jit
         Compile the NLP's functions to C (cached on disk) instead of interpreting them.
+    time_limit
+        Seconds the whole solve may take (None: no limit): each IPOPT run gets the time that
+        is left as its ``max_wall_time``, and the deadline is checked between runs and
+        scans; a solve that runs out reports ``failed`` (with the best verified design so far).
     """
 
     transcription: str = "multiple_shooting"
@@ -168,6 +173,7 @@ class SolverOptions:
     verify_tol: float = 1e-7
     refinements: int = 3
     jit: bool = True
+    time_limit: float | None = None
 
     def __post_init__(self):
         if self.transcription not in TRANSCRIPTIONS:
@@ -186,6 +192,16 @@ class SolverOptions:
             raise ValueError("refinements must not be negative")
         if not (self.tol > 0 and self.verify_tol > 0):
             raise ValueError("tol and verify_tol must be positive")
+        if self.time_limit is not None and (isinstance(self.time_limit, bool) or not self.time_limit > 0
+                                            or not math.isfinite(self.time_limit)):
+            raise ValueError(f"time_limit must be a positive number of seconds, got {self.time_limit!r}")
+
+    def untimed(self) -> SolverOptions:
+        """These options without a time limit (what an NLP is built from: the limit only
+        bounds how long it is solved)."""
+        from dataclasses import replace
+
+        return self if self.time_limit is None else replace(self, time_limit=None)
 
     def changed(self, **changes) -> SolverOptions:
         """These options with ``changes``; a change of transcription or shooting integrator
