@@ -436,3 +436,34 @@ def test_a_bad_time_limit_is_bad_input(value):
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text() + f"\nsolver: {{time_limit: {value}}}\n"
     with pytest.raises(launchopt.InputError, match=r"solver\.time_limit: expected a (positive )?number"):
         launchopt.loads(text)
+
+
+# -- runs that stop short of IPOPT's tolerance -----------------------------------------------
+
+
+def test_a_run_stopped_short_of_tol_near_a_kkt_point_is_verified_and_says_so():
+    """An unreachable tol: IPOPT stops at its iteration limit at a KKT point met to ~1e-13. The
+    design is verified (optimal) and the message says which tolerance was reached; the design
+    is the closed form's (J1 = J2 = M sqrt(R g / 2))."""
+    import re
+
+    sol = launchopt.loads(DUMBBELL_K0).solve(tol=1e-20, max_iter=30, sensitivities=False)
+    assert sol.status == "optimal", sol.message
+    assert sol.ipopt_status == "Maximum_Iterations_Exceeded"
+    reached = re.search(r"stopped short of tol 1e-20 \(Maximum_Iterations_Exceeded\) at a point meeting the KKT "
+                        r"conditions to ([0-9.e+-]+); verified", sol.message)
+    assert reached, sol.message
+    assert float(reached.group(1)) <= 1e-6
+    expected = 50.0 * math.sqrt(40 * G / 2)
+    assert rel(sol.variables["J1"], expected) < 1e-6 and rel(sol.variables["J2"], expected) < 1e-6
+
+
+def test_a_run_stopped_far_from_a_kkt_point_fails_with_the_tolerance_it_reached():
+    import re
+
+    sol = launchopt.loads(DUMBBELL_K0).solve(max_iter=9, sensitivities=False)
+    assert sol.status == "failed"
+    reached = re.search(r"Maximum_Iterations_Exceeded; its last point met the KKT conditions to ([0-9.e+-]+)",
+                        sol.message)
+    assert reached, sol.message
+    assert float(reached.group(1)) > 1e-6

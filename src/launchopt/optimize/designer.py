@@ -278,7 +278,9 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
         # the range is multi-peaked in the release: a warm start follows its own peak, which
         # may no longer be the highest (a sweep over K): scan again at the optimum
         runs = [(nlp, _rescan(ctx, nlp, run) if run.success else run) for nlp, run in runs]
-    good = [(nlp, r) for nlp, r in runs if r.success]
+    # IPOPT converged; else stopped short of its tolerance near a KKT point (verified, and
+    # reported with the tolerance it reached)
+    good = [(nlp, r) for nlp, r in runs if r.success] or [(nlp, r) for nlp, r in runs if r.stalled]
     iterations = sum(r.iterations for _, r in runs)
     ipopt_time = sum(r.solve_time for _, r in runs)
     if not good:
@@ -325,7 +327,7 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
                       f"refined {options.steps}", _trust_region(best.z, ctx.lb, ctx.ub))
         iterations += run.iterations
         ipopt_time += run.solve_time
-        if not run.success:  # the coarse optimum is an artefact of its mesh (e.g. just beyond reach)
+        if not (run.success or run.stalled):  # the coarse optimum is an artefact of its mesh (e.g. just beyond reach)
             sol = _no_solution(ctx, finer, [run], starts, t0, iterations)
             return replace(sol, ipopt_time=ipopt_time + sol.ipopt_time,
                            message=f"{sol.message} (on the refined mesh: {_describe(options)})")
@@ -399,6 +401,7 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
         low = np.where(np.isfinite(box[0]), box[0], low)
         high = np.where(np.isfinite(box[1]), box[1], high)
     current: RawResult | None = None
+    stalled: RawResult | None = None  # the first run, when it stopped short of IPOPT's tolerance near a KKT point
     iterations = 0
     on_edge = np.zeros(len(z0), dtype=bool)
     for _ in range(TRUST_STEPS):
@@ -407,6 +410,10 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
         warm = None
         iterations += run.iterations
         if not run.success:
+            if current is None and run.stalled:
+                edge = 1e-9 * np.maximum(1.0, np.abs(run.z))
+                inside = not np.any(((run.z - blb <= edge) & (blb > lb)) | ((bub - run.z <= edge) & (bub < ub)))
+                stalled = run if inside else None
             if current is not None and on_edge.any():  # the last optimum was only the box's
                 current = _beyond_box(ctx, nlp, current)
                 iterations += current.iterations
@@ -426,6 +433,10 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
     if current is None:  # no feasible point near the start: the full bounds
         current = ctx.solve(nlp, lb, ub, w0, start=label + ", unboxed")
         iterations += current.iterations
+        if not current.success and stalled is not None and not (
+            current.stalled and ctx.sign * current.objective < ctx.sign * stalled.objective
+        ):
+            current = stalled
     current.iterations = iterations
     return current
 
@@ -958,17 +969,22 @@ def _report(
     # a path constraint's violation is relative to its history's size (the verification's)
     worst_violation = max((c.violation / max(1.0, abs(c.rhs)) for c in point if math.isfinite(c.lhs)), default=0.0)
     worst_violation = max(worst_violation, verified.path_violation)
+    # a run that stopped short of IPOPT's tolerance says how far it got
+    short = "" if best.success else f"IPOPT stopped short of tol {options.tol:g} ({best.status}) at a point " \
+                                    f"meeting the KKT conditions to {best.kkt:.1e}; "
     if verified.trajectory is None:
-        status, message = "failed", f"IPOPT converged but the design could not be verified ({verified.message})"
+        status = "failed"
+        message = (short + "the design" if short else "IPOPT converged but the design") + \
+            f" could not be verified ({verified.message})"
     elif verified.worst > options.verify_tol * 10 or worst_violation > FEASIBILITY_TOL:
         status = "failed"
-        message = (
+        message = short + (
             f"verification failed: the re-simulation deviates by {verified.worst:.2e} (relative) and breaks "
             f"the constraints by {worst_violation:.2e}"
         )
     else:
         status = "optimal"
-        message = f"verified: the CVODES re-simulation agrees to {verified.worst:.1e} (relative)"
+        message = short + f"verified: the CVODES re-simulation agrees to {verified.worst:.1e} (relative)"
     return Solution(
         status=status,
         message=message,
@@ -1019,7 +1035,7 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
         )
 
     if nlp.n_user == 0:  # nothing the design must reach: the solver itself failed
-        return plain("failed", f"IPOPT failed ({seed.status}) from every start", seed)
+        return plain("failed", f"IPOPT failed ({_reached(seed)}) from every start", seed)
     w0 = seed.w if seed is not None else starts[0][2]
     ctx.check()
     elastic = nlp.solve_elastic(ctx.setting, ctx.lb, ctx.ub, w0, deadline=ctx.deadline)
@@ -1035,7 +1051,7 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
             verified = _verify(ctx, nlp, retry)
             return _report(ctx, nlp, retry, verified, time.perf_counter() - t0, iterations, len(runs) + 2, nlp.options)
         best = retry
-        message = f"IPOPT failed ({retry.status}) although the constraints can be met"
+        message = f"IPOPT failed ({_reached(retry)}) although the constraints can be met"
         return plain(
             "failed",
             message,
@@ -1059,13 +1075,21 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
         ]
         return plain("out_of_reach", "out of reach within the bounds: " + "; ".join(missed), elastic, verified, cons)
     best = seed or elastic
-    message = f"IPOPT failed ({seed.status if seed else elastic.status}); the elastic problem failed too"
+    message = f"IPOPT failed ({_reached(seed) if seed else elastic.status}); the elastic problem failed too"
     return plain(
         "failed",
         message,
         best,
         cons=_constraint_reports(ctx, best.lhs, np.zeros(nlp.n_user), _rhs_values(ctx, nlp, best, best.quantities)),
     )
+
+
+def _reached(run: RawResult) -> str:
+    """An IPOPT run's status, and how well its last iterate met the KKT conditions."""
+    if not math.isfinite(run.kkt):
+        return run.status
+    return f"{run.status}; its last point met the KKT conditions to {run.kkt:.1e} " \
+           f"(primal {run.inf_pr:.1e}, dual {run.inf_du:.1e})"
 
 
 def _violations(nlp: DesignNLP, lhs: np.ndarray) -> list[float]:

@@ -37,6 +37,14 @@ MIN_DURATION, MAX_DURATION = 1e-6, 1e4
 #: A split of a phase (a path constraint's dip) stays this far (normalized time) from its ends.
 MIN_SPLIT = 1e-3
 
+#: A run that stops short of IPOPT's tolerance still ends near a KKT point when its primal and
+#: dual infeasibilities are below these (IPOPT's own "acceptable" level is 1e-6) ...
+ACCEPTABLE_PRIMAL, ACCEPTABLE_KKT = 1e-8, 1e-6
+
+#: ... unless it stopped for one of these reasons.
+NOT_STALLED = ("Maximum_WallTime_Exceeded", "Infeasible_Problem_Detected", "Invalid_Number_Detected",
+               "User_Requested_Stop", "Diverging_Iterates")
+
 #: IPOPT's wall-time limit under a deadline is the time left rounded up to a power of this
 #: (one solver per power, not one per run).
 TIMED_STEP = 1.5
@@ -150,6 +158,21 @@ class RawResult:
     lam_x: np.ndarray | None = None  # objective scale they belong to: a warm start's
     fscale: float = 1.0
     branch: Branch | None = None
+    inf_pr: float = math.nan  # IPOPT's primal and (scaled) dual infeasibility at its last iterate
+    inf_du: float = math.nan
+
+    @property
+    def kkt(self) -> float:
+        """How well the last iterate meets the KKT conditions (IPOPT's larger infeasibility)."""
+        return max(self.inf_pr, self.inf_du)
+
+    @property
+    def stalled(self) -> bool:
+        """IPOPT stopped short of its tolerance (its iteration limit, a too-small step...) at a
+        feasible point that meets the KKT conditions to ACCEPTABLE_KKT: a candidate for
+        verification, reported with the tolerance it reached."""
+        return (not self.success and self.status not in NOT_STALLED and self.inf_pr <= ACCEPTABLE_PRIMAL
+                and self.inf_du <= ACCEPTABLE_KKT)
 
     @property
     def flight_time(self) -> float:
@@ -413,6 +436,7 @@ class DesignNLP:
         res = solver(**args)
         elapsed = time.perf_counter() - t0
         stats = solver.stats()
+        inf_pr, inf_du = _last_infeasibilities(stats)
         w = np.asarray(res["x"]).ravel()
         w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
         q, f, lhs = self.evaluate(setting, w)
@@ -437,6 +461,8 @@ class DesignNLP:
             lam_x=np.asarray(res["lam_x"]).ravel(),
             fscale=fscale,
             branch=self.branch,
+            inf_pr=inf_pr,
+            inf_du=inf_du,
         )
 
     def _warm_solver(self) -> ca.Function:
@@ -546,6 +572,13 @@ class DesignNLP:
 
 
 _RATES: dict[tuple[int, str], ca.Function] = {}
+
+
+def _last_infeasibilities(stats: dict) -> tuple[float, float]:
+    """IPOPT's primal and dual infeasibility at its last iterate (nan when not recorded)."""
+    history = stats.get("iterations") or {}
+    pr, du = history.get("inf_pr") or [], history.get("inf_du") or []
+    return (float(pr[-1]) if pr else math.nan), (float(du[-1]) if du else math.nan)
 
 
 def _history_rate(phase, history: str) -> ca.Function:
