@@ -467,3 +467,41 @@ def test_a_run_stopped_far_from_a_kkt_point_fails_with_the_tolerance_it_reached(
                         sol.message)
     assert reached, sol.message
     assert float(reached.group(1)) > 1e-6
+
+
+def test_out_of_reach_range_reports_the_longest_range_in_the_bounds():
+    """target = 1e4 is far beyond the counterweight trebuchet: the best achievable range is the
+    longest throw in the bounds (the global search's), not the elastic NLP's nearest local
+    optimum (once 0.37 and 18.4). A brute-force search through the simulator (a grid of release
+    times at a few counterweights, golden-section polish of the best cells) is a lower bound
+    of that longest range; the reported one must reach it, and be a simulation of its design."""
+    from launchopt.errors import LaunchoptError
+    from launchopt.simulate import IntegratorOptions
+
+    problem = load("vehicle_trebuchet_counterweight", target=1e4)
+    sol = problem.solve(sensitivities=False)
+    assert sol.status == "out_of_reach", sol.message
+    (rng,) = [c for c in sol.constraints if c.text == "range >= target"]
+    assert f"best achievable {rng.lhs:.8g}" in sol.message
+
+    coarse = IntegratorOptions(method="cvodes", rtol=1e-10, atol=1e-10, output_step=1.0)
+
+    def throw(m1: float, t: float) -> float:
+        try:
+            return problem.simulate({"m1": m1, "t_release": t}, coarse, histories=False).range
+        except LaunchoptError:
+            return -math.inf
+
+    cells = []  # (range, m1, t, half-width of the cell)
+    for m1, step in ((500.0, 0.02), (4250.0, 0.02), (8000.0, 0.005)):
+        for t in np.arange(0.05, 2.5 + 1e-9, step):
+            cells.append((throw(m1, t), m1, float(t), step))
+    best = max(cells)
+    for value, m1, t, step in sorted(cells, reverse=True)[:3]:
+        top = _golden_max(lambda s, m1=m1: throw(m1, s), max(0.05, t - step), min(2.5, t + step), tol=1e-6)
+        best = max(best, (throw(m1, top), m1, top, step))
+    assert best[0] > 200  # the heaviest counterweight throws the container about 214 (18.4 was a local optimum)
+    assert rng.lhs >= best[0] * (1 - 1e-6), (rng.lhs, best)
+    assert sol.variables["m1"] <= 8000.0
+    again = problem.simulate(sol.variables, histories=False).range  # the reported value is a throw's
+    assert rel(rng.lhs, again) < 1e-8

@@ -1006,8 +1006,14 @@ def _report(
     )
 
 
-def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) -> Solution:
-    """Tell an unreachable target from a solver failure (elastic NLP), with the best values."""
+def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations, seeds: bool = True) -> Solution:
+    """Tell an unreachable target from a solver failure (elastic NLP), with the best values.
+
+    The elastic NLP starts from the failed run closest to feasible; when that cannot reach
+    zero violation it also starts from every start of the global search (scanned releases,
+    climbed designs: ranked by their violation when none is feasible), each in its release
+    bracket, on the same mesh (``seeds``), and the least violation wins: the best achievable
+    values are then the global search's, not the nearest local optimum's."""
     problem = ctx.problem
     names = problem.design.names
     seed = min(runs, key=lambda r: r.max_violation) if runs else None
@@ -1037,14 +1043,18 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
     if nlp.n_user == 0:  # nothing the design must reach: the solver itself failed
         return plain("failed", f"IPOPT failed ({_reached(seed)}) from every start", seed)
     w0 = seed.w if seed is not None else starts[0][2]
-    ctx.check()
-    elastic = nlp.solve_elastic(ctx.setting, ctx.lb, ctx.ub, w0, deadline=ctx.deadline)
-    if elastic.status == WALL_TIME_STATUS:
-        raise TimeLimitReached
+    elastic = _elastic(ctx, nlp, ctx.lb, ctx.ub, w0)
     iterations += elastic.iterations
-    total = float(sum(max(0.0, v) for v in _violations(nlp, elastic.lhs)))
-    scale = max([1.0] + [abs(v) for v in elastic.lhs])
-    if elastic.success and total <= FEASIBILITY_TOL * scale:
+    if seeds and not _elastic_reached(nlp, elastic):
+        for _, other, w_start, box, _ in starts:
+            if other.options != nlp.options or other.n_user != nlp.n_user:
+                continue
+            lo, hi = (ctx.lb, ctx.ub) if box is None else (np.maximum(ctx.lb, box[0]), np.minimum(ctx.ub, box[1]))
+            found = _elastic(ctx, other, lo, hi, w_start)
+            iterations += found.iterations
+            if found.success and (not elastic.success or found.max_violation < elastic.max_violation):
+                nlp, elastic = other, found
+    if _elastic_reached(nlp, elastic):
         retry = ctx.solve(nlp, ctx.lb, ctx.ub, elastic.w, start="from the elastic solution")
         iterations += retry.iterations
         if retry.success:
@@ -1063,7 +1073,7 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
         if verified.path_violation > FEASIBILITY_TOL and ctx.elastic_backoffs < BACKOFFS and verified.trajectory:
             ctx.elastic_backoffs += 1  # a path constraint broken between mesh points: hold it further inside
             ctx.back_off(verified.path_gaps)
-            return _no_solution(ctx, nlp, [elastic], starts, t0, iterations)
+            return _no_solution(ctx, nlp, [elastic], starts, t0, iterations, seeds=False)
         q = verified.quantities or elastic.quantities
         rhs = _rhs_values(ctx, nlp, elastic, q)
         lhs = verified.lhs if verified.trajectory is not None else elastic.lhs
@@ -1082,6 +1092,22 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations) ->
         best,
         cons=_constraint_reports(ctx, best.lhs, np.zeros(nlp.n_user), _rhs_values(ctx, nlp, best, best.quantities)),
     )
+
+
+def _elastic(ctx: _Context, nlp: DesignNLP, lb, ub, w0) -> RawResult:
+    """The elastic NLP from ``w0`` in the bounds ``lb``, ``ub``, by the deadline."""
+    ctx.check()
+    elastic = nlp.solve_elastic(ctx.setting, lb, ub, w0, deadline=ctx.deadline)
+    if elastic.status == WALL_TIME_STATUS:
+        raise TimeLimitReached
+    return elastic
+
+
+def _elastic_reached(nlp: DesignNLP, elastic: RawResult) -> bool:
+    """Whether the elastic NLP met every constraint (to FEASIBILITY_TOL)."""
+    total = float(sum(max(0.0, v) for v in _violations(nlp, elastic.lhs)))
+    scale = max([1.0] + [abs(v) for v in elastic.lhs])
+    return elastic.success and total <= FEASIBILITY_TOL * scale
 
 
 def _reached(run: RawResult) -> str:

@@ -552,6 +552,7 @@ class DesignNLP:
         )
         stats = solver.stats()
         w = np.asarray(res["x"]).ravel()[: self.nw]
+        w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
         q, f, lhs = self.evaluate(setting, w)
         return RawResult(
             bool(stats.get("success")),
