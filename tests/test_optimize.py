@@ -497,7 +497,7 @@ def test_out_of_reach_range_reports_the_longest_range_in_the_bounds():
         for t in np.arange(0.05, 2.5 + 1e-9, step):
             cells.append((throw(m1, t), m1, float(t), step))
     best = max(cells)
-    for value, m1, t, step in sorted(cells, reverse=True)[:3]:
+    for _, m1, t, step in sorted(cells, reverse=True)[:3]:
         top = _golden_max(lambda s, m1=m1: throw(m1, s), max(0.05, t - step), min(2.5, t + step), tol=1e-6)
         best = max(best, (throw(m1, top), m1, top, step))
     assert best[0] > 200  # the heaviest counterweight throws the container about 214 (18.4 was a local optimum)
