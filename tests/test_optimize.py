@@ -505,3 +505,25 @@ def test_out_of_reach_range_reports_the_longest_range_in_the_bounds():
     assert sol.variables["m1"] <= 8000.0
     again = problem.simulate(sol.variables, histories=False).range  # the reported value is a throw's
     assert rel(rng.lhs, again) < 1e-8
+
+
+# -- every transcription with its defaults -------------------------------------------------
+
+
+@pytest.mark.parametrize("method", [{"transcription": "collocation"}, {"integrator": "cvodes"}],
+                         ids=["collocation", "cvodes"])
+@pytest.mark.parametrize("name", ["dumbbell_min_pulse", "floating_arm_release", "vehicle_trebuchet_release"])
+def test_every_transcription_reaches_the_pinned_optimum_with_its_defaults(name, method):
+    """solve(transcription="collocation") and solve(integrator="cvodes") with the intervals
+    they take by default (40, 4) reach the file's pinned values (independent searches and
+    closed forms) at its own parameters. M2's collocation refines to 80 intervals, where
+    MUMPS's automatic scaling once failed IPOPT's first step (Restoration_Failed)."""
+    from launchopt.checking import found_value
+
+    problem = load(name)
+    named = problem.named_values()
+    (case,) = [c for c in problem.expect if all(named.get(k) == v for k, v in c.overrides.items())][:1]
+    sol = problem.solve(sensitivities=False, **method)
+    assert sol.status == "optimal", sol.message
+    for key, expected in case.values.items():
+        assert expected.holds(found_value(sol, key)), (key, found_value(sol, key), expected.value)

@@ -45,6 +45,9 @@ ACCEPTABLE_PRIMAL, ACCEPTABLE_KKT = 1e-8, 1e-6
 NOT_STALLED = ("Maximum_WallTime_Exceeded", "Infeasible_Problem_Detected", "Invalid_Number_Detected",
                "User_Requested_Stop", "Diverging_Iterates")
 
+#: IPOPT's statuses of a run whose first step could not be computed.
+STEP_FAILURES = ("Restoration_Failed", "Error_In_Step_Computation")
+
 #: IPOPT's wall-time limit under a deadline is the time left rounded up to a power of this
 #: (one solver per power, not one per run).
 TIMED_STEP = 1.5
@@ -342,7 +345,7 @@ class DesignNLP:
         self._nlp, self._ipopt_options, self._warm = nlp, ipopt, None
         self._name, self._jit = name, options.jit and shooting_rk
         self._elastic = None
-        self._timed_solvers: dict[tuple[int, float], ca.Function] = {}
+        self._variants: dict[tuple, ca.Function] = {}
         self.setup_time = time.perf_counter() - t0
 
     def _parameter_env(self, P, theta, z) -> dict:
@@ -430,12 +433,17 @@ class DesignNLP:
             ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
             args.update(lam_g0=warm.lam_g * ratio, lam_x0=warm.lam_x * ratio)
             solver = self._warm_solver()
-        if deadline is not None:
-            solver = self._timed(solver, deadline)
+        timed = self._timed(solver, deadline) if deadline is not None else solver
         t0 = time.perf_counter()
-        res = solver(**args)
+        res = timed(**args)
+        stats = timed.stats()
+        if stats.get("return_status") in STEP_FAILURES and stats.get("iter_count", 0) <= 1:
+            # MUMPS's automatic scaling (chosen by the matrix's size) failed on the first KKT
+            # system (M2's collocation on 80 intervals): the same run without it
+            timed = self._variant(solver, {"ipopt.mumps_scaling": 0}, deadline)
+            res = timed(**args)
+            stats = timed.stats()
         elapsed = time.perf_counter() - t0
-        stats = solver.stats()
         inf_pr, inf_du = _last_infeasibilities(stats)
         w = np.asarray(res["x"]).ravel()
         w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
@@ -481,18 +489,25 @@ class DesignNLP:
     def _timed(self, solver: ca.Function, deadline: float) -> ca.Function:
         """``solver`` with IPOPT's ``max_wall_time`` set to the time left before ``deadline``,
         rounded up to a power of TIMED_STEP (so that a solve builds few of them)."""
-        left = max(deadline - time.perf_counter(), 1e-3)
-        wall = TIMED_STEP ** math.ceil(math.log(left, TIMED_STEP))
-        key = (id(solver), wall)
-        if key not in self._timed_solvers:
-            timed = {"ipopt.max_wall_time": wall}
+        return self._variant(solver, {}, deadline)
+
+    def _variant(self, solver: ca.Function, extra: dict, deadline: float | None = None) -> ca.Function:
+        """``solver`` (this NLP's, its warm-started or its elastic one) with other IPOPT
+        options ``extra``, and the time left before ``deadline`` as its ``max_wall_time``;
+        built once (from the same compiled library)."""
+        extra = dict(extra)
+        if deadline is not None:
+            left = max(deadline - time.perf_counter(), 1e-3)
+            extra["ipopt.max_wall_time"] = TIMED_STEP ** math.ceil(math.log(left, TIMED_STEP))
+        key = (id(solver), tuple(sorted(extra.items())))
+        if key not in self._variants:
             if solver is self._elastic:
-                built = nlp_solver("elastic", self._elastic_nlp, dict(self._elastic_options, **timed), jit=False)
+                built = nlp_solver("elastic", self._elastic_nlp, dict(self._elastic_options, **extra), jit=False)
             else:
                 opts = self._ipopt_options if solver is self.solver else self._warm_options
-                built = nlp_solver(self._name, self._nlp, dict(opts, **timed), jit=self._jit, library=self._library)
-            self._timed_solvers[key] = built[0]
-        return self._timed_solvers[key]
+                built = nlp_solver(self._name, self._nlp, dict(opts, **extra), jit=self._jit, library=self._library)
+            self._variants[key] = built[0]
+        return self._variants[key]
 
     @property
     def n_elastic(self) -> int:
