@@ -127,9 +127,11 @@ def test_readme_demo_command_runs(tmp_path):
 
 
 def test_readme_python_example_runs():
-    """The README's Python example is executed as written (from the repository root)."""
+    """The README's Python example is executed as written (from the repository root); its
+    claims are asserts in it (collocation reaches the default transcription's optimum)."""
     text = (ROOT / "README.md").read_text()
     code = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S).group(1)
+    assert "assert collocated.optimal" in code
     import os
 
     cwd = os.getcwd()
