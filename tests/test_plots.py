@@ -188,3 +188,23 @@ def test_no_pyplot_state_and_only_plots_imports_matplotlib(trajectories, tmp_pat
     code = "import sys, launchopt, launchopt.cli; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_trebuchet_of_phases_draws_its_whole_launch_and_its_forces(tmp_path):
+    """The hinged-counterweight trebuchet's pictures: the machine panel follows the payload
+    through the ground and sling phases up to the release, and a fourth picture draws the
+    normal force and the sling tension with their least values."""
+    import launchopt
+    from conftest import PEERS
+
+    traj = launchopt.load(PEERS / "pytrebuchet_hcw.yaml").simulate()
+    launch = traj.launch
+    assert launch.t[0] == 0.0 and launch.t[-1] == pytest.approx(traj.events["release"], rel=1e-12)
+    assert np.all(np.diff(launch.t) > 0)
+    np.testing.assert_allclose(launch.points["projectile"][-1], [traj.release.x, traj.release.y], atol=1e-9)
+    ground = len(traj.phase("ground").t)
+    assert np.all(np.isnan(launch.forces["normal_force"][ground:]))  # the sling phase has no ground
+    paths = save_throw_plots(traj, tmp_path / "hcw.png")
+    assert [p.name for p in paths] == ["hcw.png", "hcw_phase.png", "hcw_energy.png", "hcw_forces.png"]
+    for path in paths:
+        assert_picture(path, min_size=(250, 400))

@@ -29,7 +29,7 @@ def _path(traj: Trajectory) -> np.ndarray:
     """The flying body's path: the payload from its start (trebuchet), or the centre of mass."""
     if traj.kind == "trebuchet":
         payload = next(iter(traj.flight.points))
-        return np.vstack([traj.phases[0].points[payload], traj.flight.points[payload]])
+        return np.vstack([traj.launch.points[payload], traj.flight.points[payload]])
     return traj.flight.com
 
 

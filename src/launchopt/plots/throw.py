@@ -328,7 +328,7 @@ def _draw_body(ax: Axes, traj: Trajectory, info: _Info, snapshots: int) -> None:
 def _draw_machine(ax: Axes, traj: Trajectory, info: _Info, snapshots: int, scale: float,
                   shade_ground: bool = True) -> None:
     """Launch phase of a trebuchet: point paths, machine snapshots, release."""
-    launch = traj.phases[0]
+    launch = traj.launch
     payload = _payload(traj)
     colours = _load_colours(_loads_of(launch, info, [payload]), payload)
     _draw_ground(ax, traj, shade=shade_ground)
@@ -351,7 +351,7 @@ def _draw_machine(ax: Axes, traj: Trajectory, info: _Info, snapshots: int, scale
 
 def _trebuchet_figure(traj: Trajectory, info: _Info, snapshots: int) -> Figure:
     """Two panels: the whole throw above, the machine's launch phase zoomed below."""
-    launch, flight = traj.phases[0], traj.flight
+    launch, flight = traj.launch, traj.flight
     drawn = [*flight.points.values(), *launch.points.values(), [[traj.origin, traj.ground]]]
     lo, hi = _extent(drawn + _terrain_points(traj, drawn))
     span = hi - lo
@@ -446,7 +446,7 @@ def plot_trajectory(traj: Trajectory, path: str | Path | None = None, snapshots:
     if ax is not None:
         fig = ax.figure
         if traj.kind == "trebuchet":
-            scale = float(np.ptp(np.vstack([*traj.flight.points.values(), *traj.phases[0].points.values()]),
+            scale = float(np.ptp(np.vstack([*traj.flight.points.values(), *traj.launch.points.values()]),
                                  axis=0).max())
             _draw_machine(ax, traj, info, snapshots, scale)
             ax.plot(*traj.flight.points[_payload(traj)].T, color=PAYLOAD, lw=1.6, zorder=3)
@@ -467,7 +467,7 @@ def plot_trajectory(traj: Trajectory, path: str | Path | None = None, snapshots:
 # --------------------------------------------------------------------------- phase portraits
 def _portrait_phase(traj: Trajectory) -> Phase:
     """The phase whose coordinates tell the motion: launch for a trebuchet, else flight."""
-    return traj.phases[0] if traj.kind == "trebuchet" else traj.flight
+    return traj.launch if traj.kind == "trebuchet" else traj.flight
 
 
 def plot_phase_portraits(traj: Trajectory, path: str | Path | None = None, units: Units | None = None) -> Figure:
@@ -586,12 +586,63 @@ def plot_energy(traj: Trajectory, path: str | Path | None = None, units: Units |
     return fig
 
 
+def plot_forces(traj: Trajectory, path: str | Path | None = None, units: Units | None = None) -> Figure:
+    """The force histories of the launch (the ground's normal force, the sling's tension)
+    against time, one panel each, the phases' ends marked and each history's least value
+    (a taut sling's dip) labelled.
+
+    Parameters
+    ----------
+    traj
+        The throw (with force histories: ``traj.launch.forces``).
+    path
+        Where to write a PNG; None draws only.
+    units
+        The problem's units (default: conditional units).
+
+    Returns
+    -------
+    Figure
+    """
+    info = _info(traj, units)
+    names = list(traj.launch.forces)
+    fig = _new_figure(9.0, 0.8 + 2.4 * max(1, len(names)))
+    axes = fig.subplots(max(1, len(names)), 1, squeeze=False)[:, 0]
+    ends = [(ph.name, float(ph.t[-1])) for ph in traj.phases[:-1] if len(ph.t) > 1]
+    for ax, name in zip(axes, names):
+        for ph in traj.phases[:-1]:
+            if name in ph.forces and len(ph.t) > 1:
+                ax.plot(ph.t, ph.forces[name], lw=1.3, label=f"{ph.name} phase")
+                k = int(np.nanargmin(ph.forces[name]))
+                least = float(ph.forces[name][k])
+                scale = float(np.nanmax(np.abs(ph.forces[name])))
+                shown = 0.0 if abs(least) <= 1e-9 * scale else least  # an event's zero, to round-off
+                ax.plot(ph.t[k], least, "o", ms=4, color="0.2")
+                ax.annotate(f"least {shown:.4g}", (ph.t[k], least), textcoords="offset points",
+                            xytext=(5, 6), fontsize=7.5)
+        for phase_name, t_end in ends:
+            ax.axvline(t_end, color="0.6", lw=0.8, ls="--")
+            ax.annotate(f"end of {phase_name}", (t_end, 1.0), xycoords=("data", "axes fraction"),
+                        textcoords="offset points", xytext=(-3, -10), ha="right", fontsize=7.5, color="0.4")
+        ax.axhline(0.0, color="0.5", lw=0.7)
+        ax.set_title(name.replace("_", " "), fontsize=9)
+        ax.set_xlabel(f"t {info.axis('t')}")
+        ax.set_ylabel(f"{name} {info.axis(name)}".strip())
+        ax.grid(True, lw=0.4, alpha=0.5)
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle(f"{info.title}: forces in the launch", fontsize=10)
+    if path is not None:
+        _save(fig, path)
+    return fig
+
+
 # --------------------------------------------------------------------------- CLI
 def save_throw_plots(traj: Trajectory, path: str | Path, units: Units | None = None) -> list[Path]:
     """Write the pictures of a throw (what ``launchopt ... --plot PATH`` does).
 
     The trajectory at ``path``, the phase portraits at ``<stem>_phase.png`` and the energy at
-    ``<stem>_energy.png`` beside it.
+    ``<stem>_energy.png`` beside it; a throw with force histories (the hinged-counterweight
+    trebuchet's normal force and sling tension) also ``<stem>_forces.png``.
 
     Returns
     -------
@@ -600,8 +651,11 @@ def save_throw_plots(traj: Trajectory, path: str | Path, units: Units | None = N
     """
     main = _png_path(path)
     sibling = lambda tag: main.with_name(f"{main.stem}_{tag}.png")  # noqa: E731
-    return [
+    written = [
         _save(plot_trajectory(traj, units=units), main),
         _save(plot_phase_portraits(traj, units=units), sibling("phase")),
         _save(plot_energy(traj, units=units), sibling("energy")),
     ]
+    if traj.kind == "trebuchet" and traj.launch.forces:
+        written.append(_save(plot_forces(traj, units=units), sibling("forces")))
+    return written

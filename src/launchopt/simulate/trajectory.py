@@ -230,6 +230,29 @@ class Trajectory:
         """The free-flight phase."""
         return self.phases[-1]
 
+    @property
+    def launch(self) -> Phase:
+        """The phases before the flight joined into one (a trebuchet's ground and sling phases:
+        its machine from the start to the release), named ``launch`` when there are several; a
+        force history that a phase lacks is NaN there. A free body's only phase is itself."""
+        launch = [ph for ph in self.phases[:-1] if len(ph.t)] or [self.phases[0]]
+        if len(launch) == 1:
+            return launch[0]
+        parts = launch
+        cut = [slice(None)] + [slice(1, None) if len(ph.t) > 1 else slice(None) for ph in parts[1:]]
+
+        def join(get):
+            return np.concatenate([np.asarray(get(ph))[c] for ph, c in zip(parts, cut)])
+
+        names = [n for n in parts[0].points if all(n in ph.points for ph in parts)]
+        forces = {}
+        for name in dict.fromkeys(n for ph in parts for n in ph.forces):
+            forces[name] = join(lambda ph, name=name: ph.forces.get(name, np.full(len(ph.t), np.nan)))
+        return Phase("launch", join(lambda ph: ph.t), parts[0].coordinates, join(lambda ph: ph.q),
+                     join(lambda ph: ph.qdot), {n: join(lambda ph, n=n: ph.points[n]) for n in names},
+                     join(lambda ph: ph.com), join(lambda ph: ph.energy), join(lambda ph: ph.kinetic), forces,
+                     max(ph.drift for ph in parts))
+
     def phase(self, name: str) -> Phase:
         """The phase called ``name``."""
         for ph in self.phases:
