@@ -1,85 +1,159 @@
-"""Speed of a simulated throw: launchopt CVODES and RK4 against scipy's solve_ivp.
+"""Speed of a simulated throw: launchopt's CVODES and RK4 against the scipy way.
 
-Run: ``.venv/bin/python benchmarks/bench_simulate.py`` (needs scipy for the baseline:
-``.venv/bin/pip install scipy``). Prints medians of repeated runs in one process and their
-ratio to the baseline measured in the same run: the same dumbbell throw (seed 5.2, K = 5)
-integrated by ``scipy.integrate.solve_ivp`` (DOP853, rtol = atol = 1e-10, a terminal event
-for the landing) on the model's compiled CasADi right-hand side.
+For each problem file below, the median wall time of ``--repeat`` runs (after one warm-up
+run that builds and caches the definition and the integrators) of ``problem.simulate()``
+(CVODES, the file's integrator options: rtol = atol = 1e-12 by default) and of
+``problem.simulate(options=IntegratorOptions(method="rk", step=1e-3))``, against the scipy
+way (:mod:`scipy_way`: solve_ivp DOP853 at rtol = atol = 1e-10 with terminal events, the
+phases' CasADi right-hand sides called from Python), measured in the same process; the
+ratio is scipy's time over launchopt's. The last column is the agreement of the scipy way
+with launchopt's CVODES throw (largest deviation of a quantity relative to max(1, |value|)).
+
+``--profile`` then profiles the HCW simulation (pytrebuchet_hcw.yaml, CVODES) with cProfile
+(the 15 most expensive calls by cumulative time) and prints the time spent in each CasADi
+Function per run.
+
+Where the time of the HCW simulation goes (``--profile``: cProfile, and the time inside each
+CasADi Function; 44-73 ms per run measured here on the shared 2-core machine, against the
+issue tracker's target of 20 ms): about 85 % is spent inside CasADi Function calls, the rest
+in Python around them.
+
+- ``trajectory()`` after the integration is the largest part, about half: ``path_extremes``
+  and ``_phase_record`` map every history over the output grid (the launch phases are
+  reported every 1e-3 s: 677 + 976 samples) in CasADi's SX virtual machine, and each force
+  history (``sling_tension``, ``normal_force``: about 500 SX instructions each) is evaluated
+  three times, once for its ``min_`` quantity, once for its ``max_`` and once for the phase's
+  record (``payload_height`` twice); energies, drawing points and centre of mass add about
+  1 ms per phase.
+- ``run_phases``: CVODES itself about 7 ms, of which 5 ms are the first windows of the two
+  launch phases, each integrated over 2 s at the 1e-3 output spacing (2000 points) although
+  lift-off comes 0.68 s after the start and the release 0.97 s after lift-off (the phases are
+  integrated well past their events), and 1.5 ms the 18 one-step calls of the Newton event
+  location; evaluating the event function (the normal force, about 550 instructions) on
+  those 2001-sample windows costs another 6 ms.
+- ``validate``, the stiffness checks (a 6x6 Jacobian's eigenvalues per phase) and the
+  definition's cache look-up are below 1 ms together.
+
+So the target is not met (about 2-3x over); the histories' repeated interpreted evaluation
+and the integration past the events are where the time is, not CVODES.
+
+Run: ``python benchmarks/bench_simulate.py [--repeat N] [--profile]``.
 """
 
 from __future__ import annotations
 
+import argparse
+import collections
+import cProfile
+import functools
+import io
+import os
+import pstats
 import statistics
 import time
 from pathlib import Path
 
-import numpy as np
+import scipy_way
 
 import launchopt
-from launchopt.integrators import IntegratorOptions
+from launchopt.simulate import IntegratorOptions
 
 ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = scipy_way.SIMULATED
+HCW = "peers/pytrebuchet_hcw.yaml"
+TARGET_MS = 20.0  # the HCW simulation, from the issue tracker
+RK = IntegratorOptions(method="rk", step=1e-3)
 
 
-def median_time(fn, repeats: int = 15) -> float:
-    fn()  # warm-up (builds and caches integrators)
+def median_time(fn, repeat: int) -> float:
+    """Median wall time (s) of ``repeat`` calls of ``fn`` after one warm-up call."""
+    fn()
     times = []
-    for _ in range(repeats):
+    for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
 
 
-def scipy_baseline(problem: launchopt.Problem):
-    from scipy.integrate import solve_ivp
+def profile_hcw(repeat: int) -> None:
+    """cProfile of ``repeat`` HCW simulations (after a warm-up), top 15 by cumulative time."""
+    problem = launchopt.load(ROOT / "problems" / HCW)
+    problem.simulate()
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(repeat):
+        problem.simulate()
+    profiler.disable()
+    text = io.StringIO()
+    pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(15)
+    print(f"\ncProfile of {repeat} simulations of {HCW} (CVODES), top 15 by cumulative time:")
+    print(text.getvalue())
 
-    throw = problem.throw()
-    model, mech = throw.model, throw.model.mechanism
-    params = model.parameters(throw.parameters)
-    p = mech.parameter_vector(params)
-    from launchopt.simulate import initial_state, pulse_rates
 
-    x0 = initial_state(model, throw.initial)
-    nq = mech.nq
-    x0[nq:] = pulse_rates(model, x0[:nq], p, throw.launch)
-    c = throw.drag.coefficients(mech.point_masses(p))
-    f = mech.ode(throw.drag.ode_law)
-    com = mech.centre_of_mass
-    y0 = float(np.asarray(com(x0, p)[0])[1, 0])
+def function_breakdown(repeat: int, top: int = 12) -> None:
+    """Wall time per HCW simulation spent in each CasADi Function (by name; ``mapN_...`` is a
+    Function mapped over N samples, ``cvodes_N`` an integration to N output points), measured by
+    wrapping ``casadi.Function.__call__`` for ``repeat`` runs."""
+    import casadi as ca
 
-    def rhs(t, x):
-        return np.asarray(f(x, p, c)).ravel()
+    problem = launchopt.load(ROOT / "problems" / HCW)
+    problem.simulate()
+    spent: dict[str, float] = collections.defaultdict(float)
+    calls: collections.Counter = collections.Counter()
+    original = ca.Function.__call__
 
-    def landing(t, x):
-        return float(np.asarray(com(x, p)[0])[1, 0]) - y0 if t > 0 else 1.0
+    def timed(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            spent[self.name()] += time.perf_counter() - t0
+            calls[self.name()] += 1
 
-    landing.terminal, landing.direction = True, -1
-
-    def run():
-        sol = solve_ivp(rhs, (0, 100), x0, method="DOP853", rtol=1e-10, atol=1e-10, events=landing)
-        return sol.t_events[0][0]
-
-    return run
+    ca.Function.__call__ = timed
+    try:
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            problem.simulate()
+        total = (time.perf_counter() - t0) / repeat
+    finally:
+        ca.Function.__call__ = original
+    inside = sum(spent.values()) / repeat
+    print(f"CasADi Function calls per HCW simulation: {1e3 * inside:.1f} of {1e3 * total:.1f} ms "
+          f"(the rest is Python); the {top} largest:")
+    for name, t in sorted(spent.items(), key=lambda kv: -kv[1])[:top]:
+        print(f"  {name:58s} {1e3 * t / repeat:6.2f} ms  {calls[name] / repeat:4.1f} calls")
 
 
 def main() -> None:
-    problem = launchopt.load(ROOT / "problems" / "paper" / "dumbbell.yaml")
-    cvodes = lambda: problem.simulate()  # noqa: E731
-    rk = lambda: launchopt.simulate(problem.throw(), IntegratorOptions(method="rk", step=1e-3))  # noqa: E731
-    rows = [("launchopt cvodes (rtol 1e-10)", median_time(cvodes)), ("launchopt rk4 (step 1e-3)", median_time(rk))]
-    try:
-        baseline = median_time(scipy_baseline(problem))
-    except ImportError:
-        baseline = None
-    print(f"{'dumbbell throw, seed 5.2, K = 5':34s} {'median':>10s} {'vs scipy':>9s}")
-    for name, t in rows:
-        ratio = f"{baseline / t:8.2f}x" if baseline else "   (no scipy)"
-        print(f"{name:34s} {t * 1e3:8.2f} ms {ratio}")
-    if baseline:
-        print(f"{'scipy solve_ivp DOP853 + event':34s} {baseline * 1e3:8.2f} ms {1.0:8.2f}x")
-    build = median_time(lambda: launchopt.models._FACTORIES["vehicle_trebuchet"](), repeats=5)
-    print(f"{'derive M1 (Lagrangian -> ODE)':34s} {build * 1e3:8.2f} ms")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=20, help="timed runs per variant (median), after a warm-up")
+    parser.add_argument("--profile", action="store_true", help="profile the HCW simulation with cProfile")
+    args = parser.parse_args()
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+    print(f"median of {args.repeat} runs after a warm-up; launchopt CVODES at the file's tolerances "
+          "(default rtol = atol = 1e-12), RK4 step 1e-3; scipy: solve_ivp DOP853 rtol = atol = 1e-10\n")
+    print(f"| {'problem':32s} | CVODES ms | RK4 ms | scipy ms | scipy/CVODES | scipy/RK4 | agreement |")
+    print(f"| {'-' * 32} | --- | --- | --- | --- | --- | --- |")
+    hcw_ms = None
+    for rel in PROBLEMS:
+        problem = launchopt.load(ROOT / "problems" / rel)
+        definition, P = problem.definition(), problem.input_values()
+        cvodes = median_time(problem.simulate, args.repeat)
+        rk = median_time(functools.partial(problem.simulate, options=RK), args.repeat)
+        scipy = median_time(functools.partial(scipy_way.simulate, definition, P, 1e-10), args.repeat)
+        deviation, _ = scipy_way.deviation(scipy_way.simulate(definition, P, 1e-10).quantities,
+                                           problem.simulate(histories=False).values)
+        if rel == HCW:
+            hcw_ms = 1e3 * cvodes
+        print(f"| {rel:32s} | {1e3 * cvodes:9.2f} | {1e3 * rk:6.2f} | {1e3 * scipy:8.2f} | {scipy / cvodes:11.2f}x "
+              f"| {scipy / rk:8.2f}x | {deviation:9.1e} |", flush=True)
+    print(f"\ntarget (issue tracker): the HCW simulation <= {TARGET_MS:g} ms: {hcw_ms:.1f} ms, "
+          f"{'met' if hcw_ms <= TARGET_MS else 'NOT met'}")
+    if args.profile:
+        profile_hcw(args.repeat)
+        function_breakdown(args.repeat)
 
 
 if __name__ == "__main__":
