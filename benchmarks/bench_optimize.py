@@ -1,156 +1,397 @@
-"""Speed of optimal design: launchopt's solve against the way an engineer would do it without it.
+"""Speed of optimal design: launchopt's solve against the scipy way, in the same run.
 
-For each shipped design problem (problems/*.yaml): set-up time (derivation + NLP; compiled
-code loaded from the disk cache after the first run), the median solve time over repeated
-cold solves in this process (scan + IPOPT + CVODES verification; and IPOPT alone), IPOPT
-iterations; then the same problem the scipy way: ``solve_ivp`` (DOP853, rtol = atol =
-1e-10, an event for the landing) inside ``scipy.optimize.minimize`` (SLSQP, finite
-differences, ftol 1e-10) from the file's guess, timed in the same run and printed as a
-ratio. The equations of motion are launchopt's (derived once, called from Python), so the
-comparison is of the optimization machinery, not of the derivation.
+For every design problem (the top-level problems/*.yaml with a design block, and
+problems/peers/pytrebuchet_hcw_design.yaml and _design_taut.yaml):
 
-Run: ``python benchmarks/bench_optimize.py [--repeat N] [--skip-scipy NAME ...]``.
+- launchopt: the set-up time of the first ``problem.solve()`` in this process (deriving the
+  throw and building the NLP; compiled code is loaded from the disk cache after the first run
+  on a machine), then the median over ``--repeat`` further solves of the wall time (scan,
+  IPOPT, CVODES verification), of ``sol.ipopt_time`` (IPOPT alone, as the solution reports
+  it), of the wall time of every ``DesignNLP.solve`` call measured from outside ("NLP
+  calls": IPOPT with the NLP evaluations just before and after it; ``sol.ipopt_time`` counts
+  only the accepted run of each trust-region polish, so where the box moves it reports a
+  fraction of the time IPOPT really takes), the IPOPT iterations, the status and the
+  objective; "agreement" is the scipy way's throw at launchopt's optimum against launchopt's
+  verified quantities (largest deviation relative to max(1, |value|));
+- the scipy way: ``scipy.optimize.minimize`` with finite differences over the scipy-way
+  simulator (:mod:`scipy_way`: solve_ivp DOP853 at rtol = atol = 1e-10, the phases' CasADi
+  right-hand sides called from Python) from the file's guess: its wall time, the number of
+  simulations and the objective it reached, re-simulated. The last simulation is cached (as
+  pytrebuchet's DesignOptimizer does), so an objective and its constraints at the same point
+  cost one throw; a throw that fails is a penalty (objective 1e6 worse, constraints -1e6).
+
+  - the paper's problems: SLSQP (ftol 1e-10, at most 200 iterations) on variables scaled by
+    their bounds and the objective scaled by its value at the guess, the file's constraints
+    as SLSQP constraints;
+  - the HCW designs as pytrebuchet's DesignOptimizer does it: ``minimize(-range)``, unscaled,
+    scipy's default options; the plain design by L-BFGS-B (scipy's choice for bounds alone)
+    and by SLSQP; the taut one by SLSQP with the physical tension constraint: the minimum
+    over the sling phase of ``sling_tension`` (the phase's ``forces['sling_tension']``
+    Function on solve_ivp's dense output every 1 ms, the phase's ends included) >= 0
+    (L-BFGS-B cannot take a constraint).
+
+The table gives the ratio scipy time / launchopt time and the objectives side by side. A
+local method from the guess may stop on a lower peak than launchopt's scanned, multi-start
+solve (the release-timed trebuchets have several): the last column says so, and says when
+the scipy way ends infeasible.
+
+``--profile NAME`` instead profiles one solve of that problem (after a first one) with
+cProfile and prints the top calls by cumulative time.
+
+Run: ``python benchmarks/bench_optimize.py [--repeat N] [--only NAME ...] [--skip-scipy]
+[--profile NAME]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import io
 import math
+import os
+import pstats
 import statistics
 import time
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
+import scipy_way
 from scipy.optimize import minimize
 
 import launchopt
-from launchopt.simulate import _setup, landing_height, pulse_rates
+from launchopt.errors import LaunchoptError
+from launchopt.optimize.nlp import DesignNLP
 
 ROOT = Path(__file__).resolve().parents[1]
-PROBLEMS = ["dumbbell_min_pulse", "dumbbell_min_pulse_paper", "vehicle_trebuchet_release", "floating_arm_release",
-            "vehicle_trebuchet_counterweight", "vehicle_trebuchet_design"]
+PEERS = ("peers/pytrebuchet_hcw_design.yaml", "peers/pytrebuchet_hcw_design_taut.yaml")
 TOL = 1e-10
+PENALTY = 1e6
 
 
-def scipy_throw(problem: launchopt.Problem, values: dict) -> dict:
-    """One throw by solve_ivp (events for the landing): range, flight time, revolutions."""
-    throw = problem.throw(values)
-    model, mech = throw.model, throw.model.mechanism
-    params, p, x0 = _setup(throw)
-    masses = mech.point_masses(p)
-    ground = landing_height(throw)
-    if model.kind == "trebuchet":
-        f = mech.ode("none")
-        sol = solve_ivp(lambda t, x: np.asarray(f(x, p, [0.0] * len(masses))).ravel(), (0, throw.launch.t_release), x0,
-                        method="DOP853", rtol=TOL, atol=TOL)
-        i = mech.point(model.payload)
-        r, v = (np.asarray(a) for a in mech.kinematics(sol.y[:, -1], p))
-        m, K = masses[i], throw.drag.K
-        y0 = np.array([r[0, i], r[1, i], v[0, i], v[1, i]])
-
-        def rhs(t, y):
-            return [y[2], y[3], -K / m * y[2], -params["g"] - K / m * y[3]]
-
-        def land(t, y):
-            return y[1] - ground
-
-        land.terminal, land.direction = True, -1
-        fl = solve_ivp(rhs, (0, 200), y0, method="DOP853", rtol=TOL, atol=TOL, events=land)
-        if not fl.t_events[0].size:
-            return {"range": -1e3, "flight_time": 0.0, "revolutions": 0.0}
-        return {"range": float(fl.y_events[0][0][0]), "flight_time": float(fl.t_events[0][0]), "revolutions": 0.0}
-    nq = mech.nq
-    x0 = np.concatenate([x0[:nq], pulse_rates(model, x0[:nq], p, throw.launch)])
-    c = throw.drag.coefficients(masses)
-    f = mech.ode(throw.drag.ode_law)
-    com = mech.centre_of_mass
-    y0c = float(np.asarray(com(x0, p)[0])[1, 0])
-    x0c = float(np.asarray(com(x0, p)[0])[0, 0])
-
-    def land(t, x):  # zero at the start, then rising: only the descending crossing counts
-        return float(np.asarray(com(x, p)[0])[1, 0]) - y0c
-
-    land.terminal, land.direction = True, -1
-    sol = solve_ivp(lambda t, x: np.asarray(f(x, p, c)).ravel(), (0, 200), x0, method="DOP853", rtol=TOL, atol=TOL,
-                    events=land)
-    if not sol.t_events[0].size:
-        return {"range": -1e3, "flight_time": 0.0, "revolutions": 0.0}
-    xe = sol.y_events[0][0]
-    k = mech.coordinates.index(model.spin)
-    return {"range": float(np.asarray(com(xe, p)[0])[0, 0]) - x0c, "flight_time": float(sol.t_events[0][0]),
-            "revolutions": abs(xe[k] - x0[k]) / (2 * math.pi)}
+def design_problems() -> list[str]:
+    """Problem files (relative to problems/) with a design block: the top-level ones, then the
+    HCW designs."""
+    top = [p.name for p in sorted((ROOT / "problems").glob("*.yaml")) if launchopt.load(p).design is not None]
+    return top + list(PEERS)
 
 
-def scipy_solve(problem: launchopt.Problem) -> tuple[float, dict, int]:
-    """SLSQP with finite differences over solve_ivp throws, from the file's guess."""
-    design = problem.design
-    names = design.names
-    named = problem.named_values()
-    lb, ub, guess = problem.variable_bounds(named)
-    sign = 1.0 if design.sense == "minimize" else -1.0
+def stem(rel: str) -> str:
+    return Path(rel).stem
+
+
+# -- the scipy way -----------------------------------------------------------------------------
+
+class ScipyWay:
+    """A problem file's design evaluated through the scipy-way simulator, the last throw cached."""
+
+    def __init__(self, problem: launchopt.Problem, rtol: float = TOL):
+        self.problem, self.rtol = problem, rtol
+        self.definition = problem.definition()
+        self.design = problem.design
+        self.names = self.design.names
+        self.lower, self.upper, self.guess = problem.variable_bounds()
+        self.simulations = 0
+        self._key, self._env = None, None
+
+    def env(self, x) -> dict[str, float] | None:
+        """Named parameters, design variables, model parameters and quantities at the design
+        ``x`` (None where the throw fails)."""
+        key = tuple(float(v) for v in x)
+        if key == self._key:
+            return self._env
+        values = dict(zip(self.names, key))
+        self.simulations += 1
+        try:
+            P = self.problem.input_values(values)
+            throw = scipy_way.simulate(self.definition, P, self.rtol)
+            q = dict(throw.quantities)
+            for pc in self.design.path_constraints:
+                _, h = throw.history(self.definition, P, pc.history, pc.phases)
+                q[pc.quantity] = float(h.min() if pc.op == ">=" else h.max())
+            env = {**self.problem.values(values), **q}
+        except (scipy_way.ScipyWayError, LaunchoptError, ValueError):
+            env = None
+        self._key, self._env = key, env
+        return env
+
+    def objective(self, env) -> float:
+        """The file's objective, as a value to minimize."""
+        sign = 1.0 if self.design.sense == "minimize" else -1.0
+        return sign * self.design.objective.evaluate(env)
+
+    def margins(self, env) -> list[tuple[str, float]]:
+        """Every constraint as (type, margin): 'eq' margins are 0 where they hold, 'ineq' ones
+        >= 0."""
+        out = []
+        for con in self.design.constraints:
+            d = con.lhs.evaluate(env) - con.rhs.evaluate(env)
+            out.append(("eq" if con.op == "==" else "ineq", -d if con.op == "<=" else d))
+        for pc in self.design.path_constraints:
+            d = env[pc.quantity] - pc.bound.evaluate(env)
+            out.append(("ineq", d if pc.op == ">=" else -d))
+        return out
+
+    def violation(self, env) -> float:
+        """Largest violation of a constraint, relative to max(1, |right side|)."""
+        worst = 0.0
+        for con in self.design.constraints:
+            rhs = con.rhs.evaluate(env)
+            d = con.lhs.evaluate(env) - rhs
+            v = abs(d) if con.op == "==" else max(0.0, d if con.op == "<=" else -d)
+            worst = max(worst, v / max(1.0, abs(rhs)))
+        for pc in self.design.path_constraints:
+            bound = pc.bound.evaluate(env)
+            d = env[pc.quantity] - bound
+            worst = max(worst, max(0.0, -d if pc.op == ">=" else d) / max(1.0, abs(bound)))
+        return worst
+
+
+@dataclass
+class ScipyResult:
+    method: str
+    time: float
+    simulations: int
+    objective: float
+    violation: float
+    variables: dict[str, float]
+    message: str
+
+
+def _result(way: ScipyWay, method: str, elapsed: float, x, message: str) -> ScipyResult:
+    sims = way.simulations
+    env = way.env(x)
+    if env is None:
+        return ScipyResult(method, elapsed, sims, math.nan, math.inf, dict(zip(way.names, x)), message)
+    return ScipyResult(method, elapsed, sims, way.design.objective.evaluate(env), way.violation(env),
+                       dict(zip(way.names, map(float, x))), message)
+
+
+def scipy_slsqp_scaled(problem: launchopt.Problem) -> ScipyResult:
+    """SLSQP with finite differences from the file's guess, variables scaled by their bounds
+    and the objective by its value at the guess (unscaled, SLSQP stalls on J1^2 + J2^2 ~ 1e6)."""
+    way = ScipyWay(problem)
+    lb, ub, guess = way.lower, way.upper, way.guess
     scale = np.where(np.isfinite(ub), np.maximum(np.abs(ub), 1e-3), np.maximum(np.abs(guess), 1.0))
-    evaluations = [0]
+    env0 = way.env(guess)
+    fscale = max(abs(way.objective(env0)), 1e-6) if env0 is not None else 1.0
+    n_cons = len(problem.design.constraints) + len(problem.design.path_constraints)
 
-    def env(zs):
-        values = dict(zip(names, zs * scale))
-        q = scipy_throw(problem, values)
-        evaluations[0] += 1
-        model_values = problem.values(values)
-        return {**model_values, **q}
+    def objective(z):
+        env = way.env(z * scale)
+        return PENALTY if env is None else way.objective(env) / fscale
 
-    def raw_objective(zs):
-        return sign * design.objective.evaluate(env(zs))
+    def constraint(z, i):
+        env = way.env(z * scale)
+        return -PENALTY if env is None else way.margins(env)[i][1]
 
-    fscale = max(abs(raw_objective(guess / scale)), 1e-6)  # scaled like launchopt's, or SLSQP stalls
-
-    def objective(zs):
-        return raw_objective(zs) / fscale
-
-    cons = []
-    for con in design.constraints:
-        def side(zs, con=con):
-            e = env(zs)
-            d = con.lhs.evaluate(e) - con.rhs.evaluate(e)
-            return -d if con.op == "<=" else d
-
-        cons.append({"type": "eq" if con.op == "==" else "ineq", "fun": side})
-    evaluations[0] = 0
+    kinds = [k for k, _ in way.margins(env0)] if env0 is not None else ["ineq"] * n_cons
+    cons = [{"type": kinds[i], "fun": constraint, "args": (i,)} for i in range(n_cons)]
+    way.simulations, way._key = 0, None
     t0 = time.perf_counter()
-    res = minimize(objective, guess / scale, method="SLSQP", bounds=list(zip(lb / scale, ub / scale)), constraints=cons,
-                   options={"ftol": TOL, "maxiter": 200})
-    return time.perf_counter() - t0, dict(zip(names, res.x * scale)), evaluations[0]
+    res = minimize(objective, guess / scale, method="SLSQP", bounds=list(zip(lb / scale, ub / scale)),
+                   constraints=cons, options={"ftol": TOL, "maxiter": 200})
+    elapsed = time.perf_counter() - t0
+    return _result(way, "SLSQP", elapsed, res.x * scale, res.message)
+
+
+def scipy_pytrebuchet(problem: launchopt.Problem, method: str) -> ScipyResult:
+    """pytrebuchet's DesignOptimizer: minimize(-range) unscaled from the guess, scipy's defaults,
+    the tension constraint (if the file has one) as an SLSQP inequality."""
+    way = ScipyWay(problem)
+
+    def objective(x):
+        env = way.env(x)
+        return PENALTY if env is None else way.objective(env)
+
+    def tension(x):
+        env = way.env(x)
+        return -PENALTY if env is None else way.margins(env)[0][1]
+
+    cons = [{"type": "ineq", "fun": tension}] if problem.design.path_constraints else []
+    t0 = time.perf_counter()
+    res = minimize(objective, way.guess, method=method, bounds=list(zip(way.lower, way.upper)), constraints=cons)
+    elapsed = time.perf_counter() - t0
+    return _result(way, method, elapsed, res.x, res.message)
+
+
+def scipy_runs(rel: str, problem: launchopt.Problem) -> list[ScipyResult]:
+    if rel in PEERS:
+        methods = ["SLSQP"] if problem.design.path_constraints else ["L-BFGS-B", "SLSQP"]
+        return [scipy_pytrebuchet(problem, m) for m in methods]
+    return [scipy_slsqp_scaled(problem)]
+
+
+# -- launchopt ---------------------------------------------------------------------------------
+
+@dataclass
+class LaunchoptResult:
+    setup: float
+    first: float
+    wall: float
+    ipopt: float
+    nlp_calls: float
+    iterations: int
+    status: str
+    objective: float
+    variables: dict[str, float]
+    quantities: dict[str, float]
+
+
+class _NLPClock:
+    """Wall time of every ``DesignNLP.solve`` / ``solve_elastic`` call (IPOPT with the NLP's
+    evaluations before and after it), by wrapping the methods while it is entered."""
+
+    def __enter__(self):
+        self.elapsed = 0.0
+        self._saved = {name: getattr(DesignNLP, name) for name in ("solve", "solve_elastic")}
+        for name, method in self._saved.items():
+            setattr(DesignNLP, name, self._timed(method))
+        return self
+
+    def _timed(self, method):
+        def timed(nlp, *args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return method(nlp, *args, **kwargs)
+            finally:
+                self.elapsed += time.perf_counter() - t0
+        return timed
+
+    def __exit__(self, *exc):
+        for name, method in self._saved.items():
+            setattr(DesignNLP, name, method)
+
+
+def launchopt_runs(problem: launchopt.Problem, repeat: int) -> LaunchoptResult:
+    t0 = time.perf_counter()
+    first = problem.solve()
+    first_wall = time.perf_counter() - t0
+    walls, ipopts, calls, sols = [], [], [], []
+    for _ in range(repeat):
+        with _NLPClock() as clock:
+            t0 = time.perf_counter()
+            sol = problem.solve()
+            walls.append(time.perf_counter() - t0)
+        calls.append(clock.elapsed)
+        ipopts.append(sol.ipopt_time)
+        sols.append(sol)
+    sol = sols[-1] if sols else first
+    return LaunchoptResult(first.setup_time, first_wall, statistics.median(walls) if walls else first_wall,
+                           statistics.median(ipopts) if ipopts else first.ipopt_time,
+                           statistics.median(calls) if calls else math.nan,
+                           int(statistics.median(s.iterations for s in sols)) if sols else first.iterations,
+                           sol.status, sol.objective, dict(sol.variables), dict(sol.quantities))
+
+
+def agreement(problem: launchopt.Problem, mine: LaunchoptResult) -> str:
+    """The scipy way's throw at launchopt's optimum against launchopt's verified quantities."""
+    try:
+        throw = scipy_way.simulate_problem(problem, mine.variables)
+    except (scipy_way.ScipyWayError, LaunchoptError) as err:
+        return f"scipy way fails at launchopt's optimum: {err}"
+    d, _ = scipy_way.deviation(throw.quantities, mine.quantities)
+    return f"{d:.0e}"
+
+
+def verdict(problem: launchopt.Problem, mine: LaunchoptResult, theirs: ScipyResult) -> str:
+    if not math.isfinite(theirs.objective):
+        return "scipy way ends on a failed throw"
+    notes = []
+    if theirs.violation > 1e-6:
+        notes.append(f"infeasible (violation {theirs.violation:.1e})")
+    sign = 1.0 if problem.design.sense == "maximize" else -1.0
+    gap = sign * (theirs.objective - mine.objective) / max(1.0, abs(mine.objective))
+    if gap < -1e-6:
+        notes.append(f"lower peak ({gap:+.1e})" if sign > 0 else f"worse ({gap:+.1e})")
+    elif gap > 1e-6:
+        notes.append(f"better than launchopt ({gap:+.1e})")
+    else:
+        notes.append(f"same optimum ({gap:+.0e})")
+    return ", ".join(notes)
+
+
+#: Functions whose cumulative time the profile reports, and what they stand for.
+BREAKDOWN = {
+    ("designer", "_starts"): "starts: release scans, sampled designs, climbs",
+    ("designer", "_scan_candidates"): "  release scans of candidate designs",
+    ("designer", "_climb"): "  Nelder-Mead climb on the scanned range",
+    ("scan", "scan_launch"): "  launch phases integrated for a scan",
+    ("designer", "_polish"): "IPOPT polishes (NLP evaluations included)",
+    ("nlp", "solve"): "  IPOPT calls",
+    ("designer", "_rescan"): "release scans at converged designs",
+    ("designer", "_verify"): "CVODES verification",
+    ("designer", "_report"): "report",
+    ("run", "run_phases"): "simulations (run_phases, anywhere)",
+}
+
+
+def profile(rel: str, top: int = 25) -> None:
+    """cProfile of one solve (after a first one that builds the NLP)."""
+    problem = launchopt.load(ROOT / "problems" / rel)
+    problem.solve()
+    profiler = cProfile.Profile()
+    t0 = time.perf_counter()
+    profiler.enable()
+    sol = problem.solve()
+    profiler.disable()
+    print(f"cProfile of one solve of {rel} ({time.perf_counter() - t0:.2f} s under the profiler, "
+          f"ipopt_time {sol.ipopt_time:.2f} s, {sol.iterations} iterations, {sol.starts} starts), "
+          f"top {top} by cumulative time:")
+    text = io.StringIO()
+    stats = pstats.Stats(profiler, stream=text)
+    stats.sort_stats("cumulative").print_stats(top)
+    print(text.getvalue())
+    print("where the time goes (cumulative s; nested: the scans run inside the starts and the climb):")
+    for (path, _, name), (_, calls, _, cumulative, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][3]):
+        module = Path(path).stem
+        if (module, name) in BREAKDOWN:
+            print(f"  {BREAKDOWN[module, name]:58s} {cumulative:7.2f} s  ({calls} calls of {module}.{name})")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=20)
-    parser.add_argument("--skip-scipy", nargs="*", default=[])
+    parser.add_argument("--repeat", type=int, default=3, help="timed solves after the first one (median)")
+    parser.add_argument("--only", action="append", metavar="NAME", help="only this problem (its file's stem)")
+    parser.add_argument("--skip-scipy", action="store_true", help="leave out the scipy way")
+    parser.add_argument("--profile", metavar="NAME", help="profile one solve of this problem instead")
     args = parser.parse_args()
-    print(f"{'problem':<34} {'setup s':>8} {'solve ms':>9} {'ipopt ms':>9} {'iters':>6} {'scipy s':>8} {'ratio':>8}  "
-          "launchopt vs scipy optimum")
-    for name in PROBLEMS:
-        problem = launchopt.load(ROOT / "problems" / f"{name}.yaml")
-        t0 = time.perf_counter()
-        first = problem.solve()
-        setup = first.setup_time
-        repeat = args.repeat if "design" not in name else max(1, args.repeat // 10)
-        times, ipopt_times = [], []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            sol = problem.solve()
-            times.append(time.perf_counter() - t0)
-            ipopt_times.append(sol.ipopt_time)
-        median = statistics.median(times)
-        ipopt_times = statistics.median(ipopt_times)
-        if name in args.skip_scipy:
-            sp_time, sp_vars, ratio, agree = math.nan, {}, math.nan, "skipped"
-        else:
-            sp_time, sp_vars, evals = scipy_solve(problem)
-            ratio = sp_time / median
-            agree = ", ".join(f"{k} {sol.variables[k]:.7g} vs {sp_vars[k]:.7g}" for k in sol.variables)
-        print(f"{name:<34} {setup:8.3f} {1e3 * median:9.2f} {1e3 * ipopt_times:9.2f} {sol.iterations:6d} "
-              f"{sp_time:8.2f} {ratio:7.0f}x  {agree}", flush=True)
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()), flush=True)
+    problems = design_problems()
+    if args.profile:
+        matches = [rel for rel in problems if stem(rel) == args.profile]
+        if not matches:
+            parser.error(f"--profile {args.profile}: no such design problem; known: {', '.join(map(stem, problems))}")
+        profile(matches[0])
+        return
+    if args.only:
+        unknown = sorted(set(args.only) - set(map(stem, problems)))
+        if unknown:
+            parser.error(f"--only {', '.join(unknown)}: no such design problem; "
+                         f"known: {', '.join(map(stem, problems))}")
+        problems = [rel for rel in problems if stem(rel) in args.only]
+    print(f"launchopt: set-up of the first solve, then medians of {args.repeat} solves; scipy way: minimize with "
+          "finite differences over solve_ivp DOP853 (rtol = atol = 1e-10) from the file's guess, timed once\n")
+    print("| problem | setup s | solve s | ipopt_time s | NLP calls s | iters | status | objective | agreement | "
+          "scipy method | scipy s | simulations | scipy objective | scipy / launchopt | scipy way |")
+    print("| --- " * 15 + "|", flush=True)
+    for rel in problems:
+        problem = launchopt.load(ROOT / "problems" / rel)
+        mine = launchopt_runs(problem, args.repeat)
+        head = (f"| {stem(rel)} | {mine.setup:.3f} | {mine.wall:.3f} | {mine.ipopt:.3f} | {mine.nlp_calls:.3f} | "
+                f"{mine.iterations} | {mine.status} | {mine.objective:.10g} |")
+        if args.skip_scipy:
+            print(head + " | skipped | | | | | |", flush=True)
+            continue
+        head += f" {agreement(problem, mine)} |"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # finite differences across a failing throw, bounds at the edge
+            results = scipy_runs(rel, problem)
+        for k, r in enumerate(results):
+            row = head if k == 0 else "|" + " |" * 9
+            print(f"{row} {r.method} | {r.time:.2f} | {r.simulations} | {r.objective:.10g} | "
+                  f"{r.time / mine.wall:.1f}x | {verdict(problem, mine, r)} |", flush=True)
 
 
 if __name__ == "__main__":
