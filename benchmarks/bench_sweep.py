@@ -10,18 +10,22 @@ median wall time is reported (this machine's timings scatter by +-30 % from run 
 - warm, 2 processes: the local pool (workers fork from this process);
 - warm, Dask LocalCluster (2 worker processes, 1 thread each, on loopback): the cluster is
   started before the clock; its first sweep includes the workers rebuilding the problem
-  (loading the compiled NLP from the disk cache), the second one is the steady state.
+  (loading the compiled NLP from the disk cache), the second one is the steady state. Skipped
+  (and said so) when ``distributed`` is not installed, or with ``--no-dask``.
 
 Then ``aim``: a firing table over target 20..60 (41 entries) at K = 5, and the median time
 of :meth:`Aimer.aim` for 100 random distances inside it (interpolation + one warm-started,
 verified solve).
 
-Run: ``python benchmarks/bench_sweep.py [--no-dask]``.
+The machine may be shared: the load average is printed first, and every time is a median.
+
+Run: ``python benchmarks/bench_sweep.py [--no-dask] [--repeat N]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -66,6 +70,15 @@ def main() -> None:
     parser.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
     parser.add_argument("--repeat", type=int, default=3, help="sweeps per variant (median wall time)")
     args = parser.parse_args()
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()), flush=True)
+    dask = None
+    if args.no_dask:
+        dask = "skipped (--no-dask)"
+    else:
+        try:
+            from distributed import LocalCluster
+        except ImportError:
+            dask = "skipped (distributed is not installed: pip install 'dask[distributed]')"
     problem = load(PROBLEM)
     grid = Grid([parse_axis(g) for g in GRID])
     problem.solve()  # builds (or loads) the compiled NLP once, outside every clock
@@ -77,20 +90,22 @@ def main() -> None:
         results.append(sweep(problem, grid, tmp, "warm, 1 process", n, workers=1))
         results.append(sweep(problem, grid, tmp, "cold, 2 processes", n, workers=2, warm_starts=False))
         results.append(sweep(problem, grid, tmp, "warm, 2 processes", n, workers=2))
-        if not args.no_dask:
-            from distributed import LocalCluster
-
+        if dask is None:
             with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                               dashboard_address=None) as cluster:
-                results.append(sweep(problem, grid, tmp, "warm, dask 2 workers, first", scheduler=cluster.scheduler_address))
-                results.append(sweep(problem, grid, tmp, "warm, dask 2 workers", n, scheduler=cluster.scheduler_address))
+                address = cluster.scheduler_address
+                results.append(sweep(problem, grid, tmp, "warm, dask 2 workers, first", scheduler=address))
+                results.append(sweep(problem, grid, tmp, "warm, dask 2 workers", n, scheduler=address))
         base = results[0]
         print(f"sweep of {PROBLEM.name} over {' x '.join(GRID)} ({grid.size} cases, each verified)\n")
-        print("| variant | wall (s) | solves/s | ratio | not optimal | mean iterations | median warm iterations | median case (ms) |")
+        print("| variant | wall (s) | solves/s | ratio | not optimal | mean iterations | median warm iterations "
+              "| median case (ms) |")
         print("| --- | --- | --- | --- | --- | --- | --- | --- |")
         for r in results:
-            print(f"| {r['label']} | {r['wall']:.2f} | {r['rate']:.0f} | {r['rate'] / base['rate']:.2f}x | {r['failed']} | "
-                  f"{r['iterations']:.1f} | {r['warm_iterations']:g} | {r['case_ms']:.1f} |")
+            print(f"| {r['label']} | {r['wall']:.2f} | {r['rate']:.0f} | {r['rate'] / base['rate']:.2f}x | "
+                  f"{r['failed']} | {r['iterations']:.1f} | {r['warm_iterations']:g} | {r['case_ms']:.1f} |")
+        if dask is not None:
+            print(f"| warm, dask 2 workers | {dask} | | | | | | |")
         pool = next(r for r in results if r["label"] == "warm, 2 processes")
         dask = [r for r in results if r["label"] == "warm, dask 2 workers"]
         worst = max(abs(a["variables"][n] / b["variables"][n] - 1) for r in results[1:] for a, b in
@@ -124,9 +139,10 @@ def main() -> None:
             direct.append(time.perf_counter() - t0)
         med = 1e3 * statistics.median(times)
         print(f"\naim: table of 41 entries built in {build:.2f} s; 100 distances: median {med:.1f} ms "
-              f"(p90 {1e3 * np.percentile(times, 90):.1f} ms), median {statistics.median(iterations):g} IPOPT iterations, "
-              f"range error <= {worst:.1e} (relative); a cold solve takes {1e3 * statistics.median(direct):.1f} ms "
-              f"({statistics.median(direct) * 1e3 / med:.1f}x). Target <= 10 ms: {'met' if med <= 10 else 'NOT met'}")
+              f"(p90 {1e3 * np.percentile(times, 90):.1f} ms), median {statistics.median(iterations):g} IPOPT "
+              f"iterations, range error <= {worst:.1e} (relative); a cold solve takes "
+              f"{1e3 * statistics.median(direct):.1f} ms ({statistics.median(direct) * 1e3 / med:.1f}x). "
+              f"Target <= 10 ms: {'met' if med <= 10 else 'NOT met'}")
 
 
 if __name__ == "__main__":
