@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+import casadi as ca
 import numpy as np
 
 from ..codegen import mapped
@@ -343,22 +344,52 @@ def _mapped(fn, X: np.ndarray, P) -> np.ndarray:
     return np.asarray(mapped(fn, X.shape[0])(X.T, P))
 
 
+_RECORDS: dict[tuple[int, bool], tuple[PhaseDefinition, ca.Function, tuple[str, ...]]] = {}
+
+
+def _record_function(ph: PhaseDefinition, full: bool) -> tuple[ca.Function, tuple[str, ...]]:
+    """One Function of (x, P) for everything a phase's record holds (centre of mass, drift,
+    histories; with ``full`` also energies and drawing points), so that a grid is evaluated in
+    one call with the subexpressions the outputs share (the mass matrix, the sines) computed once."""
+    key = (id(ph), full)
+    if key not in _RECORDS:
+        if len(_RECORDS) > 256:
+            _RECORDS.clear()
+        parts = {"com": ph.com, "drift": ph.drift, **{f"history:{k}": f for k, f in ph.histories.items()}}
+        if full:
+            parts.update(energy=ph.energy, kinetic=ph.kinetic, drawing=ph.drawing)
+        x = ca.SX.sym("x", ph.ode.size1_in(0))
+        P = ca.SX.sym("P", ph.ode.size1_in(1))
+        outs = [f(x, P) for f in parts.values()]
+        fn = ca.Function(f"{ph.ode.name()}_record{'_full' if full else ''}", [x, P], outs, {"cse": True})
+        _RECORDS[key] = (ph, fn, tuple(parts))  # the phase is kept: its id stays its own
+    return _RECORDS[key][1:]
+
+
+def _evaluate_record(ph: PhaseDefinition, X: np.ndarray, P, full: bool) -> dict[str, np.ndarray]:
+    """The outputs of :func:`_record_function` on the rows of X (each ``(rows, len(X))``)."""
+    fn, names = _record_function(ph, full)
+    outs = mapped(fn, X.shape[0])(X.T, P)
+    outs = outs if isinstance(outs, tuple) else (outs,)
+    return {name: np.asarray(out) for name, out in zip(names, outs)}
+
+
 def _phase_record(ph: PhaseDefinition, t: np.ndarray, X: np.ndarray, P, histories: bool,
-                  values: dict | None = None) -> Phase:
-    """The record of one integrated phase; ``values``: its histories already evaluated on X."""
+                  record: dict | None = None) -> Phase:
+    """The record of one integrated phase; ``record``: :func:`_evaluate_record` of it, if done."""
     nq = ph.mechanism.nq
-    com = _mapped(ph.com, X, P).T
-    values = values or {}
-    forces = {name: values[name] if name in values else _mapped(fn, X, P).ravel() for name, fn in ph.forces.items()}
-    drift = float(np.max(np.abs(_mapped(ph.drift, X, P)))) if ph.constraint_names else 0.0
+    record = record if record is not None else _evaluate_record(ph, X, P, histories)
+    com = record["com"].T
+    forces = {name: record[f"history:{name}"].ravel() for name in ph.forces}
+    drift = float(np.max(np.abs(record["drift"]))) if ph.constraint_names else 0.0
     if not histories:
         return Phase(ph.name, t, ph.mechanism.coordinates, X[:, :nq].copy(), X[:, nq:].copy(), {}, com,
                      np.zeros(0), np.zeros(0), forces, drift)
-    drawing = _mapped(ph.drawing, X, P)
+    drawing = record["drawing"]
     names = ph.drawing_names
     points = {name: drawing[:, i::len(names)].T.copy() for i, name in enumerate(names)}
-    energy = _mapped(ph.energy, X, P).ravel()
-    kinetic = _mapped(ph.kinetic, X, P).ravel()
+    energy = record["energy"].ravel()
+    kinetic = record["kinetic"].ravel()
     if not (np.all(np.isfinite(energy)) and np.all(np.isfinite(drawing))):
         raise SimulationError(f"the {ph.name} phase is not finite (energy or positions): check the mechanism's "
                               "terms and parameters")
@@ -483,10 +514,12 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
     times = [float(t[-1]) for t, _ in runs]
     point = np.asarray(definition.quantities(*starts, *ends, *times, P)).ravel()
     values = dict(zip(definition.point_quantity_names, map(float, point)))
-    evaluated: dict = {}
+    raw = [_evaluate_record(ph, X, P, histories) for ph, (_, X) in zip(phases, runs)]
+    evaluated = {(k, name.split(":", 1)[1]): v.ravel() for k, record in enumerate(raw)
+                 for name, v in record.items() if name.startswith("history:")}
     values.update(path_extremes(definition, P, runs, options, refine_extremes, evaluated))
-    records = tuple(_phase_record(ph, t, X, P, histories, {h: v for (j, h), v in evaluated.items() if j == k})
-                    for k, (ph, (t, X)) in enumerate(zip(phases, runs)))
+    records = tuple(_phase_record(ph, t, X, P, histories, record)
+                    for ph, (t, X), record in zip(phases, runs, raw))
     flight = phases[-1]
     departure = _state(times[-2] if len(phases) > 1 else 0.0, np.asarray(flight.body(starts[-1], P)).ravel())
     landing = _state(times[-1], np.asarray(flight.body(ends[-1], P)).ravel())
