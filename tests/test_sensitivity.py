@@ -200,3 +200,23 @@ def test_batched_throws_match_cvodes(name):
         ref = simulate(dp.definition, TIGHT, inputs=P[:, k]).values
         for name_ in ("range", "flight_time", "impact_speed"):
             assert q[name_][k] == pytest.approx(ref[name_], rel=1e-7, abs=1e-7), (name_, k)
+
+
+def test_sensitivities_are_computed_when_first_read_and_pickle_as_a_dict(monkeypatch):
+    """A solve does not pay for the KKT system until its sensitivities are read (a sweep or a
+    benchmark never reads them); read once, they are kept; a pickled solution carries them as
+    a plain dict equal to what was read."""
+    import pickle
+
+    import launchopt.optimize.sensitivity as kkt
+
+    calls = []
+    real = kkt.design_sensitivity
+    monkeypatch.setattr(kkt, "design_sensitivity", lambda *a: calls.append(1) or real(*a))
+    sol = launchopt.load(PROBLEMS / "dumbbell_min_pulse.yaml").solve(trajectory=False)
+    assert sol.optimal and calls == []
+    dJ1 = sol.sensitivities["parameters"]["J1"]["target"]
+    assert calls == [1] and math.isfinite(dJ1) and dJ1 > 0  # a farther target asks for more pulse
+    assert set(sol.sensitivities) == {"parameters", "throw"} and calls == [1]
+    back = pickle.loads(pickle.dumps(sol))
+    assert type(back.sensitivities) is dict and back.sensitivities == dict(sol.sensitivities)

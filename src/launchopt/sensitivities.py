@@ -108,19 +108,54 @@ def sensitivity_text(sensitivities: Mapping[str, Any], shown: Sequence[str] | No
     return lines
 
 
-def with_sensitivities(problem, design_problem, sol):
-    """``sol`` with its sensitivities (unchanged when it is not optimal)."""
-    from dataclasses import replace
+class LazySensitivities(Mapping):
+    """The sensitivities of an optimum, computed when first read (the exact Hessian of the
+    NLP costs more than a small solve: a sweep or a benchmark that never reads them does not
+    pay for them). A mapping like the dict it stands for; pickled as that dict."""
 
-    from .optimize.sensitivity import design_sensitivity
+    def __init__(self, compute):
+        self._compute = compute
+        self._value: dict[str, Any] | None = None
+
+    def _get(self) -> dict[str, Any]:
+        if self._value is None:
+            self._value, self._compute = self._compute(), None
+        return self._value
+
+    def __getitem__(self, key):
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+    def __repr__(self) -> str:
+        return repr(self._get()) if self._value is not None else "LazySensitivities(<not computed yet>)"
+
+    def __reduce__(self):
+        return dict, (dict(self._get()),)
+
+
+def with_sensitivities(problem, design_problem, sol):
+    """``sol`` with its sensitivities (unchanged when it is not optimal), computed when first
+    read (:class:`LazySensitivities`)."""
+    from dataclasses import replace
 
     if not sol.optimal:
         return sol
-    try:
-        kkt = design_sensitivity(design_problem, sol)
-    except (KeyError, np.linalg.LinAlgError, RuntimeError):
-        kkt = None
-    return replace(sol, sensitivities=solution_sensitivities(problem, design_problem, sol, kkt))
+
+    def compute() -> dict[str, Any]:
+        from .optimize.sensitivity import design_sensitivity
+
+        try:
+            kkt = design_sensitivity(design_problem, sol)
+        except (KeyError, np.linalg.LinAlgError, RuntimeError):
+            kkt = None
+        return solution_sensitivities(problem, design_problem, sol, kkt)
+
+    return replace(sol, sensitivities=LazySensitivities(compute))
 
 
 def scenario_problems(problem) -> list:
