@@ -63,6 +63,7 @@ from scipy.optimize import minimize
 import launchopt
 from launchopt.errors import LaunchoptError
 from launchopt.optimize.nlp import DesignNLP
+from launchopt.sensitivities import scenario_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 PEERS = ("peers/pytrebuchet_hcw_design.yaml", "peers/pytrebuchet_hcw_design_taut.yaml")
@@ -84,67 +85,82 @@ def stem(rel: str) -> str:
 # -- the scipy way -----------------------------------------------------------------------------
 
 class ScipyWay:
-    """A problem file's design evaluated through the scipy-way simulator, the last throw cached."""
+    """A problem file's design evaluated through the scipy-way simulator, the last throw cached.
+
+    A design with ``scenarios`` is evaluated in every scenario (one throw each): every
+    constraint must hold in each, and the objective combines them as the file says (the
+    worst or the mean), as launchopt's robust NLP does."""
 
     def __init__(self, problem: launchopt.Problem, rtol: float = TOL):
         self.problem, self.rtol = problem, rtol
-        self.definition = problem.definition()
+        self.cases = scenario_problems(problem) if problem.design.scenarios else [problem]
+        self.definitions = [case.definition() for case in self.cases]
         self.design = problem.design
         self.names = self.design.names
         self.lower, self.upper, self.guess = problem.variable_bounds()
         self.simulations = 0
         self._key, self._env = None, None
 
-    def env(self, x) -> dict[str, float] | None:
-        """Named parameters, design variables, model parameters and quantities at the design
-        ``x`` (None where the throw fails)."""
+    def env(self, x) -> list[dict[str, float]] | None:
+        """Per scenario: named parameters, design variables, model parameters and quantities
+        at the design ``x`` (None where a throw fails)."""
         key = tuple(float(v) for v in x)
         if key == self._key:
             return self._env
         values = dict(zip(self.names, key))
-        self.simulations += 1
+        envs = []
         try:
-            P = self.problem.input_values(values)
-            throw = scipy_way.simulate(self.definition, P, self.rtol)
-            q = dict(throw.quantities)
-            for pc in self.design.path_constraints:
-                _, h = throw.history(self.definition, P, pc.history, pc.phases)
-                q[pc.quantity] = float(h.min() if pc.op == ">=" else h.max())
-            env = {**self.problem.values(values), **q}
+            for case, definition in zip(self.cases, self.definitions):
+                self.simulations += 1
+                P = case.input_values(values)
+                throw = scipy_way.simulate(definition, P, self.rtol)
+                q = dict(throw.quantities)
+                for pc in self.design.path_constraints:
+                    _, h = throw.history(definition, P, pc.history, pc.phases)
+                    q[pc.quantity] = float(h.min() if pc.op == ">=" else h.max())
+                envs.append({**case.values(values), **q})
         except (scipy_way.ScipyWayError, LaunchoptError, ValueError):
-            env = None
-        self._key, self._env = key, env
-        return env
+            envs = None
+        self._key, self._env = key, envs
+        return envs
 
-    def objective(self, env) -> float:
-        """The file's objective, as a value to minimize."""
+    def objective(self, envs) -> float:
+        """The file's objective, as a value to minimize (scenarios: the worst or the mean)."""
         sign = 1.0 if self.design.sense == "minimize" else -1.0
-        return sign * self.design.objective.evaluate(env)
+        values = [sign * self.design.objective.evaluate(env) for env in envs]
+        return float(np.mean(values)) if self.design.combine == "mean" else max(values)
 
-    def margins(self, env) -> list[tuple[str, float]]:
-        """Every constraint as (type, margin): 'eq' margins are 0 where they hold, 'ineq' ones
-        >= 0."""
+    def value(self, envs) -> float:
+        """The objective in the file's sense (not negated)."""
+        sign = 1.0 if self.design.sense == "minimize" else -1.0
+        return sign * self.objective(envs)
+
+    def margins(self, envs) -> list[tuple[str, float]]:
+        """Every constraint in every scenario as (type, margin): 'eq' margins are 0 where they
+        hold, 'ineq' ones >= 0."""
         out = []
-        for con in self.design.constraints:
-            d = con.lhs.evaluate(env) - con.rhs.evaluate(env)
-            out.append(("eq" if con.op == "==" else "ineq", -d if con.op == "<=" else d))
-        for pc in self.design.path_constraints:
-            d = env[pc.quantity] - pc.bound.evaluate(env)
-            out.append(("ineq", d if pc.op == ">=" else -d))
+        for env in envs:
+            for con in self.design.constraints:
+                d = con.lhs.evaluate(env) - con.rhs.evaluate(env)
+                out.append(("eq" if con.op == "==" else "ineq", -d if con.op == "<=" else d))
+            for pc in self.design.path_constraints:
+                d = env[pc.quantity] - pc.bound.evaluate(env)
+                out.append(("ineq", d if pc.op == ">=" else -d))
         return out
 
-    def violation(self, env) -> float:
-        """Largest violation of a constraint, relative to max(1, |right side|)."""
+    def violation(self, envs) -> float:
+        """Largest violation of a constraint in any scenario, relative to max(1, |right side|)."""
         worst = 0.0
-        for con in self.design.constraints:
-            rhs = con.rhs.evaluate(env)
-            d = con.lhs.evaluate(env) - rhs
-            v = abs(d) if con.op == "==" else max(0.0, d if con.op == "<=" else -d)
-            worst = max(worst, v / max(1.0, abs(rhs)))
-        for pc in self.design.path_constraints:
-            bound = pc.bound.evaluate(env)
-            d = env[pc.quantity] - bound
-            worst = max(worst, max(0.0, -d if pc.op == ">=" else d) / max(1.0, abs(bound)))
+        for env in envs:
+            for con in self.design.constraints:
+                rhs = con.rhs.evaluate(env)
+                d = con.lhs.evaluate(env) - rhs
+                v = abs(d) if con.op == "==" else max(0.0, d if con.op == "<=" else -d)
+                worst = max(worst, v / max(1.0, abs(rhs)))
+            for pc in self.design.path_constraints:
+                bound = pc.bound.evaluate(env)
+                d = env[pc.quantity] - bound
+                worst = max(worst, max(0.0, -d if pc.op == ">=" else d) / max(1.0, abs(bound)))
         return worst
 
 
@@ -164,7 +180,7 @@ def _result(way: ScipyWay, method: str, elapsed: float, x, message: str) -> Scip
     env = way.env(x)
     if env is None:
         return ScipyResult(method, elapsed, sims, math.nan, math.inf, dict(zip(way.names, x)), message)
-    return ScipyResult(method, elapsed, sims, way.design.objective.evaluate(env), way.violation(env),
+    return ScipyResult(method, elapsed, sims, way.value(env), way.violation(env),
                        dict(zip(way.names, map(float, x))), message)
 
 
@@ -176,7 +192,7 @@ def scipy_slsqp_scaled(problem: launchopt.Problem) -> ScipyResult:
     scale = np.where(np.isfinite(ub), np.maximum(np.abs(ub), 1e-3), np.maximum(np.abs(guess), 1.0))
     env0 = way.env(guess)
     fscale = max(abs(way.objective(env0)), 1e-6) if env0 is not None else 1.0
-    n_cons = len(problem.design.constraints) + len(problem.design.path_constraints)
+    n_cons = (len(problem.design.constraints) + len(problem.design.path_constraints)) * len(way.cases)
 
     def objective(z):
         env = way.env(z * scale)
