@@ -347,9 +347,14 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
         if not on_edge.any():
             break
         half = np.where(np.isfinite(high - low), high - low, np.inf)  # twice as wide, centred on the new point
+        basin = None
         if follow is not None:  # the release's bracket moves with the peak, as wide as it was
             half[follow] = 0.5 * (high[follow] - low[follow])
+            if on_edge[follow]:  # the optimum moves along the peak: the bracket takes in its basin
+                basin = _peak_basin(ctx, nlp, run.z, follow)
         low, high = run.z - half, run.z + half
+        if basin is not None:
+            low[follow], high[follow] = min(low[follow], basin[0]), max(high[follow], basin[1])
         w0 = run.w
     if current is None:  # no feasible point near the start: the full bounds
         current = nlp.solve(setting, lb, ub, w0, start=label + ", unboxed")
@@ -631,22 +636,13 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
     A first scan over the bounds finds the peaks; a second, finer one around each of the
     best ``count`` reads its top to a tenth of the first's spacing (a climb compares designs
     by these tops)."""
-    problem = ctx.problem
-    lo, hi = ctx.lb[r], ctx.ub[r]
-    if not (math.isfinite(lo) and math.isfinite(hi)):
+    scanned = _release_scan(ctx, nlp, z, r)
+    if scanned is None:
         return []
-    lo = max(lo, 1e-9) if problem.release_variable == "t_release" else lo
-    event = problem.definition.phases[-2].end != "time"
+    nlp, launch, scan, merit, feasible = scanned
+    lo, hi = _scan_bounds(ctx, r)
+    event = ctx.problem.definition.phases[-2].end != "time"
     samples = min(ctx.options.scan, EVENT_LEVELS) if event else ctx.options.scan
-    try:
-        launch = scan_launch(problem, z, lo, hi, samples)
-        values = release_grid(launch, lo, hi, samples)
-        scan = scan_at(launch, values)
-    except (SimulationError, InvalidThrow):
-        return []
-    if nlp is None:
-        nlp = ctx.nlp(branch_at(problem.definition, problem.inputs(z)))
-    merit, feasible = _scan_merit(ctx, nlp, z, r, scan)
     picks = local_optima(merit, count)
     if not picks:
         return []
@@ -681,6 +677,59 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
 
 #: Levels either side of a scanned peak, within one first-scan spacing, of the second scan.
 PEAK_LEVELS = 5
+
+
+def _scan_bounds(ctx: _Context, r: int) -> tuple[float, float]:
+    """The range of releases a scan covers (a release time strictly after 0)."""
+    lo, hi = ctx.lb[r], ctx.ub[r]
+    return (max(lo, 1e-9) if ctx.problem.release_variable == "t_release" else lo), hi
+
+
+def _release_scan(ctx: _Context, nlp: DesignNLP | None, z, r: int):
+    """The first release scan at the design ``z`` over the release's bounds: (NLP, launch,
+    scan, merit, feasible), or None when the bounds are not finite or the launch fails."""
+    problem = ctx.problem
+    lo, hi = _scan_bounds(ctx, r)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return None
+    event = problem.definition.phases[-2].end != "time"
+    samples = min(ctx.options.scan, EVENT_LEVELS) if event else ctx.options.scan
+    try:
+        launch = scan_launch(problem, z, lo, hi, samples)
+        scan = scan_at(launch, release_grid(launch, lo, hi, samples))
+    except (SimulationError, InvalidThrow):
+        return None
+    if nlp is None:
+        nlp = ctx.nlp(branch_at(problem.definition, problem.inputs(z)))
+    merit, feasible = _scan_merit(ctx, nlp, z, r, scan)
+    return nlp, launch, scan, merit, feasible
+
+
+def _peak_basin(ctx: _Context, nlp: DesignNLP, z, r: int) -> tuple[float, float] | None:
+    """The releases of the peak that the release of ``z`` sits on, at the design ``z``, from
+    valley to valley of the scan's merit (descended from the sample nearest to it, then widened
+    while the merit rises; None when the scan fails there). The other variables move the peak:
+    a bracket widened to its basin follows it without crawling and without taking in another."""
+    scanned = _release_scan(ctx, nlp, z, r)
+    if scanned is None:
+        return None
+    values, merit = np.asarray(scanned[2].values), np.asarray(scanned[3], dtype=float)
+    finite = np.isfinite(merit)
+    distance = np.where(finite, np.abs(values - z[r]), np.inf)
+    k = int(np.argmin(distance))  # an optimum on a constraint sits beside the infeasible samples
+    if not distance[k] <= BRACKET * _scan_spacing(ctx, r):
+        return None
+    while True:
+        nbrs = [j for j in (k - 1, k + 1) if 0 <= j < len(merit) and finite[j] and merit[j] < merit[k]]
+        if not nbrs:
+            break
+        k = min(nbrs, key=lambda j: merit[j])
+    left = right = k
+    while left > 0 and finite[left - 1] and merit[left - 1] >= merit[left]:
+        left -= 1
+    while right < len(merit) - 1 and finite[right + 1] and merit[right + 1] >= merit[right]:
+        right += 1
+    return float(values[left]), float(values[right])
 
 
 def _scan_spacing(ctx: _Context, r: int) -> float:
