@@ -87,8 +87,13 @@ def kkt_sensitivity(nlp: dict, w: np.ndarray, p: np.ndarray, lam_g: np.ndarray, 
     strong = np.abs(lam_g) > MULTIPLIER_TOL * scale
     active = equality | (strong & near)
     weak = np.nonzero(near & ~strong & ~equality)[0]
-    at_lower = (lam_x < -MULTIPLIER_TOL * scale) & np.isfinite(lbx)
-    at_upper = (lam_x > MULTIPLIER_TOL * scale) & np.isfinite(ubx)
+    # a bound holds where its multiplier says so and the variable is on it (a run inside a
+    # trust region leaves small multipliers of the region's walls, not of the bounds)
+    at = np.asarray(w, dtype=float).ravel()
+    on_lower = np.abs(at - lbx) <= ACTIVE_TOL * np.maximum(1, np.abs(np.where(np.isfinite(lbx), lbx, 0)))
+    on_upper = np.abs(at - ubx) <= ACTIVE_TOL * np.maximum(1, np.abs(np.where(np.isfinite(ubx), ubx, 0)))
+    at_lower = (lam_x < -MULTIPLIER_TOL * scale) & np.isfinite(lbx) & on_lower
+    at_upper = (lam_x > MULTIPLIER_TOL * scale) & np.isfinite(ubx) & on_upper
     bounds = np.nonzero(at_lower | at_upper)[0]
     rows = np.nonzero(active)[0]
     E = np.eye(nw)[bounds]
