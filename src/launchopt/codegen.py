@@ -20,6 +20,7 @@ import threading
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 #: Flags of the C compiler (-O1 compiles in a third of the time of -O2 at the same speed here).
 CFLAGS = ("-O1", "-shared", "-fPIC")
@@ -103,15 +104,79 @@ def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True,
     return ca.nlpsol(name, "ipopt", str(library), options), library
 
 
-_MAPPED: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+class Evaluator:
+    """A numeric Function called on numpy arrays through a :meth:`casadi.Function.buffer`:
+    the inputs are copied into bound arrays and the outputs read from bound arrays, without
+    CasADi's conversions to and from DM (5x faster on a map of a thousand columns). Called
+    like the Function, it returns numpy arrays (a tuple of them for several outputs). An
+    argument CasADi would broadcast (a column for a map's every column, a scalar) is
+    broadcast the same way; anything else (symbols, other shapes) goes to the Function."""
+
+    #: Above this many numbers in and out a buffer is not kept between calls.
+    KEEP = 4_000_000
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+        self.shapes_in = [(function.size1_in(i), function.size2_in(i)) for i in range(function.n_in())]
+        self.shapes_out = [(function.size1_out(i), function.size2_out(i)) for i in range(function.n_out())]
+        dense = all(function.sparsity_in(i).is_dense() for i in range(function.n_in())) and \
+            all(function.sparsity_out(i).is_dense() for i in range(function.n_out()))
+        size = sum(r * c for r, c in self.shapes_in + self.shapes_out)
+        self.buffered = dense and size > 0
+        self.keep = size <= self.KEEP
+        self._local = threading.local()
+
+    def _buffers(self):
+        held = getattr(self._local, "held", None)
+        if held is None:
+            buffer, run = self.function.buffer()
+            ins = [np.zeros(r * c) for r, c in self.shapes_in]
+            outs = [np.zeros(r * c) for r, c in self.shapes_out]
+            for i, a in enumerate(ins):
+                buffer.set_arg(i, memoryview(a))
+            for i, a in enumerate(outs):
+                buffer.set_res(i, memoryview(a))
+            held = (buffer, run, ins, outs)
+            if self.keep:
+                self._local.held = held
+        return held
+
+    def __call__(self, *args):
+        if not self.buffered or len(args) != len(self.shapes_in):
+            return self.function(*args)
+        values = []
+        for x, (r, c) in zip(args, self.shapes_in):
+            if not isinstance(x, (np.ndarray, float, int)):
+                return self.function(*args)
+            x = np.asarray(x, dtype=float)
+            x = x.reshape(-1, 1) if x.ndim < 2 else x
+            if x.shape == (r, c):
+                values.append(x)
+            elif x.size == 1 or (x.shape[0] == r and x.shape[1] and c % x.shape[1] == 0):
+                values.append(np.broadcast_to(x, (r, c)) if x.size == 1 else np.tile(x, (1, c // x.shape[1])))
+            elif x.size == r * c and (r == 1 or c == 1) and min(x.shape) == 1:
+                values.append(x.reshape(r, c))
+            else:
+                return self.function(*args)
+        buffer, run, ins, outs = self._buffers()
+        for a, x in zip(ins, values):
+            a[:] = x.ravel(order="F")
+        run()
+        if buffer.ret() != 0:  # let CasADi say what went wrong
+            return self.function(*args)
+        out = tuple(a.reshape((c, r)).T.copy() for a, (r, c) in zip(outs, self.shapes_out))
+        return out[0] if len(out) == 1 else out
 
 
-def mapped(function: ca.Function, n: int) -> ca.Function:
-    """``function.map(n)``, built once per function and ``n`` (evaluating a Function on many
-    columns at once is how numbers are vectorized here)."""
+_MAPPED: dict[tuple[int, int], tuple[ca.Function, Evaluator]] = {}
+
+
+def mapped(function: ca.Function, n: int) -> Evaluator:
+    """``function.map(n)`` as an :class:`Evaluator`, built once per function and ``n``
+    (evaluating a Function on many columns at once is how numbers are vectorized here)."""
     key = (id(function), n)
     if key not in _MAPPED:
         if len(_MAPPED) > 4096:  # sizes vary with the data: keep the cache bounded
             _MAPPED.clear()
-        _MAPPED[key] = (function, function.map(n))  # the Function is kept: its id stays its own
+        _MAPPED[key] = (function, Evaluator(function.map(n)))  # the Function is kept: its id stays its own
     return _MAPPED[key][1]
