@@ -502,7 +502,9 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
 EXPLORED, POLISHED, SAME_TOP = 3, 2, 1e-2
 
 #: The climb (Nelder-Mead): first step (fraction of each variable's range), last size, scans at most.
-CLIMB_STEP, CLIMB_MIN_STEP, CLIMB_EVALUATIONS = 0.05, 2e-4, 120
+#: A climb only has to reach its peak's top to within what IPOPT's trust region takes in: ending
+#: at 5e-3 of the range instead of 2e-4 halves the HCW designs and the M1 design (same optima).
+CLIMB_STEP, CLIMB_MIN_STEP, CLIMB_EVALUATIONS = 0.05, 5e-3, 120
 
 
 #: Best samples moved onto each edge of the start rules' branches, and how far beside the edge
