@@ -27,12 +27,9 @@ COUNT = 400
 #: Wall time one case may take in this process (s).
 CASE_LIMIT = 20.0
 
-#: Cases of this seed that hit open bugs of the numeric core (scripts/FUZZ_FINDINGS.md, 1): not run, so
+#: Cases of this seed that hit open bugs of the numeric core (scripts/FUZZ_FINDINGS.md): not run, so
 #: that the test stays fast; remove an entry when its bug is fixed.
-KNOWN = {
-    278: "simulate runs without a time bound: pendulum_dumbbell with the initial spin Dw = 160000",
-    354: "simulate runs without a time bound: pendulum_dumbbell_fig14 with Dv = 1e12 and K = 0",
-}
+KNOWN: dict[int, str] = {}
 
 
 class _CaseTimeout(BaseException):

@@ -12,7 +12,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "launchopt"
 #: Layers from the bottom up: (module-path prefixes). A module belongs to the first layer
 #: with a prefix of its dotted path (``launchopt.`` left out).
 LAYERS = [
-    ("errors", "messages", "correlations", "codegen", "flight"),
+    ("errors", "messages", "correlations", "codegen", "flight", "interrupts"),
     ("expr",),
     ("mechanics",),
     ("throw",),

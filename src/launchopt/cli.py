@@ -19,7 +19,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import models
+from . import interrupts, models
 from .errors import InputError, ProblemError, SimulationError
 from .messages import one_line, shorten
 from .problem import Problem, load
@@ -444,6 +444,10 @@ def _run(args) -> int:
     return _simulate(args)
 
 
+#: How CasADi's SUNDIALS interface starts the report of a callback that raised ('rhs failed: ').
+_CALLBACK_FAILED = re.compile(r"[a-zA-Z]\w{0,20} failed: ")
+
+
 class _QuietStderr:
     """``sys.stderr`` while a command runs: CasADi's warnings, which its C++ core prints through
     ``sys.stderr`` in pieces (``CasADi - <time> WARNING("...") [file.cpp:line]``), are kept in
@@ -456,11 +460,17 @@ class _QuietStderr:
 
     def write(self, text: str) -> int:
         if self.pending is None:
-            if not text.startswith("CasADi - "):
+            if not text.startswith("CasADi - ") and not _CALLBACK_FAILED.match(text):
                 return self.stream.write(text)
             self.pending = []
         self.pending.append(text)
         block = "".join(self.pending)
+        if _CALLBACK_FAILED.match(block):  # 'rhs failed: ' 'KeyboardInterrupt' '\n' from CVODES' callbacks
+            if block.endswith("\n") or len(block) > 100_000:
+                self.pending = None
+                if "KeyboardInterrupt" not in block:  # an interrupt is reported as one, below
+                    self.stream.write(block)
+            return len(text)
         if block.endswith("]\n") or len(block) > 100_000:  # CasADi ends a message with its source location
             self.pending = None
             if ' WARNING("' in block:
@@ -510,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     quiet = _QuietStderr(sys.stderr)
     sys.stderr = quiet
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught, interrupts.noted():
             code = _main(argv, debug)
     finally:
         quiet.close_block()
@@ -521,6 +531,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def _interrupted() -> int:
+    print("launchopt: interrupted", file=sys.stderr)
+    return 130
+
+
 def _error(text: str) -> None:
     """One line on stderr (long echoed values cut, see :func:`launchopt.messages.one_line`)."""
     print(one_line(text), file=sys.stderr)
@@ -528,10 +543,12 @@ def _error(text: str) -> None:
 
 def _main(argv: list[str], debug: bool) -> int:
     args = None
+    noted_before = interrupts.count()
     try:
         args = _parser().parse_args(argv)
         code = _run(args)
         sys.stdout.flush()  # here, not at exit: a reader that went away is handled below
+        interrupts.check()  # a Ctrl-C that CasADi swallowed: the command was cut short
         return code
     except _UsageError as err:
         _error(f"launchopt: error: {err} (see launchopt --help)")
@@ -540,15 +557,18 @@ def _main(argv: list[str], debug: bool) -> int:
         _error(f"launchopt: error: {err}")
         return EXIT_INPUT
     except SimulationError as err:
+        if interrupts.count() > noted_before:  # CasADi turned a Ctrl-C into a failure
+            return _interrupted()
         _error(f"launchopt: simulation failed: {err}")
         return EXIT_FAILED
     except KeyboardInterrupt:
-        print("launchopt: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     except BrokenPipeError:  # the reader went away (| head): the files are written, stay quiet
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return getattr(args, "exit_code", EXIT_OK)
     except Exception as err:  # noqa: BLE001 - the last line of defence: one line, no traceback
+        if interrupts.count() > noted_before and not debug:  # a Ctrl-C inside CasADi may come out as any error
+            return _interrupted()
         if debug:
             traceback.print_exc()
         _error(f"launchopt: internal error: {type(err).__name__}: {err} (run with --debug for details)")

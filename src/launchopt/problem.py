@@ -41,7 +41,7 @@ from .simulate.trajectory import Phase
 from .throw import CdTable, Drag, Model, OnEvent, Pulses, Release, ThrowDefinition, ThrowSpec, define
 from .throw.definition import quantity_names_of
 from .throw.spec import DIRECTIONS
-from .yamlfile import Section, load_yaml, read_problem_text, suggestion
+from .yamlfile import Section, describe, load_yaml, read_problem_text, suggestion
 
 #: Keys of ``flight.drag`` that hold values (expressions of the named parameters).
 DRAG_VALUES = ("K", "wind", "diameter", "area", "density", "viscosity")
@@ -685,6 +685,14 @@ def _flight(top: Section, params, allowed: set[str]) -> tuple[Drag, Expression |
     return drag, ground
 
 
+def _whole(sec: Section, key: str, default: int) -> int:
+    """A whole number of the ``solver`` block (range checked by IntegratorOptions)."""
+    value = sec.raw(key, default)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise sec.error(key, f"expected a whole number, got {describe(value)}")
+    return value
+
+
 def _integrator(top: Section, kind: str) -> tuple[IntegratorOptions, SolverOptions]:
     """Simulation options and NLP options of the ``solver`` block."""
     sec = top.section("solver")
@@ -701,6 +709,7 @@ def _integrator(top: Section, kind: str) -> tuple[IntegratorOptions, SolverOptio
             output_step=sec.number("output_step", defaults.output_step, positive=True),
             max_flight_time=sec.number("max_flight_time", defaults.max_flight_time, positive=True),
             max_phase_time=sec.number("max_phase_time", defaults.max_phase_time, positive=True),
+            max_steps=_whole(sec, "max_steps", defaults.max_steps),
         )
     except ValueError as err:
         raise sec.error(None, str(err)) from None

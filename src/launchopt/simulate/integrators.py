@@ -13,13 +13,16 @@ say) starts with BDF/Newton, and Adams falls back to it when it fails.
 
 from __future__ import annotations
 
+import contextlib
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
+from .. import interrupts
 from ..errors import InvalidThrow, SimulationError
 
 METHODS = ("cvodes", "rk")
@@ -27,8 +30,14 @@ METHODS = ("cvodes", "rk")
 #: Most output samples of one integration call (a guard against absurd durations or steps).
 MAX_SAMPLES = 200_000
 
+#: Largest step budget of one phase (``IntegratorOptions.max_steps``).
+MAX_STEPS = 100_000_000
+
 #: Longest flight (and longest launch phase) the simulation will follow, in time units.
 MAX_FLIGHT_TIME = 10_000.0
+
+#: A phase's step budget over the most steps one output interval may take (see :meth:`Propagator.budget`).
+INTERVAL_SHARE = 100
 
 #: Spectral radius of the ODE's Jacobian (1 / time unit) above which a phase starts with BDF.
 STIFF_RATE = 1e3
@@ -54,6 +63,11 @@ class IntegratorOptions:
         Give up on a landing after this long in flight.
     max_phase_time
         Give up on an event that ends a launch phase (lift-off, release) after this long.
+    max_steps
+        Most integrator steps one phase of a throw may take (CVODES steps, or RK4 steps),
+        and ``max_steps / 100`` within one output interval: a throw whose rates are too high
+        for the tolerances fails promptly instead of running for minutes (the shipped throws
+        need at most a few thousand steps a phase).
     """
 
     method: Literal["cvodes", "rk"] = "cvodes"
@@ -63,15 +77,23 @@ class IntegratorOptions:
     output_step: float = 0.01
     max_flight_time: float = 120.0
     max_phase_time: float = 60.0
+    max_steps: int = 1_000_000
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"unknown integrator {self.method!r}; expected one of {METHODS}")
+        if not (isinstance(self.max_steps, int) and INTERVAL_SHARE <= self.max_steps <= MAX_STEPS):
+            raise ValueError(f"max_steps must be an integer from {INTERVAL_SHARE} to {MAX_STEPS}")
         values = (self.step, self.output_step, self.rtol, self.atol, self.max_flight_time, self.max_phase_time)
         if not all(np.isfinite(v) and v > 0 for v in values):
             raise ValueError("integrator steps, tolerances and time limits must be positive and finite")
         if self.max_flight_time > MAX_FLIGHT_TIME or self.max_phase_time > MAX_FLIGHT_TIME:
             raise ValueError(f"max_flight_time and max_phase_time must be at most {MAX_FLIGHT_TIME:g}")
+
+    @property
+    def interval_steps(self) -> int:
+        """Most CVODES steps within one output interval under the step budget."""
+        return self.max_steps // INTERVAL_SHARE
 
     @property
     def launch_step(self) -> float:
@@ -94,6 +116,32 @@ def rk4_step(f: ca.Function, name: str, inline: bool = True) -> ca.Function:
     return ca.Function(f"{name}_rk4", [x, P, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
+class TooManySteps(SimulationError):
+    """A phase that needs more integrator steps than ``IntegratorOptions.max_steps`` allows
+    (``phase``: set by the simulation, which knows it)."""
+
+    def __init__(self, what: str, options: IntegratorOptions, phase: str | None = None):
+        self.what, self.options, self.phase = what, options, phase
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        o = self.options
+        where = f"the integration of phase {self.phase!r}" if self.phase else "the integration"
+        return (f"{where} {self.what}: the rates are too high for rtol {o.rtol:g} and atol {o.atol:g}; "
+                "loosen rtol/atol or check the parameters (solver.max_steps raises the limit)")
+
+    def in_phase(self, phase: str) -> TooManySteps:
+        """The same error, naming its phase."""
+        return TooManySteps(self.what, self.options, phase)
+
+
+def _interrupted(err: RuntimeError) -> None:
+    """Re-raise an interrupt that CasADi turned into an integrator failure (Ctrl-C while it ran)."""
+    interrupts.check()
+    if "KeyboardInterrupt" in str(err):
+        raise KeyboardInterrupt from None
+
+
 class Propagator:
     """Integrates one ODE Function ``f(x, P)`` with one method and its options."""
 
@@ -104,7 +152,8 @@ class Propagator:
         T = ca.SX.sym("T")
         self._x, self._params = x, ca.vertcat(P, T)
         self._scaled = T * f(x, P)
-        self._cvodes: dict[tuple[int, bool], ca.Function] = {}
+        self._cvodes: dict[tuple[int, bool, int | None], ca.Function] = {}
+        self._steps: int | None = None  # steps under the current budget (None: no budget)
         self._jacobian = ca.Function("ode_jacobian", [x, P], [ca.jacobian(f(x, P), x)])
         if options.method == "rk":
             self._rk4 = rk4_step(f, "propagator")
@@ -117,8 +166,9 @@ class Propagator:
             return False
         return float(np.max(np.abs(np.linalg.eigvals(J)))) > STIFF_RATE
 
-    def _cvodes_grid(self, n: int, stiff: bool) -> ca.Function:
-        if (n, stiff) not in self._cvodes:
+    def _cvodes_grid(self, n: int, stiff: bool, cap: int | None = None) -> ca.Function:
+        key = (n, stiff, cap)
+        if key not in self._cvodes:
             opts = dict(abstol=self.options.atol, reltol=self.options.rtol, disable_internal_warnings=True,
                         show_eval_warnings=False)
             if stiff:  # BDF with Newton iterations
@@ -126,24 +176,94 @@ class Propagator:
             else:
                 opts.update(max_num_steps=20_000, linear_multistep_method="adams",
                             nonlinear_solver_iteration="functional")
+            if cap is not None:
+                opts.update(max_num_steps=cap)
             dae = {"x": self._x, "p": self._params, "ode": self._scaled}
             grid = np.linspace(0.0, 1.0, n + 1)[1:]
-            self._cvodes[n, stiff] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
-        return self._cvodes[n, stiff]
+            self._cvodes[key] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
+        return self._cvodes[key]
+
+    @contextlib.contextmanager
+    def budget(self) -> Iterator[None]:
+        """Count the integrator's steps within this block (one phase of one throw) against
+        ``options.max_steps``; :class:`TooManySteps` when they exceed it.
+
+        Under a budget, each CVODES call of n output intervals may take at most
+        ``remaining / n`` steps per interval (and never more than ``options.interval_steps``),
+        so that no call can run far past the budget; a call that needs more is integrated
+        again in shorter chunks. The limit changes no result of a call that stays within it.
+        Outside a budget (the optimizer's own scans) nothing is counted.
+        """
+        outer = self._steps
+        self._steps = 0
+        try:
+            yield
+        finally:
+            self._steps = outer
+
+    def _over(self, what: str) -> TooManySteps:
+        return TooManySteps(what, self.options)
 
     def _run_cvodes(self, n: int, x0, params, stiff: bool) -> ca.DM:
         """Adams/functional unless told the ODE is stiff; BDF/Newton when Adams fails."""
-        if not stiff:
+        if self._steps is None:
+            out = self._attempts(n, x0, params, stiff, None)
+            if out is None:
+                raise SimulationError("CVODES failed (CV_TOO_MUCH_WORK); check the parameters, or loosen rtol/atol")
+            return out
+        return self._budgeted(n, np.asarray(x0, dtype=float), np.asarray(params, dtype=float), stiff)
+
+    def _budgeted(self, n: int, x0: np.ndarray, params: np.ndarray, stiff: bool) -> ca.DM:
+        limit, most = self.options.max_steps, self.options.interval_steps
+        remaining = limit - self._steps
+        if remaining <= 0:
+            raise self._over(f"needs more than {limit} steps")
+        cap = min(most, 1 << (max(1, remaining // n).bit_length() - 1))  # a power of two: few integrators
+        out = self._attempts(n, x0, params, stiff, cap)
+        if out is not None:
+            return out
+        if cap >= most:
+            raise self._over(f"needs more than {most} steps within one output interval")
+        if n == 1:
+            raise self._over(f"needs more than {limit} steps")
+        # shorter calls, each with more steps per interval
+        m = max(1, min(n // 2, (limit - self._steps) // most))
+        pieces, done, x, chunk = [], 0, x0, params.copy()
+        while done < n:
+            k = min(m, n - done)
+            chunk[-1] = params[-1] * k / n
+            pieces.append(np.asarray(self._budgeted(k, x, chunk, stiff)))
+            x = pieces[-1][:, -1]
+            done += k
+        return ca.DM(np.hstack(pieces))
+
+    def _attempts(self, n: int, x0, params, stiff: bool, cap: int | None) -> ca.DM | None:
+        """Adams (unless stiff), then BDF; None when BDF too runs out of steps (CV_TOO_MUCH_WORK).
+        Under a budget, the steps of a call that succeeds are counted, and ``cap`` for one that fails."""
+        for bdf in ((True,) if stiff else (False, True)):
+            F = self._cvodes_grid(n, bdf, cap)
+            interrupts.check()  # one that CasADi swallowed elsewhere (in IPOPT, say) stops here
             try:
-                return self._cvodes_grid(n, False)(x0=x0, p=params)["xf"]
-            except RuntimeError:
-                pass
-        try:
-            return self._cvodes_grid(n, True)(x0=x0, p=params)["xf"]
-        except RuntimeError as err:
-            found = re.search(r'CVode returned "(\w+)"', str(err))
-            reason = found.group(1) if found else str(err).strip().splitlines()[-1]
-            raise SimulationError(f"CVODES failed ({reason}); check the parameters, or loosen rtol/atol") from None
+                with interrupts.noted():
+                    out = F(x0=x0, p=params)["xf"]
+            except RuntimeError as err:
+                _interrupted(err)
+                if cap is not None:
+                    self._steps += cap
+                if not bdf:
+                    continue
+                found = re.search(r'CVode returned "(\w+)"', str(err))
+                reason = found.group(1) if found else str(err).strip().splitlines()[-1]
+                if reason == "CV_TOO_MUCH_WORK":
+                    return None
+                raise SimulationError(f"CVODES failed ({reason}); check the parameters, or loosen rtol/atol") \
+                    from None
+            if cap is not None:
+                self._steps += int(F.stats()["nsteps"])
+                if self._steps > self.options.max_steps:
+                    raise self._over(f"needs more than {self.options.max_steps} steps")
+            return out
+        return None
 
     def _rk_grid(self, n: int) -> ca.Function:
         if n not in self._rk_grids:
@@ -171,6 +291,10 @@ class Propagator:
         if self.options.method == "cvodes":
             out = self._run_cvodes(n, x0, np.append(P, duration), stiff)
         else:
+            if self._steps is not None:
+                self._steps += n
+                if self._steps > self.options.max_steps:
+                    raise self._over(f"needs more than {self.options.max_steps} steps")
             out = self._rk_grid(n)(x0, P, duration / n)
         return np.vstack([x0, np.asarray(out).T])
 

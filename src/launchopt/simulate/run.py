@@ -11,8 +11,9 @@ Functions the optimizer transcribes.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from ..errors import EventNotReached, InvalidThrow, SimulationError
 from ..expr import Expression, parse
 from ..mechanics import RATE_PREFIX
 from ..throw import Drag, PhaseDefinition, Pulses, Release, Throw, ThrowDefinition, ThrowSpec, define
-from .integrators import IntegratorOptions, Propagator, propagator
+from .integrators import IntegratorOptions, Propagator, TooManySteps, propagator
 from .trajectory import Phase, State, Trajectory
 
 #: Length of one window of integration towards an event, in time units.
@@ -306,6 +307,16 @@ def _to_time(prop: Propagator, ph: PhaseDefinition, P, x0, t0: float, T: float, 
     return t0 + np.linspace(0.0, T - t0, n + 1), X
 
 
+@contextlib.contextmanager
+def _budget(prop: Propagator, ph: PhaseDefinition) -> Iterator[None]:
+    """The integration of one phase under the propagator's step budget, its failure named with the phase."""
+    try:
+        with prop.budget():
+            yield
+    except TooManySteps as err:
+        raise err.in_phase(ph.name) from None
+
+
 def run_phases(definition: ThrowDefinition, P: np.ndarray, options: IntegratorOptions,
                flight_time: float | None = None, upto: int | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """Integrate the phases (up to phase index ``upto``, exclusive); returns each phase's
@@ -327,11 +338,13 @@ def run_phases(definition: ThrowDefinition, P: np.ndarray, options: IntegratorOp
                 what = "release time" if ph.event_name == "release" else f"end of phase {ph.name!r}"
                 after = f" the start of phase {ph.name!r} at {t:.6g}" if t > 0 else " 0"
                 raise InvalidThrow(f"the {what} must come after{after}, got {T:.6g}")
-            run = _to_time(prop, ph, P, x, t, T, spacing, prop.stiff(x, P))
+            with _budget(prop, ph):
+                run = _to_time(prop, ph, P, x, t, T, spacing, prop.stiff(x, P))
         else:
             limit = options.max_flight_time if ph.is_flight else options.max_phase_time
             hint = flight_time if ph.is_flight else None
-            run = _to_event(prop, ph, P, x, t, limit, spacing, hint, prop.stiff(x, P))
+            with _budget(prop, ph):
+                run = _to_event(prop, ph, P, x, t, limit, spacing, hint, prop.stiff(x, P))
         runs.append(run)
         t, x_prev = float(run[0][-1]), run[1][-1]
     return runs

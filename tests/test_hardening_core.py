@@ -1,0 +1,145 @@
+"""Hardening of the numeric core (issue 11): a bounded integration per phase, Ctrl-C as an
+interrupt."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+import launchopt
+from conftest import PAPER, ROOT, run_cli
+
+
+class _Hung(BaseException):
+    """Raised by the alarm in a case that runs too long (not an Exception: main must not catch it)."""
+
+
+@pytest.fixture
+def bounded():
+    """Fail (instead of hanging the suite) when a case runs for more than 30 s."""
+
+    def alarm(signum, frame):
+        raise _Hung
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(30)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, previous)
+
+
+def with_solver(tmp_path, base, solver: str):
+    path = tmp_path / base.name
+    path.write_text(base.read_text() + f"solver: {solver}\n")
+    return path
+
+
+# -- 1. the integration of a phase is bounded -------------------------------------------------
+
+@pytest.mark.parametrize(
+    "base, sets, phase",
+    [
+        ("pendulum_dumbbell.yaml", ["Dw=160000"], "flight"),  # 50000 turns of the rod in flight
+        ("pendulum_dumbbell_fig14.yaml", ["Dv=1e12", "K=0"], "flight"),
+        ("pendulum_dumbbell_fig12.yaml", ["Dw=1e6", "K=0"], "flight"),
+        ("vehicle_trebuchet.yaml", ["l2=0", "t_release=6.2"], "launch"),
+        ("dumbbell_example2_swapped.yaml", ["Px=12345678901234567890"], "flight"),
+    ],
+)
+def test_rates_too_high_for_the_tolerances_end_promptly_naming_the_phase(base, sets, phase, capsys, bounded):
+    argv = ["simulate", PAPER / base]
+    for s in sets:
+        argv += ["--set", s]
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 4, err
+    assert err.count("\n") == 1, err
+    assert f"the integration of phase {phase!r} needs more than" in err and "rtol 1e-12" in err, err
+    assert "solver.max_steps" in err, err
+
+
+def test_the_step_budget_counts_the_steps_of_a_phase(tmp_path, capsys):
+    """RK4 takes duration / step steps: a flight of about 3.26 s at a step of 1e-3 needs more than 3000."""
+    reference = launchopt.load(PAPER / "pendulum_dumbbell.yaml").simulate()
+    assert 3.0 < reference.flight_time < 3.5
+    short = with_solver(tmp_path, PAPER / "pendulum_dumbbell.yaml", "{integrator: rk, step: 0.001, max_steps: 3000}")
+    code, _, err = run_cli(capsys, "simulate", short)
+    assert code == 4 and "the integration of phase 'flight' needs more than 3000 steps" in err, err
+    enough = with_solver(tmp_path, PAPER / "pendulum_dumbbell.yaml", "{integrator: rk, step: 0.001, max_steps: 10000}")
+    rk = launchopt.load(enough).simulate()
+    assert rk.range == pytest.approx(reference.range, rel=1e-9)  # RK4 at 1e-3 against CVODES
+
+
+def test_a_budget_that_is_not_reached_changes_nothing(tmp_path):
+    """The limits on a CVODES call only stop it: a throw within them is integrated the same."""
+    base = PAPER / "pendulum_dumbbell_fig12.yaml"
+    wide = launchopt.load(with_solver(tmp_path, base, "{max_steps: 100000000}")).simulate()
+    tight = launchopt.load(with_solver(tmp_path, base, "{max_steps: 20000}")).simulate()
+    assert tight.range == wide.range and tight.flight_time == wide.flight_time
+
+
+@pytest.mark.parametrize("value, pattern", [("0", "max_steps must be an integer from 100"),
+                                            ("1.5", "max_steps: expected a whole number, got"),
+                                            ("1e12", "max_steps: expected a whole number, got"),
+                                            ("1000000000000", "max_steps must be an integer from 100 to")])
+def test_bad_step_budgets_are_bad_input(value, pattern, tmp_path, capsys):
+    path = with_solver(tmp_path, PAPER / "dumbbell.yaml", f"{{max_steps: {value}}}")
+    code, _, err = run_cli(capsys, "simulate", path)
+    assert code == 2 and err.count("\n") == 1 and pattern in err and "solver" in err, err
+
+
+# -- 2. Ctrl-C -------------------------------------------------------------------------------
+
+def _interrupted_run(argv: list[str], after: float) -> tuple[int, str]:
+    """Run ``launchopt ARGV`` in a subprocess, send it SIGINT ``after`` s after it has imported
+    launchopt, and return its exit code and stderr."""
+    script = ("import sys; from launchopt.cli import main; print('ready', flush=True); "
+              "sys.exit(main(sys.argv[1:]))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    proc = subprocess.Popen([sys.executable, "-c", script, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=env, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(after)
+        assert proc.poll() is None, "ended before the interrupt"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, err
+
+
+def test_ctrl_c_during_a_long_simulation_is_an_interrupt(tmp_path):
+    """A spin of 1600 rad/s with a budget of 1e8 steps integrates for many seconds."""
+    path = with_solver(tmp_path, PAPER / "pendulum_dumbbell.yaml", "{max_steps: 100000000}")
+    code, err = _interrupted_run(["simulate", str(path), "--set", "Dw=1600"], after=3.0)
+    assert code == 130 and err == "launchopt: interrupted\n", (code, err)
+
+
+def test_ctrl_c_during_a_solve_is_an_interrupt(tmp_path):
+    """Wherever it lands (the release scan's CVODES, IPOPT, a verification), CasADi must not turn it
+    into a failure, an internal error or a finished solve."""
+    path = with_solver(tmp_path, ROOT / "problems" / "vehicle_trebuchet_counterweight.yaml",
+                       "{starts: 100, jit: false}")  # many starts: it runs for a minute
+    code, err = _interrupted_run(["solve", str(path)], after=6.0)
+    assert code == 130 and err.endswith("\nlaunchopt: interrupted\n") and "failed" not in err, (code, err)
+
+
+def test_an_interrupt_that_came_through_is_not_raised_again():
+    from launchopt import interrupts
+
+    def raise_one():
+        with interrupts.noted():
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        raise_one()
+    assert not interrupts.pending()
+    interrupts.check()  # nothing to raise
+
