@@ -1,8 +1,9 @@
 """Hardening of the numeric core (issue 11): a bounded integration per phase, Ctrl-C as an
-interrupt."""
+interrupt, custom names CasADi would refuse, and short echoes of long values."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -143,3 +144,79 @@ def test_an_interrupt_that_came_through_is_not_raised_again():
     assert not interrupts.pending()
     interrupts.check()  # nothing to raise
 
+
+# -- 3. custom mechanism names ----------------------------------------------------------------
+
+CUSTOM = PAPER / "pendulum_dumbbell_paper_potential.yaml"
+
+
+def with_custom_name(tmp_path, name: str):
+    path = tmp_path / "named.yaml"
+    text = CUSTOM.read_text()
+    assert "name: paper_pendulum_dumbbell\n" in text
+    path.write_text(text.replace("name: paper_pendulum_dumbbell\n", f"name: {json.dumps(name)}\n", 1))
+    return path
+
+
+@pytest.mark.parametrize("name", ["my model", "(paper_pendulum_dumbbell)*-1", "a__b", "_a", "a_", "9a",
+                                  "\u00e9t\u00e9"])
+def test_custom_mechanism_names_casadi_refuses_are_bad_input(name, tmp_path, capsys):
+    code, _, err = run_cli(capsys, "simulate", with_custom_name(tmp_path, name))
+    assert code == 2 and err.count("\n") == 1, err
+    assert "model.custom.name" in err and "not a valid mechanism name" in err and "single underscores" in err, err
+
+
+def test_a_custom_mechanism_name_of_letters_digits_and_underscores_works(tmp_path):
+    renamed = launchopt.load(with_custom_name(tmp_path, "My_pendulum_2")).simulate()
+    assert renamed.model == "My_pendulum_2"
+    assert renamed.range == launchopt.load(CUSTOM).simulate().range
+
+
+# -- 4. long values are echoed short ----------------------------------------------------------
+
+LONG = 5000
+
+
+def _message(call) -> str:
+    with pytest.raises(launchopt.ProblemError) as info:
+        call()
+    return str(info.value)
+
+
+def _replace_once(path, old: str, new: str) -> str:
+    text = path.read_text()
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+DUMBBELL = PAPER / "dumbbell.yaml"
+
+
+@pytest.mark.parametrize(
+    "what, make",
+    [
+        ("a parameter key that is no name",  # '? key' with ': value' below: YAML's long keys
+         lambda: _replace_once(DUMBBELL, "  h: 5\n", f"  h: 5\n  ? '1{'a' * LONG}'\n  : 5\n")),
+        ("an unknown model", lambda: _replace_once(DUMBBELL, "name: dumbbell", f"name: m{'z' * LONG}")),
+        ("an unknown preset",
+         lambda: _replace_once(DUMBBELL, "name: dumbbell", f"name: dumbbell\n  preset: {'p' * LONG}")),
+        ("an unknown model parameter",
+         lambda: _replace_once(DUMBBELL, "name: dumbbell", f"name: dumbbell\n  params:\n    ? {'q' * LONG}\n    : 1")),
+        ("a value that is not a number",
+         lambda: _replace_once(DUMBBELL, "  h: 5\n", f"  h: 5\n  nan_value: 1e308*10 - 1e308*10 + 0.{'0' * 1900}1\n")),
+        ("a bad custom coordinate", lambda: _replace_once(CUSTOM, "coordinates: [u, v, w]",
+                                                          f"coordinates: [u, v, '1{'w' * LONG}']")),
+        ("a bad custom name", lambda: _replace_once(CUSTOM, "name: paper_pendulum_dumbbell", f"name: {'a b' * LONG}")),
+    ],
+)
+def test_long_values_in_problem_files_are_echoed_short(what, make):
+    text = make()
+    message = _message(lambda: launchopt.loads(text).simulate())
+    assert len(message) < 600 and "..." in message, (what, len(message), message[:300])
+
+
+@pytest.mark.parametrize("overrides", [{"k" * LONG: 1}, {"K": "b" * 1500}])
+def test_long_overrides_are_echoed_short(overrides):
+    problem = launchopt.load(DUMBBELL)
+    message = _message(lambda: problem.with_parameters(overrides))
+    assert len(message) < 600 and "..." in message, (len(message), message[:300])

@@ -39,16 +39,22 @@ release (the launch block's rule, or its own ``end``)::
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import casadi as ca
 
 from .expr import RESERVED_NAMES, Expression, ExpressionError, parse_comparison
 from .mechanics import RATE_PREFIX, Mechanism, Point, Symbols
+from .messages import shorten
 from .throw.spec import DIRECTIONS, AtTime, Condition, Contact, LaunchPhase, Model, OnEvent, PulseScheme, Tension
 from .yamlfile import Section, describe, suggestion
 
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
+
+#: A mechanism's name, which starts the names of its CasADi Functions (CasADi allows no spaces and no
+#: "__").
+_MECHANISM_NAME = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
 
 
 @dataclass(frozen=True)
@@ -64,9 +70,9 @@ class Custom:
 def _check_names(sec: Section, key: str, names: list[str]) -> None:
     for name in names:
         if not name or not set(name) <= _NAME_CHARS or name[0].isdigit() or name.startswith("__"):
-            raise sec.error(key, f"{name!r} is not a valid name")
+            raise sec.error(key, f"{shorten(name)!r} is not a valid name")
         if name in RESERVED_NAMES:
-            raise sec.error(key, f"{name!r} is the name of a constant or function of expressions")
+            raise sec.error(key, f"{shorten(name)!r} is the name of a constant or function of expressions")
 
 
 def _names(sec: Section, key: str) -> list[str]:
@@ -90,6 +96,9 @@ def build_custom(sec: Section, outside: set[str] = frozenset()) -> Custom:
     the problem's named parameters and design variables (its phases' expressions may use
     them)."""
     name = sec.text("name", default="custom")
+    if not _MECHANISM_NAME.fullmatch(name):  # it names CasADi Functions: '<name>_masses', ...
+        raise sec.error("name", f"{shorten(name)!r} is not a valid mechanism name: expected a letter, then letters, "
+                        "digits and single underscores, not at the end (e.g. my_trebuchet)")
     coordinates = _names(sec, "coordinates")
     defaults = {"g": 9.81, **_numbers(sec, "parameters")}
     try:
@@ -147,18 +156,17 @@ def build_custom(sec: Section, outside: set[str] = frozenset()) -> Custom:
     rate_names = {RATE_PREFIX + c for c in coordinates}
     for key in initial_sec.keys() if initial_sec else []:
         if key not in set(coordinates) | rate_names:
-            raise initial_sec.error(key, f"not a coordinate or rate of {name!r}{suggestion(key, coordinates)}")
+            raise initial_sec.error(key, f"not a coordinate or rate of {shorten(name)!r}{suggestion(key, coordinates)}")
         initial[key] = initial_sec.constant(key, defaults)
         initial_exprs[key] = initial_sec.expression(key, set(defaults))
 
     payload = sec.text("payload")
     if payload is not None and payload not in point_names:
-        raise sec.error(
-            "payload", f"no point {payload!r}; points: {', '.join(point_names)}{suggestion(payload, point_names)}"
-        )
+        raise sec.error("payload", f"no point {shorten(payload)!r}; points: {', '.join(point_names)}"
+                        f"{suggestion(payload, point_names)}")
     spin = sec.text("spin")
     if spin is not None and spin not in coordinates:
-        raise sec.error("spin", f"not a coordinate: {spin!r}{suggestion(spin, coordinates)}")
+        raise sec.error("spin", f"not a coordinate: {shorten(spin)!r}{suggestion(spin, coordinates)}")
     for key in ("spin", "pulses"):
         if payload and key in sec:
             raise sec.error(key, "only a free body (no payload) spins or is launched by pulses")
@@ -229,7 +237,7 @@ def conditions(sec: Section, key: str, allowed: set[str], single: bool = False):
         except ExpressionError as err:
             raise sec.error(key, str(err)) from None
         for bad in sorted((lhs.names | rhs.names) - allowed):
-            raise sec.error(key, f"unknown name {bad!r} in {text!r}{suggestion(bad, allowed)}")
+            raise sec.error(key, f"unknown name {shorten(bad)!r} in {shorten(text)!r}{suggestion(bad, allowed)}")
         out.append(Condition(lhs, op, rhs))
     return out[0] if single else tuple(out)
 
@@ -249,7 +257,7 @@ def _phases(sec: Section, mechanism: Mechanism, parameters: set[str], drawable: 
         name = ph.text("name", required=True)
         _check_names(ph, "name", [name])
         if name in seen or name == "flight":
-            raise ph.error("name", f"phase name {name!r} is used twice (or is the flight's)")
+            raise ph.error("name", f"phase name {shorten(name)!r} is used twice (or is the flight's)")
         seen.add(name)
         contacts = []
         c_sec = ph.section("contacts")
@@ -294,7 +302,7 @@ def _phases(sec: Section, mechanism: Mechanism, parameters: set[str], drawable: 
                 end = OnEvent(expr, DIRECTIONS[direction], ename, conditions(e_sec, "guard", allowed))
             e_sec.finish()
         elif not last:
-            raise ph.error(None, f"phase {name!r} needs an 'end' (only the last one ends at the release)")
+            raise ph.error(None, f"phase {shorten(name)!r} needs an 'end' (only the last one ends at the release)")
         when = conditions(ph, "when", parameters, single=True)
         stabilization = ph.number("stabilization", 10.0, positive=True)
         ph.finish()
@@ -311,7 +319,8 @@ def _pulses(sec: Section, coordinates, point_names, defaults) -> tuple[PulseSche
     for pulse in paper_sec.keys() if paper_sec else []:
         coordinate = paper_sec.text(pulse)
         if coordinate not in coordinates:
-            raise paper_sec.error(pulse, f"expected a coordinate ({', '.join(coordinates)}), got {coordinate!r}")
+            raise paper_sec.error(pulse, f"expected a coordinate ({', '.join(coordinates)}), "
+                                  f"got {shorten(coordinate)!r}")
         paper[pulse] = coordinate
     impulse, directions = {}, {}
     imp_sec = p_sec.section("impulse")
@@ -332,6 +341,7 @@ def _links(sec: Section, drawable: list[str]) -> tuple[tuple[str, str], ...]:
     links = []
     for pair in value:
         if not (isinstance(pair, list) and len(pair) == 2 and all(p in drawable for p in pair)):
-            raise sec.error("links", f"each link is a pair of points or markers ({', '.join(drawable)}), got {pair!r}")
+            raise sec.error("links", f"each link is a pair of points or markers ({', '.join(drawable)}), "
+                            f"got {shorten(repr(pair))}")
         links.append((pair[0], pair[1]))
     return tuple(links)

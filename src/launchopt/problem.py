@@ -35,6 +35,7 @@ from .designfile import ExpectCase, SweepSpec, read_design, read_expect, read_so
 from .errors import InvalidThrow, ProblemError
 from .expr import RESERVED_NAMES, Expression, ExpressionError, parse
 from .mechanics import RATE_PREFIX
+from .messages import shorten
 from .optimize.spec import Design, DesignProblem, SolverOptions
 from .simulate import IntegratorOptions, Trajectory, simulate
 from .simulate.trajectory import Phase
@@ -128,20 +129,20 @@ class Problem:
         params = dict(self.parameters)
         locations = dict(self.locations)
         for key, value in overrides.items():
-            where = f"{label} {key}"
+            where = f"{label} {shorten(key)}"
             if key not in params:
                 if key in self.model_parameters:
                     raise ProblemError(f"{where}: {self.name} sets the model parameter {key!r} in model.params: "
                                        "change it there")
                 hint = suggestion(key, params) or (f"; named parameters: {', '.join(params)}" if params else "")
-                raise ProblemError(f"{where}: {self.name} has no named parameter {key!r}{hint}")
+                raise ProblemError(f"{where}: {self.name} has no named parameter {shorten(key)!r}{hint}")
             try:
                 params[key] = parse(value)
             except ExpressionError as err:
                 raise ProblemError(f"{where}: {err}") from None
             earlier = list(params)[: list(params).index(key)]
             for name in sorted(params[key].names - set(earlier)):
-                raise ProblemError(f"{where}: unknown name {name!r}{suggestion(name, earlier)}")
+                raise ProblemError(f"{where}: unknown name {shorten(name)!r}{suggestion(name, earlier)}")
             locations[f"parameters.{key}"] = f"{where}: parameters.{key}"
         return replace(self, parameters=params, locations=locations)
 
@@ -175,7 +176,7 @@ class Problem:
         except ExpressionError as err:
             raise self._error(where, str(err)) from None
         if not math.isfinite(value):
-            raise self._error(where, f"{expr.text!r} is {value}; expected a finite number")
+            raise self._error(where, f"{shorten(expr.text)!r} is {value}; expected a finite number")
         return value
 
     def _where(self) -> str:
@@ -501,7 +502,7 @@ def _named_parameters(top: Section) -> dict[str, Expression]:
     params: dict[str, Expression] = {}
     for key in sec.keys() if sec else []:
         if key in RESERVED_NAMES or not key.isidentifier() or key.startswith("__"):
-            raise sec.error(key, f"{key!r} cannot name a parameter (a constant, a function or not a name)")
+            raise sec.error(key, f"{shorten(key)!r} cannot name a parameter (a constant, a function or not a name)")
         params[key] = sec.expression(key, set(params))
     return params
 
@@ -525,18 +526,18 @@ def _model(top: Section, params: dict[str, Expression], variables: list[str] = (
             model = models.get(raw_name)
         except KeyError:
             known = models.names() + list(models.aliases())
-            raise top.error("model", f"unknown model {raw_name!r}{suggestion(raw_name, known)}; "
+            raise top.error("model", f"unknown model {shorten(raw_name)!r}{suggestion(raw_name, known)}; "
                             f"built-in models: {', '.join(models.names())}") from None
     preset, model_params, initial = None, {}, {}
     if sec is not None:
         preset = sec.text("preset")
         if preset is not None and preset not in model.presets:
-            raise sec.error("preset", f"model {model.name!r} has no preset {preset!r}"
+            raise sec.error("preset", f"model {model.name!r} has no preset {shorten(preset)!r}"
                             f"{suggestion(preset, model.presets)}; presets: {', '.join(model.presets) or 'none'}")
         p_sec = sec.section("params")
         for key in p_sec.keys() if p_sec else []:
             if key not in model.defaults:
-                raise p_sec.error(key, f"model {model.name!r} has no parameter {key!r}"
+                raise p_sec.error(key, f"model {model.name!r} has no parameter {shorten(key)!r}"
                                   f"{suggestion(key, model.defaults)}; parameters: {', '.join(model.defaults)}")
             if key in params:
                 raise p_sec.error(key, f"{key!r} is also a named parameter: set it in one place")
