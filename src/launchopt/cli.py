@@ -548,7 +548,8 @@ def _main(argv: list[str], debug: bool) -> int:
         args = _parser().parse_args(argv)
         code = _run(args)
         sys.stdout.flush()  # here, not at exit: a reader that went away is handled below
-        interrupts.check()  # a Ctrl-C that CasADi swallowed: the command was cut short
+        if code != 130:  # (a study reports its own interrupt)
+            interrupts.check()  # a Ctrl-C that CasADi swallowed: the command was cut short
         return code
     except _UsageError as err:
         _error(f"launchopt: error: {err} (see launchopt --help)")
