@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 import launchopt
-from launchopt import models
+from launchopt import flight, models
 from launchopt.cli import main
 from launchopt.simulate import Pulses, Release, Throw, simulate
 
@@ -135,7 +135,7 @@ def test_stiff_drag_falls_back_to_bdf_and_says_why(capsys):
     traj = launchopt.load(PAPER / "dumbbell.yaml").with_parameters({"K": "1e6"}).simulate()
     vc = traj.departure.vy
     M = 50.0
-    t = launchopt.flight.linear_drag_landing_time(vc, M, 1e6)
+    t = flight.linear_drag_landing_time(vc, M, 1e6)
     assert traj.flight_time == pytest.approx(t, rel=1e-6)
 
 
