@@ -423,13 +423,15 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
     guess = np.clip(problem.guess, ctx.lb, ctx.ub)
     if warm is not None and warm.variables:
         z = np.array([warm.variables.get(n, g) for n, g in zip(names, guess)])
-        branch, durations, runs = ctx.guess_run(z)
+        branch = branch_at(problem.definition, problem.inputs(z))
         nlp = ctx.nlp(branch)
         w = np.asarray(warm.warm.get("w", []), dtype=float)
         if w.size == nlp.nw and _same_branch(warm.warm.get("branch"), branch):
-            w = w.copy()
+            w = w.copy()  # the warm NLP's own variables: no simulation of the guess is needed
             w[: nlp.nz] = z / ctx.setting.scales
             return [("warm", nlp, w, None, _previous_run(warm, nlp))]
+        branch, durations, runs = ctx.guess_run(z)
+        nlp = ctx.nlp(branch)
         return [("warm", nlp, ctx.start_w(nlp, z, durations, runs), None, None)]
     r = names.index(problem.release_variable) if problem.release_variable in names and scannable(problem) else None
     count = ctx.options.starts
