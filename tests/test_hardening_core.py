@@ -220,3 +220,24 @@ def test_long_overrides_are_echoed_short(overrides):
     problem = launchopt.load(DUMBBELL)
     message = _message(lambda: problem.with_parameters(overrides))
     assert len(message) < 600 and "..." in message, (len(message), message[:300])
+
+
+@pytest.mark.parametrize("width", [1e-4, 1e-7])
+def test_a_narrow_release_window_is_scanned_without_sizing_the_run_by_it(width, bounded):
+    """A release window far narrower than the launch ([1, 1 + width] for M2, whose best release
+    at K = 5 is 1.1466) once sized the scan's run by the window (1e-7: 74.5 GiB asked for). Now
+    the run is bounded and the window read between its samples: the optimum is the window's
+    upper end (the range still rises there), as a simulation at both ends confirms."""
+    from conftest import PROBLEMS
+
+    text = (PROBLEMS / "floating_arm_release.yaml").read_text()
+    old = "t_release: {lower: 0.05, upper: 2.0}"
+    assert old in text
+    upper = 1.0 + width
+    problem = launchopt.loads(text.replace(old, f"t_release: {{lower: 1.0, upper: {upper!r}}}"))
+    sol = problem.solve(trajectory=False, sensitivities=False)
+    assert sol.optimal, sol.message
+    assert sol.variables["t_release"] == pytest.approx(upper, abs=1e-9)
+    at_upper = problem.simulate({"t_release": upper}).range
+    assert sol.quantities["range"] == pytest.approx(at_upper, rel=1e-9)
+    assert at_upper > problem.simulate({"t_release": 1.0}).range

@@ -96,6 +96,11 @@ class Launch:
     needed: frozenset          # the path quantities the design uses
 
 
+#: A release scan's launch run holds at most this many times ``samples`` (a release window far
+#: narrower than the launch is read between them, by the cubic Hermite interpolant).
+MAX_DENSE = 20
+
+
 def scan_launch(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, samples: int) -> Launch:
     """The launch of the design ``z`` run far enough for every release with the release
     variable in ``[lo, hi]`` (a time, or the level of the release event: ``samples`` levels
@@ -124,6 +129,7 @@ def scan_launch(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sam
         first = max(lo, t0)
         if hi > first:
             n = max(samples, int(math.ceil(samples * (hi - t0) / max(hi - first, 1e-12))))
+            n = min(n, MAX_DENSE * samples)  # a narrow window is interpolated (release_grid)
             dense = (t0 + np.linspace(0.0, hi - t0, n + 1), prop.grid(x0, P, hi - t0, n))
         else:
             dense = (np.array([t0]), x0[None, :])
@@ -148,8 +154,12 @@ def release_grid(launch: Launch, lo: float, hi: float, samples: int) -> np.ndarr
     time, ``samples`` levels for an event."""
     ph = launch.problem.definition.phases[launch.release]
     if ph.end == "time":
-        T = launch.dense[0]
-        return T[(T >= max(lo, launch.t0) - 1e-12) & (T > launch.t0)]
+        T, first = launch.dense[0], max(lo, launch.t0)
+        inside = T[(T >= first - 1e-12) & (T > launch.t0)]
+        if inside.size >= samples or not hi > first:
+            return inside
+        values = np.linspace(first, hi, samples)  # a window narrower than the run's samples
+        return values[values > launch.t0]
     return np.linspace(lo, hi, samples)
 
 
