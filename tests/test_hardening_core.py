@@ -241,3 +241,27 @@ def test_a_narrow_release_window_is_scanned_without_sizing_the_run_by_it(width, 
     at_upper = problem.simulate({"t_release": upper}).range
     assert sol.quantities["range"] == pytest.approx(at_upper, rel=1e-9)
     assert at_upper > problem.simulate({"t_release": 1.0}).range
+
+
+@pytest.mark.parametrize("key, value", [("intervals", 1_000_000), ("steps", 10**7), ("starts", 5000),
+                                        ("scan", 10**7), ("max_iter", 10**9), ("refinements", 50)])
+def test_solver_sizes_beyond_their_limits_are_bad_input(key, value, tmp_path, capsys):
+    """`solver: {intervals: 1000000}` ran past 90 s: every size the solver block sets is bounded
+    before anything is built, in one line naming the key and the limit."""
+    from conftest import PROBLEMS
+    from launchopt.optimize.spec import SOLVER_LIMITS
+
+    path = with_solver(tmp_path, PROBLEMS / "dumbbell_min_pulse.yaml", f"{{{key}: {value}}}")
+    code, _, err = run_cli(capsys, "solve", path)
+    assert code == 2 and f"solver.{key}" in err and f"at most {SOLVER_LIMITS[key]}" in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_refined_meshes_stop_at_the_limits():
+    from launchopt.optimize.spec import SOLVER_LIMITS, SolverOptions
+
+    with pytest.raises(ValueError, match="intervals must be at most"):
+        SolverOptions(intervals=SOLVER_LIMITS["intervals"] + 1)
+    assert SolverOptions(steps=90_000).refined(4).steps == SOLVER_LIMITS["steps"]
+    assert SolverOptions(transcription="collocation", intervals=4000).refined(2).intervals == SOLVER_LIMITS["intervals"]
+    assert SolverOptions(steps=300).refined(4).steps == 1200  # below the limits nothing changes

@@ -33,6 +33,7 @@ from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
 from .messages import shorten
 from .optimize.spec import (
     QUANTITY_NAMES,
+    SOLVER_LIMITS,
     Constraint,
     Design,
     PathConstraint,
@@ -282,6 +283,8 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
             value = sec.raw(key)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "refinements" else 1):
                 raise sec.error(key, f"expected a positive whole number, got {describe(value)}")
+            if value > SOLVER_LIMITS.get(key, value):
+                raise sec.error(key, f"expected at most {SOLVER_LIMITS[key]}, got {describe(value)}")
             values[key] = value
     for key in ("tol", "verify_tol"):
         if key in sec:

@@ -124,6 +124,12 @@ class Design:
         return repr(key)
 
 
+#: Largest sizes the solver options may ask for (a mesh, a search, IPOPT's iterations): beyond
+#: them an NLP or a scan would take more memory or time than any design here needs.
+SOLVER_LIMITS = {"intervals": 5000, "steps": 100_000, "starts": 1000, "scan": 100_000, "max_iter": 100_000,
+                 "refinements": 10}
+
+
 @dataclass(frozen=True)
 class SolverOptions:
     """How the NLP is transcribed and solved.
@@ -180,6 +186,9 @@ class SolverOptions:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        for name, limit in SOLVER_LIMITS.items():
+            if getattr(self, name) > limit:
+                raise ValueError(f"{name} must be at most {limit}, got {getattr(self, name)}")
         if not 1 <= self.degree <= 9:
             raise ValueError(f"degree must be between 1 and 9, got {self.degree}")
         if self.refinements < 0:
@@ -203,11 +212,9 @@ class SolverOptions:
         """The same options on a mesh ``factor`` times as fine."""
         from dataclasses import replace
 
-        if self.transcription == "collocation":
-            return replace(self, intervals=factor * self.intervals)
-        if self.integrator == "rk":
-            return replace(self, steps=factor * self.steps)
-        return replace(self, intervals=factor * self.intervals)
+        if self.transcription == "multiple_shooting" and self.integrator == "rk":
+            return replace(self, steps=min(factor * self.steps, SOLVER_LIMITS["steps"]))
+        return replace(self, intervals=min(factor * self.intervals, SOLVER_LIMITS["intervals"]))
 
 
 def default_intervals(transcription: str, integrator: str) -> int:
