@@ -125,6 +125,9 @@ class Design:
         return repr(key)
 
 
+#: Default seconds a design solve may take (solver.time_limit).
+TIME_LIMIT = 600.0
+
 #: Largest sizes the solver options may ask for (a mesh, a search, IPOPT's iterations): beyond
 #: them an NLP or a scan would take more memory or time than any design here needs.
 SOLVER_LIMITS = {"intervals": 5000, "steps": 100_000, "starts": 1000, "scan": 100_000, "max_iter": 100_000,
@@ -161,9 +164,10 @@ class SolverOptions:
     jit
         Compile the NLP's functions to C (cached on disk) instead of interpreting them.
     time_limit
-        Seconds the whole solve may take (None: no limit): each IPOPT run gets the time that
-        is left as its ``max_wall_time``, and the deadline is checked between runs and
-        scans; a solve that runs out reports ``failed`` (with the best verified design so far).
+        Seconds the whole solve may take (default TIME_LIMIT, 600 s, ten times the slowest
+        shipped design on a loaded 2-core machine; None: no limit): each IPOPT run gets the
+        time that is left as its ``max_wall_time``, and the deadline is checked between runs
+        and scans; a solve that runs out reports ``failed`` (with the best verified design so far).
     """
 
     transcription: str = "multiple_shooting"
@@ -179,7 +183,7 @@ class SolverOptions:
     verify_tol: float = 1e-7
     refinements: int = 3
     jit: bool = True
-    time_limit: float | None = None
+    time_limit: float | None = TIME_LIMIT
 
     def __post_init__(self):
         if self.transcription not in TRANSCRIPTIONS:
