@@ -265,3 +265,19 @@ def test_refined_meshes_stop_at_the_limits():
     assert SolverOptions(steps=90_000).refined(4).steps == SOLVER_LIMITS["steps"]
     assert SolverOptions(transcription="collocation", intervals=4000).refined(2).intervals == SOLVER_LIMITS["intervals"]
     assert SolverOptions(steps=300).refined(4).steps == 1200  # below the limits nothing changes
+
+
+def test_out_of_reach_is_claimed_only_where_the_mesh_resolves_the_miss():
+    """The paper-convention dumbbell asked for 10000 (at most about 1000 within its bounds): the
+    elastic NLP's closest design spins 154 turns, where RK4 on 200 steps is off by far more
+    than the miss (re-simulated range 3e-8). That proves nothing, and the report says so
+    instead of a 'best achievable' that the re-simulation contradicts; where the mesh resolves
+    the miss (the impulse dumbbell asked for 2000: 802 at J1 = J2 = 5000) it stays out of reach."""
+    from conftest import PROBLEMS
+
+    paper = launchopt.load(PROBLEMS / "dumbbell_min_pulse_paper.yaml").with_parameters({"target": "10000"})
+    sol = paper.solve(trajectory=False, sensitivities=False)
+    assert sol.status == "failed" and "does not resolve" in sol.message, sol.message
+    impulse = launchopt.load(PROBLEMS / "dumbbell_min_pulse.yaml").with_parameters({"target": "2000"})
+    sol = impulse.solve(trajectory=False, sensitivities=False)
+    assert sol.status == "out_of_reach" and "best achievable 802.01" in sol.message, sol.message

@@ -1131,6 +1131,15 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations, se
         rhs = _rhs_values(ctx, nlp, elastic, q)
         lhs = verified.lhs if verified.trajectory is not None else elastic.lhs
         cons = _constraint_reports(ctx, lhs, np.zeros(nlp.n_user), rhs)
+        # a miss is proven only where the mesh's error there is smaller than the miss itself
+        unresolved = [c.text for i, c in enumerate(cons) if verified.trajectory is not None
+                      and c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))
+                      and not abs(float(elastic.lhs[i]) - float(verified.lhs[i])) < c.violation]
+        if unresolved:
+            return plain("failed", f"{'; '.join(unresolved)} looks out of reach, but the NLP's mesh does not resolve "
+                         "the throw at the closest design it found (the CVODES re-simulation differs by more than "
+                         f"the miss; {_describe(nlp.options)}): refine the mesh (solver.steps or solver.intervals) "
+                         "to decide", elastic, verified, cons)
         missed = [
             f"{c.text} (best achievable {c.lhs:.8g})"
             for c in cons
