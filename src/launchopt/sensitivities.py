@@ -180,16 +180,21 @@ def solve_robust(problem, design_problem, warm, trajectory: bool, sensitivities:
         return sol
     fixed = {n for n, _ in problem.design.scenarios}
     names = [n for n in problem.parameters if n in design_problem.named and n not in fixed]
-    try:
-        dz = scenario_sensitivity(design_problem, thetas, sol)  # variables x named x scenarios
-        kkt = sum(dz[:, :, s] @ parameter_jacobian(case, names, design_problem.named) for s, case in enumerate(cases))
-    except (KeyError, np.linalg.LinAlgError, RuntimeError):
-        kkt = None
-    out = solution_sensitivities(problem, design_problem, sol, None)
-    if kkt is not None:
-        out["parameters"] = {v: {n: float(kkt[i, j]) for j, n in enumerate(names)}
-                             for i, v in enumerate(design_problem.design.names)}
-    return replace(sol, sensitivities=out)
+
+    def compute() -> dict[str, Any]:
+        try:
+            dz = scenario_sensitivity(design_problem, thetas, sol)  # variables x named x scenarios
+            kkt = sum(dz[:, :, s] @ parameter_jacobian(case, names, design_problem.named)
+                      for s, case in enumerate(cases))
+        except (KeyError, np.linalg.LinAlgError, RuntimeError):
+            kkt = None
+        out = solution_sensitivities(problem, design_problem, sol, None)
+        if kkt is not None:
+            out["parameters"] = {v: {n: float(kkt[i, j]) for j, n in enumerate(names)}
+                                 for i, v in enumerate(design_problem.design.names)}
+        return out
+
+    return replace(sol, sensitivities=LazySensitivities(compute))
 
 
 #: Scenarios listed one per line by ``solve`` (more are summarized).
