@@ -122,7 +122,7 @@ class Evaluator:
         dense = all(function.sparsity_in(i).is_dense() for i in range(function.n_in())) and \
             all(function.sparsity_out(i).is_dense() for i in range(function.n_out()))
         size = sum(r * c for r, c in self.shapes_in + self.shapes_out)
-        self.buffered = dense and size > 0
+        self.buffered = dense and size > 0 and hasattr(function, "buffer")  # FunctionBuffer: CasADi >= 3.6
         self.keep = size <= self.KEEP
         self._local = threading.local()
 
@@ -158,7 +158,11 @@ class Evaluator:
                 values.append(x.reshape(r, c))
             else:
                 return self.function(*args)
-        buffer, run, ins, outs = self._buffers()
+        try:
+            buffer, run, ins, outs = self._buffers()
+        except (NotImplementedError, RuntimeError, TypeError):  # a CasADi whose buffers take other arguments
+            self.buffered = False
+            return self.function(*args)
         for a, x in zip(ins, values):
             a[:] = x.ravel(order="F")
         run()
