@@ -207,6 +207,18 @@ class _Rows:
     user: slice = field(default_factory=lambda: slice(0, 0))
 
 
+def state_guess(runs, k: int, taus: np.ndarray, nx: int) -> np.ndarray:
+    """Phase ``k``'s states at the normalized times ``taus`` (nx x len(taus)), interpolated in
+    a simulation's ``runs`` (a phase run to one state repeats it; no runs: zeros)."""
+    if runs is not None and len(runs[k][0]) > 1:
+        t, X = runs[k]
+        s = (t - t[0]) / (t[-1] - t[0])
+        return np.array([np.interp(taus, s, X[:, i]) for i in range(nx)])
+    if runs is not None:
+        return np.repeat(runs[k][1][:1].T, len(taus), axis=1)
+    return np.zeros((nx, len(taus)))
+
+
 class DesignNLP:
     """The NLP of one design problem for one set of solver options and one branch; built
     once, solved often.
@@ -378,15 +390,7 @@ class DesignNLP:
             if segment:
                 sigma = splits[k]
                 taus = sigma * taus if segment == "a" else sigma + (1 - sigma) * taus
-            if runs is not None and len(runs[k][0]) > 1:
-                t, X = runs[k]
-                s = (t - t[0]) / (t[-1] - t[0])
-                block = np.array([np.interp(taus, s, X[:, i]) for i in range(nx)])
-            elif runs is not None:
-                block = np.repeat(runs[k][1][:1].T, len(taus), axis=1)
-            else:
-                block = np.zeros((nx, len(taus)))
-            parts.append(block.ravel(order="F"))
+            parts.append(state_guess(runs, k, taus, nx).ravel(order="F"))
         return np.concatenate([np.asarray(p, float).ravel() for p in parts])
 
     def _split_guess(self, j: int, k: int, runs, P: np.ndarray) -> float:

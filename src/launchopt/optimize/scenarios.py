@@ -34,7 +34,7 @@ from ..codegen import nlp_solver
 from ..errors import InvalidThrow, SimulationError
 from ..simulate.run import run_phases, simulate, validate
 from .designer import ACTIVE_TOL, FEASIBILITY_TOL, GUESS_INTEGRATOR, VERIFY_INTEGRATOR, _describe, setting_of
-from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, transcribe
+from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, state_guess, transcribe
 from .sensitivity import bound_derivatives, kkt_sensitivity
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
@@ -165,16 +165,7 @@ class ScenarioNLP:
             parts.append(np.maximum(np.asarray(durations, float), 1e-3) if durations is not None
                          else np.ones(len(free)))
             for k, taus, _ in graph.taus:
-                nx = self.problem.definition.phases[k].nx
-                if runs is not None and len(runs[k][0]) > 1:
-                    t, X = runs[k]
-                    s = (t - t[0]) / (t[-1] - t[0])
-                    block = np.array([np.interp(taus, s, X[:, i]) for i in range(nx)])
-                elif runs is not None:
-                    block = np.repeat(runs[k][1][:1].T, len(taus), axis=1)
-                else:
-                    block = np.zeros((nx, len(taus)))
-                parts.append(block.ravel(order="F"))
+                parts.append(state_guess(runs, k, taus, self.problem.definition.phases[k].nx).ravel(order="F"))
         parts.append(np.zeros(self.n_extra))
         return np.concatenate(parts)
 
