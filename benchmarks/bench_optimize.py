@@ -9,8 +9,7 @@ problems/peers/pytrebuchet_hcw_design.yaml and _design_taut.yaml):
   IPOPT, CVODES verification), of ``sol.ipopt_time`` (IPOPT alone, as the solution reports
   it), of the wall time of every ``DesignNLP.solve`` call measured from outside ("NLP
   calls": IPOPT with the NLP evaluations just before and after it; ``sol.ipopt_time`` counts
-  only the accepted run of each trust-region polish, so where the box moves it reports a
-  fraction of the time IPOPT really takes), the IPOPT iterations, the status and the
+  every IPOPT run, the trust-region polishes' and the elastic ones), the IPOPT iterations, the status and the
   objective; "agreement" is the scipy way's throw at launchopt's optimum against launchopt's
   verified quantities (largest deviation relative to max(1, |value|));
 - the scipy way: ``scipy.optimize.minimize`` with finite differences over the scipy-way

@@ -4,6 +4,7 @@ interrupt, custom names CasADi would refuse, and short echoes of long values."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -268,15 +269,31 @@ def test_refined_meshes_stop_at_the_limits():
 
 
 def test_out_of_reach_is_claimed_only_where_the_mesh_resolves_the_miss():
-    """The paper-convention dumbbell asked for 10000 (at most about 1000 within its bounds): the
-    elastic NLP's closest design spins 154 turns, where RK4 on 200 steps is off by far more
-    than the miss (re-simulated range 3e-8). That proves nothing, and the report says so
-    instead of a 'best achievable' that the re-simulation contradicts; where the mesh resolves
-    the miss (the impulse dumbbell asked for 2000: 802 at J1 = J2 = 5000) it stays out of reach."""
-    from conftest import PROBLEMS
+    """The paper-convention dumbbell asked for 10000 (at most about 1000 within its bounds).
+    Its flight in closed form resolves any miss: out of reach, with the longest throw in the
+    bounds (Px = Py = 100, the corner: vx = 100, vy = m2 h Py / M = 250, k = K / M = 0.1; its
+    range from eq 14, the landing by bisection here). With the flight transcribed by RK4 on
+    200 steps the elastic NLP's closest design spins 154 turns, far beyond what the mesh
+    follows (re-simulated range 3e-8): that proves nothing, and the report says so instead of
+    a 'best achievable' that the re-simulation contradicts. Where the mesh resolves the miss
+    (the impulse dumbbell asked for 2000: 802 at J1 = J2 = 5000) it stays out of reach."""
+    from conftest import PROBLEMS, G
 
     paper = launchopt.load(PROBLEMS / "dumbbell_min_pulse_paper.yaml").with_parameters({"target": "10000"})
     sol = paper.solve(trajectory=False, sensitivities=False)
+    k, vx, vy = 0.1, 100.0, 250.0
+
+    def height(t: float) -> float:
+        return (vy + G / k) * (1 - math.exp(-k * t)) / k - G * t / k
+
+    lo, hi = 1.0, 100.0  # height > 0, < 0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if height(mid) > 0 else (lo, mid)
+    longest = vx * (1 - math.exp(-k * lo)) / k
+    assert sol.status == "out_of_reach", sol.message
+    assert abs(sol.quantities["range"] - longest) < 1e-6 * longest, (sol.quantities["range"], longest)
+    sol = paper.solve(trajectory=False, sensitivities=False, flight="transcribed")
     assert sol.status == "failed" and "does not resolve" in sol.message, sol.message
     impulse = launchopt.load(PROBLEMS / "dumbbell_min_pulse.yaml").with_parameters({"target": "2000"})
     sol = impulse.solve(trajectory=False, sensitivities=False)

@@ -102,12 +102,43 @@ def test_point_mass_best_angle_matches_the_lambert_w_closed_form(K):
 
 # -- shipped problems: transcriptions agree, verification agrees --------------------------
 
+# the defaults write a flight that has a closed form as it: the other transcriptions here
+# transcribe the flight too, so that they are an independent route to the same optimum
 TRANSCRIPTIONS = {
-    "collocation": dict(transcription="collocation", intervals=60, hessian="limited-memory"),
-    "multiple_shooting_rk": dict(intervals=4),
-    "cvodes": dict(integrator="cvodes", intervals=2),
-    "collocation_exact": dict(transcription="collocation", intervals=60, hessian="exact"),
+    "collocation": dict(transcription="collocation", intervals=60, hessian="limited-memory", flight="transcribed"),
+    "multiple_shooting_rk": dict(intervals=4, flight="transcribed"),
+    "cvodes": dict(integrator="cvodes", intervals=2, flight="transcribed"),
+    "collocation_exact": dict(transcription="collocation", intervals=60, hessian="exact", flight="transcribed"),
 }
+
+
+@pytest.mark.parametrize("name", ["dumbbell_min_pulse", "vehicle_trebuchet_release"])
+def test_a_closed_form_flight_adds_no_variables_and_matches_its_transcription(name):
+    """With ``flight: exact`` the flight (linear drag, level ground) is its closed form: the
+    NLP has no shooting variables or defects for it, and its range and flight time at the
+    guess equal those of the transcribed flight on a fine RK4 mesh and of CVODES."""
+    problem = load(name)
+    dp = problem.design_problem()
+    shot = dataclasses.replace(dp.options, steps=400, intervals=8)  # multiple shooting
+    exact, shooting = design_nlp(dp, shot), design_nlp(dp, dataclasses.replace(shot, flight="transcribed"))
+    flight_nodes = 7 * dp.definition.phases[-1].nx
+    assert shooting.nw - exact.nw == flight_nodes
+    if len(dp.definition.phases) == 1:  # the dumbbell: nothing but the design and the flight time
+        assert exact.nw == exact.nz + exact.nD
+    exact = design_nlp(dp, dataclasses.replace(shot, intervals=1))  # single shooting: a throw of (z, D)
+    fine = design_nlp(dp, dataclasses.replace(shot, intervals=1, flight="transcribed"))
+    z = np.clip(dp.guess, dp.lower, dp.upper)
+    traj = problem.simulate(dict(zip(dp.design.names, z)), launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12))
+    from launchopt.optimize.designer import _Context, setting_of
+
+    ctx = _Context(dp, dp.options)
+    _, durations, runs = ctx.guess_run(z)  # the closed-form landing, with no flight integration
+    assert rel(durations[-1], traj.flight_time) < 1e-7  # (the launch integrated to 1e-9)
+    setting = setting_of(dp)
+    for nlp, tol in ((exact, 1e-6), (fine, 1e-6)):
+        w = nlp.initial_w(setting, z, durations, runs)
+        q, _, _ = nlp.evaluate(setting, w)
+        assert rel(q["range"], traj.range) < tol, (nlp.options.flight, q["range"], traj.range)
 
 
 @pytest.mark.parametrize("name, variables, others", [
@@ -447,7 +478,8 @@ def test_a_run_stopped_short_of_tol_near_a_kkt_point_is_verified_and_says_so():
     is the closed form's (J1 = J2 = M sqrt(R g / 2))."""
     import re
 
-    sol = launchopt.loads(DUMBBELL_K0).solve(tol=1e-20, max_iter=30, sensitivities=False)
+    # (the flight transcribed: its closed form converges in fewer iterations and otherwise)
+    sol = launchopt.loads(DUMBBELL_K0).solve(tol=1e-20, max_iter=30, sensitivities=False, flight="transcribed")
     assert sol.status == "optimal", sol.message
     assert sol.ipopt_status == "Maximum_Iterations_Exceeded"
     reached = re.search(r"stopped short of tol 1e-20 \(Maximum_Iterations_Exceeded\) at a point meeting the KKT "
@@ -461,7 +493,7 @@ def test_a_run_stopped_short_of_tol_near_a_kkt_point_is_verified_and_says_so():
 def test_a_run_stopped_far_from_a_kkt_point_fails_with_the_tolerance_it_reached():
     import re
 
-    sol = launchopt.loads(DUMBBELL_K0).solve(max_iter=9, sensitivities=False)
+    sol = launchopt.loads(DUMBBELL_K0).solve(max_iter=9, sensitivities=False, flight="transcribed")
     assert sol.status == "failed"
     reached = re.search(r"Maximum_Iterations_Exceeded; its last point met the KKT conditions to ([0-9.e+-]+)",
                         sol.message)

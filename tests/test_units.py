@@ -45,7 +45,7 @@ def test_si_solve_prints_and_writes_units(tmp_path, capsys):
     assert code == 0
     assert "units             SI (m, kg, s, N, N s for impulses, rad)" in out
     assert "J1 = 717.37" in out and " N s   in [0, 5000]" in out
-    assert "range 39.99999" in out and " m, flight_time 3.26830" in out and " s, revolutions" in out
+    assert "range 40 m, flight_time 3.26830" in out and " s, revolutions" in out
     data = json.loads((tmp_path / "s.json").read_text())
     assert data["units"]["system"] == "SI" and data["units"]["fields"]["J1"] == "N s"
     assert data["units"]["fields"]["range"] == "m"

@@ -32,6 +32,7 @@ from .errors import ProblemError
 from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
 from .messages import shorten
 from .optimize.spec import (
+    FLIGHTS,
     QUANTITY_NAMES,
     SOLVER_LIMITS,
     Constraint,
@@ -45,7 +46,7 @@ from .yamlfile import Section, describe, suggestion
 
 #: Keys of ``solver`` that configure the NLP (the others configure simulation).
 NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "starts", "scan", "tol", "max_iter",
-            "verify_tol", "refinements", "jit", "time_limit")
+            "verify_tol", "refinements", "jit", "flight", "time_limit")
 
 #: Names an ``expect`` block may pin besides design variables and quantities.
 EXPECT_EXTRA = ("objective",)
@@ -289,6 +290,8 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
     for key in ("tol", "verify_tol", "time_limit"):
         if key in sec:
             values[key] = sec.number(key, positive=True)
+    if "flight" in sec:
+        values["flight"] = sec.text("flight", choices=FLIGHTS)
     if "hessian" in sec:
         values["hessian"] = sec.text("hessian", choices=("limited-memory", "exact"))
     elif transcription == "collocation":

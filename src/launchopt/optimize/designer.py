@@ -134,12 +134,17 @@ def setting_of(problem: DesignProblem) -> Setting:
     return Setting(np.asarray(problem.theta, float), scales)
 
 
-def _describe(options: SolverOptions) -> str:
+def _describe(options: SolverOptions, definition=None) -> str:
+    """The transcription in words (with the ``definition``: whether its flight is its closed form)."""
     if options.transcription == "collocation":
-        return f"collocation degree={options.degree} intervals={options.intervals}"
-    if options.integrator == "cvodes":
-        return f"multiple_shooting/cvodes intervals={options.intervals}"
-    return f"multiple_shooting/rk intervals={options.intervals} steps={options.steps}"
+        text = f"collocation degree={options.degree} intervals={options.intervals}"
+    elif options.integrator == "cvodes":
+        text = f"multiple_shooting/cvodes intervals={options.intervals}"
+    else:
+        text = f"multiple_shooting/rk intervals={options.intervals} steps={options.steps}"
+    if definition is not None and options.flight == "exact" and definition.phases[-1].exact is not None:
+        return "flight in closed form" if len(definition.phases) == 1 else f"{text}, flight in closed form"
+    return text
 
 
 class TimeLimitReached(Exception):
@@ -202,13 +207,23 @@ class _Context:
         """A simulation of the design ``z`` for guesses: (branch, free durations, runs) or
         (branch, None, None) when it cannot be simulated."""
         P = self.problem.inputs(z)
-        branch = branch_at(self.problem.definition, P)
+        definition = self.problem.definition
+        branch = branch_at(definition, P)
+        phases = definition.phases
+        exact = self.options.flight == "exact" and phases[-1].exact_landing is not None
         try:
-            validate(self.problem.definition, P)
-            runs = run_phases(self.problem.definition, P, GUESS_INTEGRATOR)
+            validate(definition, P)
+            runs = run_phases(definition, P, GUESS_INTEGRATOR, upto=len(phases) - 1 if exact else None)
         except (SimulationError, InvalidThrow):
             return branch, None, None
-        phases = self.problem.definition.phases
+        if exact:  # the NLP writes the flight in its closed form: its landing is all it needs
+            flight = phases[-1]
+            x0 = np.asarray(flight.start(runs[-1][1][-1], P) if runs else flight.start(P), float).ravel()
+            t, end, _ = (np.asarray(a, float).ravel() for a in flight.exact_landing(x0, P))
+            if not np.isfinite(t[0]):
+                return branch, None, None
+            t0 = float(runs[-1][0][-1]) if runs else 0.0
+            runs.append((np.array([t0, t0 + t[0]]), np.vstack([x0, end])))
         durations = np.array([runs[k][0][-1] - runs[k][0][0] for k, ph in enumerate(phases)
                               if branch.active[k] and ph.end == "event"])
         return branch, durations, runs
@@ -282,11 +297,10 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
     # reported with the tolerance it reached)
     good = [(nlp, r) for nlp, r in runs if r.success] or [(nlp, r) for nlp, r in runs if r.stalled]
     iterations = sum(r.iterations for _, r in runs)
-    ipopt_time = sum(r.solve_time for _, r in runs)
     if not good:
         nlp = runs[0][0] if runs else ctx.nlp(branch_at(problem.definition, problem.inputs(problem.guess)))
         sol = _no_solution(ctx, nlp, [r for _, r in runs], starts, t0, iterations)
-        return replace(sol, ipopt_time=ipopt_time + sol.ipopt_time)
+        return replace(sol, ipopt_time=ctx.ipopt_time)
     nlp, best = min(good, key=lambda nr: ctx.sign * nr[1].objective)
     verified = _verify(ctx, nlp, best, histories)
     refinements, backoffs = 0, 0
@@ -300,7 +314,6 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
                     run = _polish(ctx, exact, exact.initial_w(ctx.setting, best.z, best.durations, guess_runs),
                                   f"{best.start}, dip held")
                     iterations += run.iterations
-                    ipopt_time += run.solve_time
                     if run.success:
                         nlp, best = exact, run
                         verified = _verify(ctx, nlp, best, histories)
@@ -311,7 +324,6 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
             ctx.back_off(verified.path_gaps)
             run = _polish(ctx, nlp, best.w, f"backed off {backoffs}", None, best)
             iterations += run.iterations
-            ipopt_time += run.solve_time
             if not run.success:
                 break
             best = run
@@ -326,15 +338,14 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
         run = _polish(ctx, finer, finer.initial_w(ctx.setting, best.z, best.durations, guess_runs),
                       f"refined {options.steps}", _trust_region(best.z, ctx.lb, ctx.ub))
         iterations += run.iterations
-        ipopt_time += run.solve_time
         if not (run.success or run.stalled):  # the coarse optimum is an artefact of its mesh (e.g. just beyond reach)
             sol = _no_solution(ctx, finer, [run], starts, t0, iterations)
-            return replace(sol, ipopt_time=ipopt_time + sol.ipopt_time,
+            return replace(sol, ipopt_time=ctx.ipopt_time,
                            message=f"{sol.message} (on the refined mesh: {_describe(options)})")
         nlp, best = finer, run
         verified = _verify(ctx, nlp, best, histories)
     sol = _report(ctx, nlp, best, verified, time.perf_counter() - t0, iterations, len(runs) + refinements, options)
-    return replace(sol, ipopt_time=ipopt_time)
+    return replace(sol, ipopt_time=ctx.ipopt_time)  # every IPOPT run's time
 
 
 def _dips(ctx: _Context, nlp: DesignNLP, verified: _Verified) -> tuple[tuple[int, int], ...]:
@@ -474,8 +485,8 @@ def _rescan(ctx: _Context, nlp: DesignNLP, run: RawResult) -> RawResult:
         found = _scan_candidates(ctx, nlp, run.z, r, 1)
         if not found or abs(found[0][0] - run.z[r]) <= BRACKET * spacing:
             return run
-        infeasible, merit = found[0][1]
-        if infeasible or merit >= ctx.sign * run.objective:  # no higher peak (only lower feasible ones)
+        infeasible, primary, _ = found[0][1]
+        if infeasible or primary >= ctx.sign * run.objective:  # no higher peak (only lower feasible ones)
             return run
         value = found[0][0]
         z = run.z.copy()
@@ -547,16 +558,21 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
         # the best few climb the landscape of the best release first (Nelder-Mead on the
         # scanned optimum of the other variables): IPOPT alone follows the peak it starts on,
         # and the best design often lies on another peak, at a corner of the bounds. IPOPT
-        # then polishes the guess and the best few distinct tops the climbs reached.
-        climbed = [_climb(ctx, points[k], r) for k in _distinct(ctx, points, order, max(EXPLORED, count))]
+        # then polishes the best distinct tops the climbs reached (the guess climbs first).
+        climbed = _climbs(ctx, points, _distinct(ctx, points, order, max(EXPLORED, count)), r)
         span = np.where(np.isfinite(ctx.ub - ctx.lb), ctx.ub - ctx.lb, 1.0)
-        tops = []
-        for z, _ in sorted(climbed, key=lambda zr: zr[1]):
-            if all(np.max(np.abs(z - y) / span) > SAME_TOP for y in tops):
-                tops.append(z)
-        points = [guess] + tops[: max(count, POLISHED)]
-    for k, z in enumerate(points):
-        label = "guess" if k == 0 else f"climbed {k}" if explore else f"start {k + 1}"
+        tops: list[tuple[np.ndarray, tuple]] = []
+        for z, rank in sorted(climbed, key=lambda zr: zr[1]):
+            if all(np.max(np.abs(z - y) / span) > SAME_TOP for y, _ in tops):
+                tops.append((z, rank))
+        # IPOPT moves a top by what the scan and the climb leave (a release spacing, a climb's
+        # last step): a top ranked below the best by more than SCAN_MARGIN cannot overtake it
+        near = [z for z, rank in tops if _within_margin(rank, tops[0][1])] if tops else []
+        points = near[: max(count, POLISHED)]
+    labels = [f"top {k + 1}" for k in range(len(points))] if explore and points else \
+        ["guess"] + [f"start {k + 1}" for k in range(1, len(points))]
+    points = points or [guess]
+    for k, (z, label) in enumerate(zip(points, labels)):
         if r is not None:
             spacing = _scan_spacing(ctx, r)
             for value, _ in _scan_candidates(ctx, None, z, r, SCAN_CANDIDATES if k == 0 else 1):
@@ -582,9 +598,33 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
 
 
 #: Sampled designs (the best by their scanned release) that climb by Nelder-Mead before IPOPT,
-#: besides the guess; the distinct tops they reach that IPOPT polishes (at least); tops closer
-#: than SAME_TOP (a fraction of each variable's range) are one.
-EXPLORED, POLISHED, SAME_TOP = 3, 2, 1e-2
+#: besides the guess, at least; the distinct tops they reach that IPOPT polishes (at most
+#: ``max(starts, POLISHED)``); tops closer than SAME_TOP (a fraction of each variable's range)
+#: are one. After EXPLORED climbs, the climbs stop once PATIENCE of them in a row reached no
+#: better top (the samples climb best first).
+EXPLORED, POLISHED, SAME_TOP, PATIENCE = 3, 2, 1e-2, 3
+
+
+def _climbs(ctx: _Context, points: list[np.ndarray], chosen: list[int], r: int) -> list[tuple[np.ndarray, tuple]]:
+    """The climbs (:func:`_climb`) of ``points[k]`` for ``k`` in ``chosen`` (the guess first,
+    then the samples best first), until PATIENCE in a row after the first EXPLORED + 1 found
+    no top better than the best by more than SCAN_MARGIN."""
+    climbed: list[tuple[np.ndarray, tuple]] = []
+    stale = 0
+    for k in chosen:
+        z, rank = _climb(ctx, points[k], r)
+        best = min((rk for _, rk in climbed), default=None)
+        stale = 0 if best is None or rank < best and not _within_margin(rank, best) else stale + 1
+        climbed.append((z, rank))
+        if len(climbed) > EXPLORED and stale >= PATIENCE:
+            break
+    return climbed
+
+
+def _within_margin(rank: tuple, best: tuple) -> bool:
+    """Whether a scan's rank (infeasible?, primary, merit) is as feasible as ``best`` and its
+    primary rank within SCAN_MARGIN of it (relative)."""
+    return rank[0] == best[0] and rank[1] - best[1] <= SCAN_MARGIN * max(abs(best[1]), 1e-12)
 
 #: The climb (Nelder-Mead): first step (fraction of each variable's range), last size, scans at most.
 #: A climb only has to reach its peak's top to within what IPOPT's trust region takes in: ending
@@ -670,7 +710,7 @@ def _climb(ctx: _Context, z0: np.ndarray, r: int) -> tuple[np.ndarray, tuple]:
             z = np.asarray(z0, float).copy()
             z[others] = y
             found = _scan_candidates(ctx, None, z, r, 1)
-            cache[key] = (found[0][1], found[0][0]) if found else ((True, math.inf), z0[r])
+            cache[key] = (found[0][1], found[0][0]) if found else ((True, math.inf, math.inf), z0[r])
         return cache[key][0]
 
     start = np.clip(np.asarray(z0, float)[others], low, high)
@@ -726,14 +766,14 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
     scanned = _release_scan(ctx, nlp, z, r)
     if scanned is None:
         return []
-    nlp, launch, scan, merit, feasible = scanned
+    nlp, launch, scan, merit, feasible, primary = scanned
     lo, hi = _scan_bounds(ctx, r)
     event = ctx.problem.definition.phases[-2].end != "time"
     samples = min(ctx.options.scan, EVENT_LEVELS) if event else ctx.options.scan
     picks = local_optima(merit, count)
     if not picks:
         return []
-    found = [(float(scan.values[k]), (not feasible[k], float(merit[k]))) for k in picks]
+    found = [(float(scan.values[k]), (not feasible[k], float(primary[k]), float(merit[k]))) for k in picks]
     if event and len(scan.values) > 1:  # the top of each peak, between the first scan's levels
         spacing = (hi - lo) / (samples - 1)
         tops = np.concatenate([np.linspace(v - spacing, v + spacing, 2 * PEAK_LEVELS + 1) for v, _ in found])
@@ -743,13 +783,13 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
         except SimulationError:
             fine = None
         if fine is not None:
-            fmerit, ffeasible = _scan_merit(ctx, nlp, z, r, fine)
+            fmerit, ffeasible, fprimary = _scan_merit(ctx, nlp, z, r, fine)
             for i, (v, rank) in enumerate(found):
                 near = np.nonzero(np.abs(fine.values - v) <= spacing * (1 + 1e-9))[0]
                 near = near[np.isfinite(fmerit[near])]
                 if near.size:
                     k = near[np.argmin(fmerit[near])]
-                    candidate = (not ffeasible[k], float(fmerit[k]))
+                    candidate = (not ffeasible[k], float(fprimary[k]), float(fmerit[k]))
                     if candidate <= rank:
                         found[i] = (float(fine.values[k]), candidate)
     best = min(rank for _, rank in found)
@@ -758,7 +798,8 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
         for v, rank in found
         if rank[0] == best[0] and rank[1] - best[1] <= SCAN_MARGIN * max(abs(best[1]), 1e-12)
     ]
-    # the rank of a pick: feasible ones by objective, before infeasible ones by violation
+    # the rank of a pick: feasible ones by objective, before infeasible ones by violation, then
+    # by the scan's merit (the constraints' margin where the objective ignores the release)
     return sorted(found, key=lambda vr: vr[1])
 
 
@@ -774,7 +815,8 @@ def _scan_bounds(ctx: _Context, r: int) -> tuple[float, float]:
 
 def _release_scan(ctx: _Context, nlp: DesignNLP | None, z, r: int):
     """The first release scan at the design ``z`` over the release's bounds: (NLP, launch,
-    scan, merit, feasible), or None when the bounds are not finite or the launch fails."""
+    scan, merit, feasible, primary) (see :func:`_scan_merit`), or None when the bounds are not
+    finite or the launch fails."""
     ctx.check()
     problem = ctx.problem
     lo, hi = _scan_bounds(ctx, r)
@@ -789,8 +831,8 @@ def _release_scan(ctx: _Context, nlp: DesignNLP | None, z, r: int):
         return None
     if nlp is None:
         nlp = ctx.nlp(branch_at(problem.definition, problem.inputs(z)))
-    merit, feasible = _scan_merit(ctx, nlp, z, r, scan)
-    return nlp, launch, scan, merit, feasible
+    merit, feasible, primary = _scan_merit(ctx, nlp, z, r, scan)
+    return nlp, launch, scan, merit, feasible, primary
 
 
 def _peak_basin(ctx: _Context, nlp: DesignNLP, z, r: int) -> tuple[float, float] | None:
@@ -829,9 +871,12 @@ def _scan_spacing(ctx: _Context, r: int) -> float:
     return width / (min(ctx.options.scan, EVENT_LEVELS) - 1) / PEAK_LEVELS
 
 
-def _scan_merit(ctx: _Context, nlp: DesignNLP, z, r: int, scan) -> tuple[np.ndarray, np.ndarray]:
+def _scan_merit(ctx: _Context, nlp: DesignNLP, z, r: int, scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The merit of every scanned release (smaller is better: the signed objective where the
-    design is feasible, the violation elsewhere, inf where it does not land) and feasibility."""
+    design is feasible, the violation elsewhere, inf where it does not land; where the
+    objective ignores the release, the constraints' least margin, negated, picks it), its
+    feasibility, and its primary rank: the signed objective where feasible, the violation
+    elsewhere (what designs are compared by: the margin only breaks ties)."""
     problem = ctx.problem
     n = len(scan.values)
     q = scan.quantities
@@ -858,13 +903,14 @@ def _scan_merit(ctx: _Context, nlp: DesignNLP, z, r: int, scan) -> tuple[np.ndar
             viol = viol + np.maximum(0, -np.nan_to_num(gap, nan=np.inf))
     lands = np.isfinite(q["flight_time"]) & np.isfinite(f)
     feasible = lands & (viol <= 1e-9)
+    primary = np.where(feasible, ctx.sign * f, np.where(lands, viol, np.inf))
     if feasible.any():
         merit = np.where(feasible, ctx.sign * f, np.inf)
         if np.ptp(merit[feasible]) <= 1e-12 * max(1.0, np.abs(merit[feasible]).max()):
             merit = np.where(feasible, -margin, np.inf)  # the objective ignores the release
     else:
         merit = np.where(lands, viol, np.inf)
-    return merit, feasible
+    return merit, feasible, primary
 
 
 def _verify(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool = True,
@@ -1050,7 +1096,7 @@ def _report(
         ipopt_status=best.status,
         setup_time=ctx.setup_time,
         solve_time=solve_time - ctx.setup_time,
-        transcription=_describe(options),
+        transcription=_describe(options, ctx.problem.definition),
         starts=starts,
         trajectory=verified.trajectory,
         warm=_warm_record(best, options),
@@ -1085,7 +1131,7 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations, se
             best.status,
             ctx.setup_time,
             time.perf_counter() - t0 - ctx.setup_time,
-            _describe(nlp.options),
+            _describe(nlp.options, ctx.problem.definition),
             len(runs) + 1,
             verified.trajectory if verified else None,
             {"w": best.w, "durations": best.durations, "flight_time": best.flight_time},
@@ -1138,7 +1184,8 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations, se
         if unresolved:
             return plain("failed", f"{'; '.join(unresolved)} looks out of reach, but the NLP's mesh does not resolve "
                          "the throw at the closest design it found (the CVODES re-simulation differs by more than "
-                         f"the miss; {_describe(nlp.options)}): refine the mesh (solver.steps or solver.intervals) "
+                         f"the miss; {_describe(nlp.options, problem.definition)}): refine the mesh "
+                         "(solver.steps or solver.intervals) "
                          "to decide", elastic, verified, cons)
         missed = [
             f"{c.text} (best achievable {c.lhs:.8g})"
@@ -1160,6 +1207,7 @@ def _elastic(ctx: _Context, nlp: DesignNLP, lb, ub, w0) -> RawResult:
     """The elastic NLP from ``w0`` in the bounds ``lb``, ``ub``, by the deadline."""
     ctx.check()
     elastic = nlp.solve_elastic(ctx.setting, lb, ub, w0, deadline=ctx.deadline)
+    ctx.ipopt_time += elastic.solve_time
     if elastic.status == WALL_TIME_STATUS:
         raise TimeLimitReached
     return elastic

@@ -29,7 +29,7 @@ import numpy as np
 from ..codegen import compiled_function, nlp_solver
 from ..throw import ThrowDefinition
 from .spec import Design, DesignProblem, SolverOptions
-from .transcription import Transcription, split_phase, transcription
+from .transcription import Transcription, exact_phase, split_phase, transcription
 
 #: Bounds of a free phase duration.
 MIN_DURATION, MAX_DURATION = 1e-6, 1e4
@@ -91,10 +91,11 @@ class ThrowGraph:
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
-               splits: dict[int, ca.MX] | None = None) -> ThrowGraph:
+               splits: dict[int, ca.MX] | None = None, exact: bool = False) -> ThrowGraph:
     """The throw's phases transcribed with the free durations ``D`` (one per active phase
     that ends at an event, in order); the phases in ``splits`` (index -> normalized time, an
-    NLP variable) as two segments split there."""
+    NLP variable) as two segments split there. With ``exact``, a flight that has a closed
+    form is written as it (:func:`exact_phase`) instead of being transcribed."""
     splits = splits or {}
     phases = definition.phases
     free = [k for k, ph in enumerate(phases) if branch.active[k] and ph.end == "event"]
@@ -116,7 +117,9 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
         else:
             duration = D[free.index(k)]
         grading = LAUNCH_GRADING if k == last_launch else 1.0
-        if k in splits:
+        if exact and ph.exact is not None and k not in splits:
+            res = exact_phase(ph, P, x0, duration)
+        elif k in splits:
             res, split_states[k] = split_phase(tr, ph.name, ph.ode, P, x0, duration, splits[k], grading)
         else:
             res = tr.phase(ph.name, ph.ode, P, x0, duration, grading)
@@ -262,7 +265,8 @@ class DesignNLP:
         self.dips = tuple(dips)
         S = ca.MX.sym("sigma", len(self.dips))
         tr = transcription(options)
-        graph = transcribe(definition, tr, P, D, branch, {k: S[i] for i, (_, k) in enumerate(self.dips)})
+        graph = transcribe(definition, tr, P, D, branch, {k: S[i] for i, (_, k) in enumerate(self.dips)},
+                           exact=options.flight == "exact")
         self.graph = graph
         stationary = [_history_rate(definition.phases[k], design.path_constraints[j].history)(graph.split_states[k], P)
                       for j, k in self.dips]

@@ -28,14 +28,14 @@ from ..simulate.run import run_phases, validate
 from .spec import DesignProblem
 
 #: RK4 step of the scanned flights (time units): the scan ranks candidates, IPOPT polishes.
-FLIGHT_STEP = 0.05
+FLIGHT_STEP = 0.1
 
 #: Levels of a release event scanned at most (an event release is smooth in its level, unlike
 #: the whip peaks of a release time, which need the full ``scan`` samples).
 EVENT_LEVELS = 48
 
 #: Integration of the launch for the scan.
-SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-10, atol=1e-10)
+SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-8, atol=1e-8)
 
 
 @dataclass
@@ -242,6 +242,8 @@ def _at_times(ph, P, dense, times: np.ndarray):
         return np.zeros(0), np.zeros((X.shape[1], 0)), np.zeros(0)
     dt = T[k + 1] - T[k]
     s = np.clip((times - T[k]) / dt, 0.0, 1.0)
+    if np.all((s == 0.0) | (s == 1.0)):  # the run's own samples (a first scan): no interpolation
+        return times, np.where(s == 1.0, X[k + 1].T, X[k].T), times
     states = _hermite(ph, P, X[k].T, X[k + 1].T, dt, s)
     return times, states, times
 

@@ -80,7 +80,7 @@ class ScenarioNLP:
             P = ca.vertcat(theta, z)
             free = [k for k, ph in enumerate(definition.phases) if branches[s].active[k] and ph.end == "event"]
             D = ca.MX.sym(f"D{s}", len(free))
-            graph = transcribe(definition, tr, P, D, branches[s])
+            graph = transcribe(definition, tr, P, D, branches[s], exact=options.flight == "exact")
             self.layout.append((free, graph))
             env = {**graph.quantities, **_parameter_env(definition, problem, P, theta, z)}
             objectives.append(_mx(design.objective.to_sx(env)))
@@ -447,7 +447,8 @@ def _report(problem, nlp: ScenarioNLP, thetas, labels, scales, run: _Run, verifi
         variables=dict(zip(names, map(float, run.z))),
         quantities={k: float(v) for k, v in (nominal.values if nominal is not None else quantities[0]).items()},
         verification=deviation, constraints=constraints, iterations=iterations, ipopt_status=run.status,
-        setup_time=setup, solve_time=elapsed - setup, transcription=_describe(options) + f", {nlp.S} scenarios",
+        setup_time=setup, solve_time=elapsed - setup,
+        transcription=_describe(options, problem.definition) + f", {nlp.S} scenarios",
         trajectory=nominal if histories else None,
         warm={"w": run.w, "lam_g": run.lam_g, "lam_x": run.lam_x, "fscale": run.fscale,
               "mesh": {"steps": options.steps, "intervals": options.intervals},
@@ -497,7 +498,8 @@ def _unsolved(problem, nlp: ScenarioNLP, thetas, labels, scales, lb, ub, run: _R
     return Solution(status=status, message=message, objective=math.nan, variables=dict(zip(names, map(float, best.z))),
                     quantities=dict(zip(nlp.quantity_names, map(float, Q[:, 0]))), verification={},
                     constraints=constraints, iterations=iterations, ipopt_status=run.status, setup_time=setup,
-                    solve_time=elapsed - setup, transcription=_describe(options) + f", {nlp.S} scenarios",
+                    solve_time=elapsed - setup,
+                    transcription=_describe(options, problem.definition) + f", {nlp.S} scenarios",
                     warm={"w": best.w}, parameters=dict(zip(problem.named, map(float, problem.theta))),
                     ipopt_time=ipopt_time, scenarios=scenarios)
 

@@ -27,6 +27,7 @@ QUANTITY_NAMES = BASE_QUANTITIES
 TRANSCRIPTIONS = ("multiple_shooting", "collocation")
 SHOOTING_INTEGRATORS = ("rk", "cvodes")
 HESSIANS = ("limited-memory", "exact")
+FLIGHTS = ("exact", "transcribed")
 
 #: Intervals per phase when a transcription or shooting integrator is chosen without them:
 #: collocation needs a mesh (one interval of degree 3 cannot follow a throw); CVODES shooting
@@ -163,6 +164,10 @@ class SolverOptions:
         How many times the mesh may be doubled to meet ``verify_tol``.
     jit
         Compile the NLP's functions to C (cached on disk) instead of interpreting them.
+    flight
+        ``exact``: a flight that has a closed form (a point or a rigid body under linear drag,
+        or none, over level ground) is written as it in the NLP, whatever the transcription of
+        the launch; ``transcribed``: every flight is transcribed like the launch.
     time_limit
         Seconds the whole solve may take (default TIME_LIMIT, 600 s, ten times the slowest
         shipped design on a loaded 2-core machine; None: no limit): each IPOPT run gets the
@@ -183,6 +188,7 @@ class SolverOptions:
     verify_tol: float = 1e-7
     refinements: int = 3
     jit: bool = True
+    flight: str = "exact"
     time_limit: float | None = TIME_LIMIT
 
     def __post_init__(self):
@@ -190,6 +196,8 @@ class SolverOptions:
             raise ValueError(f"unknown transcription {self.transcription!r}; expected one of {TRANSCRIPTIONS}")
         if self.integrator not in SHOOTING_INTEGRATORS:
             raise ValueError(f"unknown integrator {self.integrator!r}; expected one of {SHOOTING_INTEGRATORS}")
+        if self.flight not in FLIGHTS:
+            raise ValueError(f"unknown flight {self.flight!r}; expected one of {FLIGHTS}")
         if self.hessian not in HESSIANS:
             raise ValueError(f"unknown hessian {self.hessian!r}; expected one of {HESSIANS}")
         for name in ("intervals", "steps", "degree", "starts", "scan", "max_iter"):

@@ -8,7 +8,8 @@ expression (a free duration that ends at an event, or what a fixed end time leav
   ``intervals`` shooting intervals (``intervals = 1`` is single shooting);
 * :class:`CvodesShooting` - the same intervals, each integrated by CVODES with forward
   sensitivities;
-* :class:`Collocation` - Legendre collocation of ``degree`` on ``intervals`` intervals.
+* :class:`Collocation` - Legendre collocation of ``degree`` on ``intervals`` intervals;
+* :func:`exact_phase` - a flight that has a closed form, written as it (any transcription).
 
 Each returns a :class:`PhaseResult`: the end state, the states the NLP knows along the
 phase (for path constraints such as ``max_height``), the extra variables with the
@@ -198,6 +199,22 @@ class Collocation:
             variables.append(starts)
             taus.append(mesh[1:-1])
         return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects), [""] * len(variables))
+
+
+#: States of a closed-form flight known to the NLP for path constraints (besides its apex).
+EXACT_PATH_POINTS = 64
+
+
+def exact_phase(ph, P: ca.MX, x0: ca.MX, D: ca.MX) -> PhaseResult:
+    """A flight that has a closed form (a point or a rigid body under linear drag, level
+    ground: ``ph.exact``), written as it: its state after ``D`` is exact, with no variables and
+    no defects, and it knows its states at EXACT_PATH_POINTS times and at its apex (where the
+    height is highest, so that a bound on ``max_height`` is held exactly)."""
+    taus = np.linspace(0.0, 1.0, EXACT_PATH_POINTS + 1)
+    path = [x0] + [ph.exact(x0, P, tau * D) for tau in taus[1:]]
+    apex = ca.fmin(ca.fmax(ph.apex(x0, P), 0), D)
+    path.append(ph.exact(x0, P, apex))
+    return PhaseResult(path[-2], ca.horzcat(*path))
 
 
 def split_phase(tr: Transcription, name: str, f: ca.Function, P: ca.MX, x0: ca.MX, D: ca.MX, sigma: ca.MX,
