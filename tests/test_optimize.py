@@ -368,13 +368,15 @@ def test_trebuchet_design_is_a_local_optimum_in_fact(design_optimum):
 
 def test_height_limit_makes_the_spin_out_of_reach():
     """Spin and height both come from J2: under a ceiling of 12 the 3 turns cannot be had;
-    the best achievable spin is reported and the ceiling holds in the re-simulation."""
+    the best achievable spin is reported and the ceiling holds in the re-simulation, at its
+    bound (the closed-form flight's apex is one of the NLP's points)."""
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text().split("expect:")[0]
     text = text.replace("revolutions >= turns]", "revolutions >= turns, max_height <= 12]")
     sol = launchopt.loads(text).solve()
     assert sol.status == "out_of_reach", sol.message
     assert "revolutions >= turns (best achievable" in sol.message
-    assert sol.quantities["max_height"] <= 12 + 1e-6
+    # the closed-form flight knows its apex: the ceiling is held there exactly, not backed off
+    assert 12 - 1e-8 <= sol.quantities["max_height"] <= 12 + 1e-8
     assert sol.quantities["revolutions"] < 3
     ceiling_free = launchopt.loads(text.replace(", max_height <= 12", "")).solve()
     assert ceiling_free.quantities["max_height"] > 12  # the unconstrained optimum flies higher

@@ -626,6 +626,7 @@ def _within_margin(rank: tuple, best: tuple) -> bool:
     primary rank within SCAN_MARGIN of it (relative)."""
     return rank[0] == best[0] and rank[1] - best[1] <= SCAN_MARGIN * max(abs(best[1]), 1e-12)
 
+
 #: The climb (Nelder-Mead): first step (fraction of each variable's range), last size, scans at most.
 #: A climb only has to reach its peak's top to within what IPOPT's trust region takes in: ending
 #: at 5e-3 of the range instead of 2e-4 halves the HCW designs and the M1 design (same optima).
