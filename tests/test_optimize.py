@@ -112,6 +112,23 @@ TRANSCRIPTIONS = {
 }
 
 
+def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():
+    """``hessian: auto``: the dumbbell (its flight its only phase, in closed form) is solved
+    with the exact Hessian, a trebuchet (its launch transcribed) with L-BFGS; the exact and
+    the limited-memory Hessians reach the same optimum."""
+    dumbbell = load("dumbbell_min_pulse").design_problem()
+    trebuchet = load("vehicle_trebuchet_release").design_problem()
+    assert design_nlp(dumbbell)._ipopt_options["ipopt.hessian_approximation"] == "exact"
+    assert design_nlp(trebuchet)._ipopt_options["ipopt.hessian_approximation"] == "limited-memory"
+    transcribed = dataclasses.replace(dumbbell.options, flight="transcribed")
+    assert design_nlp(dumbbell, transcribed)._ipopt_options["ipopt.hessian_approximation"] == "limited-memory"
+    auto = load("dumbbell_min_pulse").solve(sensitivities=False)
+    lbfgs = load("dumbbell_min_pulse").solve(sensitivities=False, hessian="limited-memory")
+    assert auto.status == lbfgs.status == "optimal"
+    for v in ("J1", "J2"):
+        assert rel(auto.variables[v], lbfgs.variables[v]) < 1e-7
+
+
 @pytest.mark.parametrize("name", ["dumbbell_min_pulse", "vehicle_trebuchet_release"])
 def test_a_closed_form_flight_adds_no_variables_and_matches_its_transcription(name):
     """With ``flight: exact`` the flight (linear drag, level ground) is its closed form: the

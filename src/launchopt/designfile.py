@@ -33,6 +33,7 @@ from .expr import RESERVED_NAMES, ExpressionError, parse_comparison
 from .messages import shorten
 from .optimize.spec import (
     FLIGHTS,
+    HESSIANS,
     QUANTITY_NAMES,
     SOLVER_LIMITS,
     Constraint,
@@ -267,8 +268,8 @@ def _path_item(sec: Section, item: dict, histories: dict) -> tuple[str, tuple[st
 #: Defaults by kind of model: RK4 steps per phase (a trebuchet's launch needs finer steps than a
 #: free flight) and IPOPT's Hessian. L-BFGS is the cheapest on these small NLPs; the scanned
 #: release time is bracketed so that its first steps cannot jump between peaks (designer).
-KIND_DEFAULTS = {"trebuchet": {"steps": 300, "hessian": "limited-memory"},
-                 "body": {"steps": 200, "hessian": "limited-memory"}}
+KIND_DEFAULTS = {"trebuchet": {"steps": 300, "hessian": "auto"},
+                 "body": {"steps": 200, "hessian": "auto"}}
 
 
 def read_solver_options(sec: Section | None, integrator_given: str | None, kind: str = "body") -> SolverOptions:
@@ -293,7 +294,7 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
     if "flight" in sec:
         values["flight"] = sec.text("flight", choices=FLIGHTS)
     if "hessian" in sec:
-        values["hessian"] = sec.text("hessian", choices=("limited-memory", "exact"))
+        values["hessian"] = sec.text("hessian", choices=HESSIANS)
     elif transcription == "collocation":
         # L-BFGS: the exact Hessian of M2's collocation made IPOPT's restoration fail here
         values["hessian"] = "limited-memory"

@@ -88,6 +88,7 @@ class ThrowGraph:
     paths: dict[int, ca.MX]               # phase index -> states along it
     free: list[int]                       # indices of the phases with a free duration
     split_states: dict[int, ca.MX] = field(default_factory=dict)  # split phase index -> state at the split
+    transcribed: list[int] = field(default_factory=list)  # indices of the phases transcribed (not closed forms)
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
@@ -101,6 +102,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
     free = [k for k, ph in enumerate(phases) if branch.active[k] and ph.end == "event"]
     starts, ends, times = [], [], []
     events, directions, durations, defects, variables, taus, paths, split_states = [], [], [], [], [], [], {}, {}
+    transcribed: list[int] = []
     t = ca.MX(0)
     last_launch = len(phases) - 2
     for k, ph in enumerate(phases):
@@ -121,8 +123,10 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
             res = exact_phase(ph, P, x0, duration)
         elif k in splits:
             res, split_states[k] = split_phase(tr, ph.name, ph.ode, P, x0, duration, splits[k], grading)
+            transcribed.append(k)
         else:
             res = tr.phase(ph.name, ph.ode, P, x0, duration, grading)
+            transcribed.append(k)
         if ph.end == "event":
             events.append(ph.event(res.end, P))
             if ph.direction:
@@ -140,7 +144,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
     quantities = {name: q[i] for i, name in enumerate(definition.point_quantity_names)}
     col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
     return ThrowGraph(quantities, col(events), col(directions), col(durations), col(defects), variables, taus,
-                      paths, free, split_states)
+                      paths, free, split_states=split_states, transcribed=transcribed)
 
 
 @dataclass
@@ -208,6 +212,16 @@ class _Rows:
 
     defects: slice = field(default_factory=lambda: slice(0, 0))
     user: slice = field(default_factory=lambda: slice(0, 0))
+
+
+def hessian_of(options: SolverOptions, graphs: list[ThrowGraph]) -> str:
+    """IPOPT's Hessian for these options and transcribed throws: ``auto`` is exact where no
+    phase is transcribed (every phase a closed form: a few variables, a cheap Hessian, fewer
+    iterations), limited-memory otherwise (a transcribed launch's exact Hessian costs more
+    than the iterations it saves)."""
+    if options.hessian != "auto":
+        return options.hessian
+    return "limited-memory" if any(g.transcribed for g in graphs) else "exact"
 
 
 def state_guess(runs, k: int, taus: np.ndarray, nx: int) -> np.ndarray:
@@ -336,7 +350,7 @@ class DesignNLP:
         nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
         ipopt = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
-            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": options.hessian,
+            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian_of(options, [graph]),
             "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
             # a polish, not a search: every start comes from a scan or a previous optimum, so
             # IPOPT starts near the central path and is not pushed off active bounds, which

@@ -34,7 +34,7 @@ from ..codegen import nlp_solver
 from ..errors import InvalidThrow, SimulationError
 from ..simulate.run import run_phases, simulate, validate
 from .designer import ACTIVE_TOL, FEASIBILITY_TOL, GUESS_INTEGRATOR, VERIFY_INTEGRATOR, _describe, setting_of
-from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, state_guess, transcribe
+from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, hessian_of, state_guess, transcribe
 from .sensitivity import bound_derivatives, kkt_sensitivity
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
@@ -133,7 +133,8 @@ class ScenarioNLP:
         self.block_sizes = [b.numel() for b in blocks]
         self.nlp = {"x": w, "p": p, "f": f, "g": g}
         ipopt = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
-                 "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": options.hessian,
+                 "ipopt.max_iter": options.max_iter,
+                 "ipopt.hessian_approximation": hessian_of(options, [graph for _, graph in self.layout]),
                  "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
                  "show_eval_warnings": False, "calc_lam_p": False,
                  "expand": options.transcription == "collocation"}

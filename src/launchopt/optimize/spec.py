@@ -26,7 +26,7 @@ QUANTITY_NAMES = BASE_QUANTITIES
 
 TRANSCRIPTIONS = ("multiple_shooting", "collocation")
 SHOOTING_INTEGRATORS = ("rk", "cvodes")
-HESSIANS = ("limited-memory", "exact")
+HESSIANS = ("auto", "limited-memory", "exact")
 FLIGHTS = ("exact", "transcribed")
 
 #: Intervals per phase when a transcription or shooting integrator is chosen without them:
@@ -150,7 +150,9 @@ class SolverOptions:
     intervals, steps, degree
         Mesh of each phase (time normalized to [0, 1]).
     hessian
-        IPOPT's Hessian: ``limited-memory`` (L-BFGS) or ``exact``.
+        IPOPT's Hessian: ``limited-memory`` (L-BFGS), ``exact``, or ``auto``: exact where
+        every phase of the throw is a closed form (a handful of variables, the Hessian cheap:
+        the dumbbells), limited-memory where a phase is transcribed.
     starts
         Starting points (the guess, then quasi-random points in the bounds).
     scan
@@ -180,7 +182,7 @@ class SolverOptions:
     intervals: int = 1
     steps: int = 100
     degree: int = 3
-    hessian: str = "limited-memory"
+    hessian: str = "auto"
     starts: int = 1
     scan: int = 1000
     tol: float = 1e-10
