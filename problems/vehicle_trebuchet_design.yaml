@@ -14,9 +14,10 @@ design:
     t_release: {lower: 0.05, upper: 1.3, guess: 0.9}   # the first swing (see the description)
   maximize: range
   subject_to: [l1 + l2 <= max_lever]
-solver: {starts: 24}   # IPOPT polishes of the best of 24 x 16 release-scanned designs
+solver: {starts: 24}   # 24 x 16 release-scanned designs; the climbs start from the best of them
 expect:   # the range is sharply peaked in the release time and the peaks trade places as the lengths
-          # change: 24 starts from 384 release-scanned designs find this; 48 starts find the same; an
+          # change: 24 starts from 384 release-scanned designs find this; 6, 12, 16 and 48 starts find the
+          # same (1 and 3 starts, 48 designs, end on the short-sling peak, 220.74); an
           # independent sympy derivation searched by differential evolution (25,000 throws, two
           # seeds, release times on a 5e-4 grid) finds 232.0341 at l4 = 1.1334 with the same
           # active bounds; Nelder-Mead through launchopt's simulator climbs to 232.0342; CVODES

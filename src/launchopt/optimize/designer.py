@@ -177,11 +177,12 @@ class _Context:
         if self.deadline is not None and time.perf_counter() >= self.deadline:
             raise TimeLimitReached
 
-    def solve(self, nlp: DesignNLP, lb, ub, w0, warm: RawResult | None = None, start: str = "") -> RawResult:
+    def solve(self, nlp: DesignNLP, lb, ub, w0, warm: RawResult | None = None, start: str = "",
+              durations=None) -> RawResult:
         """One IPOPT run by the deadline (see :meth:`DesignNLP.solve`); the best successful
         run is kept for a time-out's report."""
         self.check()
-        run = nlp.solve(self.setting, lb, ub, w0, warm=warm, start=start, deadline=self.deadline)
+        run = nlp.solve(self.setting, lb, ub, w0, warm=warm, start=start, deadline=self.deadline, durations=durations)
         self.iterations += run.iterations
         self.ipopt_time += run.solve_time
         best = self.best_run
@@ -415,9 +416,11 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
     stalled: RawResult | None = None  # the first run, when it stopped short of IPOPT's tolerance near a KKT point
     iterations = 0
     on_edge = np.zeros(len(z0), dtype=bool)
+    boxed = _launch_durations(ctx, nlp)
+    dbox = _duration_box(w0[nlp.nz:nlp.nz + nlp.nD], boxed)
     for _ in range(TRUST_STEPS):
         blb, bub = np.maximum(lb, low), np.minimum(ub, high)
-        run = ctx.solve(nlp, blb, bub, w0, warm=warm, start=label)
+        run = ctx.solve(nlp, blb, bub, w0, warm=warm, start=label, durations=dbox)
         warm = None
         iterations += run.iterations
         if not run.success:
@@ -434,7 +437,10 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
         current = run
         edge = 1e-9 * np.maximum(1.0, np.abs(run.z))
         on_edge = ((run.z - blb <= edge) & (blb > lb)) | ((bub - run.z <= edge) & (bub < ub))
-        if not on_edge.any():
+        d_edge = boxed & ((run.durations - dbox[0] <= 1e-9 * run.durations) |
+                          (dbox[1] - run.durations <= 1e-9 * run.durations))
+        dbox = _duration_box(run.durations, boxed)  # recentred on the new point
+        if not (on_edge.any() or d_edge.any()):
             break
         half = np.where(np.isfinite(high - low), high - low, np.inf)  # twice as wide, centred on the new point
         basin = None
@@ -455,6 +461,26 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
             current = stalled
     current.iterations = iterations
     return current
+
+
+#: A polish keeps each launch phase's free duration within this fraction of where its box is
+#: centred (moved with the trust region): an NLP event is a boundary condition only, and
+#: unboxed, IPOPT may end a phase at a later crossing of its event than the first (the HCW
+#: once stayed on the ground through its lift-off, 2.9 s instead of 1.2 s, for a throw of 192
+#: that no simulation makes). A real optimum's durations move little within the trust region.
+DURATION_BOX = 0.25
+
+
+def _launch_durations(ctx: _Context, nlp: DesignNLP) -> np.ndarray:
+    """Which of the NLP's free durations are launch phases' (the flight's is not boxed)."""
+    last = len(ctx.problem.definition.phases) - 1
+    return np.array([k != last for k in nlp.free], dtype=bool)
+
+
+def _duration_box(durations: np.ndarray, boxed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the free durations around ``durations`` (DURATION_BOX where ``boxed``)."""
+    d = np.asarray(durations, float)
+    return np.where(boxed, d * (1 - DURATION_BOX), -np.inf), np.where(boxed, d * (1 + DURATION_BOX), np.inf)
 
 
 def _beyond_box(ctx: _Context, nlp: DesignNLP, edge: RawResult) -> RawResult:
@@ -559,7 +585,7 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
         # scanned optimum of the other variables): IPOPT alone follows the peak it starts on,
         # and the best design often lies on another peak, at a corner of the bounds. IPOPT
         # then polishes the best distinct tops the climbs reached (the guess climbs first).
-        climbed = _climbs(ctx, points, _distinct(ctx, points, order, max(EXPLORED, count)), r)
+        climbed = _climbs(ctx, points, order, max(EXPLORED, count), r)
         span = np.where(np.isfinite(ctx.ub - ctx.lb), ctx.ub - ctx.lb, 1.0)
         tops: list[tuple[np.ndarray, tuple]] = []
         for z, rank in sorted(climbed, key=lambda zr: zr[1]):
@@ -605,20 +631,53 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
 EXPLORED, POLISHED, SAME_TOP, PATIENCE = 3, 2, 1e-2, 3
 
 
-def _climbs(ctx: _Context, points: list[np.ndarray], chosen: list[int], r: int) -> list[tuple[np.ndarray, tuple]]:
-    """The climbs (:func:`_climb`) of ``points[k]`` for ``k`` in ``chosen`` (the guess first,
-    then the samples best first), until PATIENCE in a row after the first EXPLORED + 1 found
-    no top better than the best by more than SCAN_MARGIN."""
+def _climbs(ctx: _Context, points: list[np.ndarray], order: list[int], count: int,
+            r: int) -> list[tuple[np.ndarray, tuple]]:
+    """The climbs (:func:`_climb`) of the guess ``points[0]`` and then of up to ``count``
+    sampled designs, and their tops.
+
+    The next start is, among the best ranked samples (a CANDIDATES fraction of ``order``, best
+    first; distances in each variable's range, the release aside), in turn the best ranked
+    one apart from every start so far (the best sits beside a start rule's edge, next to
+    other good samples: HCW) and the one farthest from every start and top so far (the climbs
+    spread over the landscape's basins instead of falling into the best ranked one again and
+    again: M1's samples rank best around short slings, its optimum lies at the longest).
+    After EXPLORED climbs besides the guess, they stop once PATIENCE in a row reached no top
+    better than the best by more than SCAN_MARGIN."""
+    lb, ub = ctx.lb, ctx.ub
+    span = np.where(np.isfinite(ub - lb), ub - lb, 1.0)
+    others = np.arange(len(span)) != r
+    pool = [k for k in order if k != 0][: max(count + 1, int(math.ceil(CANDIDATES * len(order))))]
+    seen: list[np.ndarray] = []  # the starts and tops so far
+
+    def distance(k: int) -> float:
+        return min(float(np.max(np.abs(points[k] - y)[others] / span[others])) for y in seen)
+
     climbed: list[tuple[np.ndarray, tuple]] = []
-    stale = 0
-    for k in chosen:
+    stale, k, started = 0, 0, [0]
+    while True:
         z, rank = _climb(ctx, points[k], r)
         best = min((rk for _, rk in climbed), default=None)
         stale = 0 if best is None or rank < best and not _within_margin(rank, best) else stale + 1
         climbed.append((z, rank))
-        if len(climbed) > EXPLORED and stale >= PATIENCE:
-            break
-    return climbed
+        seen += [points[k], z]
+        if k in pool:
+            pool.remove(k)
+        if not pool or len(climbed) > count or len(climbed) > EXPLORED and stale >= PATIENCE:
+            return climbed
+        if len(climbed) % 2:  # the best ranked apart from every start so far ...
+            apart = [j for j in pool if min(np.max(np.abs(points[j] - points[i])[others] / span[others])
+                                            for i in started) > DISTINCT]
+            k = apart[0] if apart else pool[0]
+        else:  # ... and the farthest from every start and top so far, in turn
+            k = max(pool, key=distance)
+        started.append(k)
+
+
+#: The fraction of the ranked samples, best first, that the climbs start from; the starts are
+#: in turn the best of them farther than DISTINCT (in each variable's range, the largest) from
+#: every start so far, and the farthest from every start and top so far.
+CANDIDATES, DISTINCT = 0.25, 0.15
 
 
 def _within_margin(rank: tuple, best: tuple) -> bool:
@@ -673,23 +732,6 @@ def _boundary_points(ctx: _Context, points: list[np.ndarray], r: int) -> list[np
                 beside[j] = np.clip(z[j] + side * np.sign(J[i, j]) * BOUNDARY_OFFSET * span[j], lb[j], ub[j])
                 out.append(beside)
     return out
-
-
-#: Designs closer than this (a fraction of each variable's range, the largest) are one region.
-DISTINCT = 0.15
-
-
-def _distinct(ctx: _Context, points: list[np.ndarray], order: list[int], count: int) -> list[int]:
-    """The first ``count`` of ``order`` (indices into ``points``, best first) that lie in
-    distinct regions of the bounds, the guess's region always among them."""
-    span = np.where(np.isfinite(ctx.ub - ctx.lb), ctx.ub - ctx.lb, 1.0)
-    chosen: list[int] = []
-    for k in [0] + [k for k in order if k != 0]:  # points[0] is the guess
-        if all(np.max(np.abs(points[k] - points[j]) / span) > DISTINCT for j in chosen):
-            chosen.append(k)
-        if len(chosen) == count + 1:
-            break
-    return chosen
 
 
 def _climb(ctx: _Context, z0: np.ndarray, r: int) -> tuple[np.ndarray, tuple]:

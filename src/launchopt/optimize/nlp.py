@@ -431,22 +431,26 @@ class DesignNLP:
         q = dict(zip(self.quantity_names, (float(v) for v in np.asarray(qv).ravel())))
         return q, float(f), np.asarray(g).ravel()
 
-    def _bounds(self, setting: Setting, lbz, ubz) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, setting: Setting, lbz, ubz, durations=None) -> tuple[np.ndarray, np.ndarray]:
         n_internal = self.nw - self.nz - self.nD - self.nS
-        lbx = np.concatenate([lbz / setting.scales, np.full(self.nD, MIN_DURATION), np.full(self.nS, MIN_SPLIT),
+        lbd, ubd = durations if durations is not None else (np.full(self.nD, MIN_DURATION),
+                                                            np.full(self.nD, MAX_DURATION))
+        lbx = np.concatenate([lbz / setting.scales, np.maximum(lbd, MIN_DURATION), np.full(self.nS, MIN_SPLIT),
                               np.full(n_internal, -np.inf)])
-        ubx = np.concatenate([ubz / setting.scales, np.full(self.nD, MAX_DURATION), np.full(self.nS, 1 - MIN_SPLIT),
+        ubx = np.concatenate([ubz / setting.scales, np.minimum(ubd, MAX_DURATION), np.full(self.nS, 1 - MIN_SPLIT),
                               np.full(n_internal, np.inf)])
         return lbx, ubx
 
     def solve(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
-              warm: RawResult | None = None, start: str = "", deadline: float | None = None) -> RawResult:
+              warm: RawResult | None = None, start: str = "", deadline: float | None = None,
+              durations: tuple[np.ndarray, np.ndarray] | None = None) -> RawResult:
         """One IPOPT run from ``w0``; with ``warm`` (a previous run of this NLP) IPOPT also
         starts from its multipliers; with ``deadline`` (a ``time.perf_counter()`` instant) it
-        stops by then (``Maximum_WallTime_Exceeded``)."""
+        stops by then (``Maximum_WallTime_Exceeded``); ``durations``: bounds of the free
+        durations (default MIN_DURATION, MAX_DURATION)."""
         f0 = float(self.objective_fn(w0, setting.theta, setting.scales))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
-        lbx, ubx = self._bounds(setting, lbz, ubz)
+        lbx, ubx = self._bounds(setting, lbz, ubz, durations)
         w0 = np.clip(w0, lbx, ubx)
         args = dict(x0=w0, p=setting.parameters(fscale, len(self.design.path_constraints)), lbx=lbx, ubx=ubx,
                     lbg=self.lbg, ubg=self.ubg)
