@@ -297,3 +297,27 @@ def test_taut_optimum_keeps_the_sling_taut_in_a_dense_independent_simulation(sol
     k = int(np.argmin(tension))
     assert 0 < k < len(tension) - 1 and sling.t[-1] - sling.t[k] < 0.5
     assert traj.range == pytest.approx(data["quantities"]["range"], rel=1e-8)
+
+
+def test_a_polish_ends_each_launch_phase_at_the_first_crossing_of_its_event():
+    """An event is only a boundary condition in the NLP: from this start (a climbed top of the
+    HCW design, its release bracket, the durations of its simulation), an unboxed IPOPT once
+    kept the ball on the ground through its lift-off (2.89 s instead of 1.78 s), a throw of
+    191.7 that no simulation makes. Each launch phase's duration now stays near the start's
+    first crossing: the polished design's phases last what its CVODES simulation's last, and
+    its range is the simulation's."""
+    from launchopt.optimize import designer as d
+
+    problem = launchopt.load(PEERS / "pytrebuchet_hcw_design.yaml")
+    dp = problem.design_problem()
+    ctx = d._Context(dp, dp.options)
+    z = np.array([0.5864659690856937, 5.376506299442724, 0.678078981732265])
+    box = (np.array([-np.inf, -np.inf, 0.6702807020956946]), np.array([np.inf, np.inf, 0.6858772613688354]))
+    branch, durations, runs = ctx.guess_run(z)
+    nlp = ctx.nlp(branch)
+    run = d._polish(ctx, nlp, ctx.start_w(nlp, z, durations, runs), "top 1", box, follow=2)
+    assert run.success, run.status
+    traj = problem.simulate(dict(zip(dp.design.names, run.z)), TIGHT)
+    simulated = np.array([ph.t[-1] - ph.t[0] for ph in traj.phases])
+    assert np.allclose(run.durations, simulated, rtol=1e-6), (run.durations, simulated)
+    assert abs(run.objective - traj.range) < 1e-6 * traj.range, (run.objective, traj.range)
