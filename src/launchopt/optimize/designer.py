@@ -67,9 +67,10 @@ SCAN_CANDIDATES = 3
 BRACKET = 3
 
 #: Designs sampled (and release-scanned) per IPOPT start on trebuchets with more variables,
-#: and at least.
+#: and at least per design variable besides the release (a counterweight alone: 24; the
+#: HCW's two: 48).
 SAMPLES_PER_START = 16
-MIN_SAMPLES = 48
+MIN_SAMPLES_PER_VARIABLE = 24
 
 #: Release scans at a converged design (multi-variable trebuchet problems), at most.
 RESCANS = 10
@@ -558,7 +559,7 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
     # a trebuchet with more to choose than the release: sample many designs, scan the release
     # of each, and start IPOPT from the best `starts` of them (and from the few that climbed)
     explore = r is not None and len(names) > 1
-    sampled = max(count * SAMPLES_PER_START, MIN_SAMPLES) if explore else count
+    sampled = max(count * SAMPLES_PER_START, MIN_SAMPLES_PER_VARIABLE * (len(names) - 1)) if explore else count
     points = [guess]
     if sampled > 1:
         finite = np.isfinite(ctx.lb) & np.isfinite(ctx.ub)
