@@ -688,9 +688,10 @@ def _within_margin(rank: tuple, best: tuple) -> bool:
 
 
 #: The climb (Nelder-Mead): first step (fraction of each variable's range), last size, scans at most.
-#: A climb only has to reach its peak's top to within what IPOPT's trust region takes in: ending
-#: at 5e-3 of the range instead of 2e-4 halves the HCW designs and the M1 design (same optima).
-CLIMB_STEP, CLIMB_MIN_STEP, CLIMB_EVALUATIONS = 0.05, 5e-3, 120
+#: A climb only has to reach its peak's top to within what IPOPT's trust region takes in
+#: (TRUST_REGION, 5 % of each range): ending at 5e-3 of the range instead of 2e-4 halved the HCW
+#: designs and the M1 design, at 2e-2 M1 takes another 15 % less (same optima, for 1 to 24 starts).
+CLIMB_STEP, CLIMB_MIN_STEP, CLIMB_EVALUATIONS = 0.05, 2e-2, 120
 
 
 #: Best samples moved onto each edge of the start rules' branches, and how far beside the edge
