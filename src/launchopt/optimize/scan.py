@@ -15,7 +15,7 @@ bounds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -94,6 +94,7 @@ class Launch:
     x0: np.ndarray             # ... and state
     dense: tuple               # (times, states) of the release phase, densely sampled
     needed: frozenset          # the path quantities the design uses
+    histories: dict = field(default_factory=dict)  # (history, phase) -> its values along the run, once
 
 
 #: A release scan's launch run holds at most this many times ``samples`` (a release window far
@@ -343,13 +344,12 @@ def _launch_extremes(launch: Launch, times: np.ndarray) -> dict[str, np.ndarray]
     """The extremes of the launch phases' histories up to each candidate's release (on the
     release phase's dense run) that the design uses: ``min_H`` / ``max_H`` over every phase
     that defines H, and ``min_H@PHASE`` / ``max_H@PHASE`` over each."""
-    definition, P, pre, release = launch.problem.definition, launch.P, launch.pre, launch.release
-    ph = definition.phases[release]
+    definition, P, release = launch.problem.definition, launch.P, launch.release
     out: dict[str, np.ndarray] = {}
     n = len(times)
     if n == 0:
         return out
-    T, X = launch.dense
+    T = launch.dense[0]
     upto = np.searchsorted(T, times, side="right")  # samples at or before each release
     for name in definition.path_quantity_names:
         prefix, history = name.split("_", 1)
@@ -362,18 +362,27 @@ def _launch_extremes(launch: Launch, times: np.ndarray) -> dict[str, np.ndarray]
         for k in phases:
             phase = definition.phases[k]
             if k < release and phase.takes_place(P):
-                Xk = pre[k][1]
-                values = mapped(phase.histories[history], Xk.shape[0])(Xk.T, P)
-                best = np.full(n, float(np.max(sign * np.asarray(values).ravel())))
+                best = np.full(n, float(np.max(sign * _history(launch, history, k))))
             elif k == release:
-                H = sign * np.asarray(mapped(ph.histories[history], X.shape[0])(X.T, P)).ravel()
-                best = np.maximum.accumulate(H)[np.clip(upto - 1, 0, len(H) - 1)]
+                H = np.maximum.accumulate(sign * _history(launch, history, k))
+                best = H[np.clip(upto - 1, 0, len(H) - 1)]
             else:
                 continue
             out[f"{name}@{phase.name}"] = sign * best
             overall = np.maximum(overall, best)
         out[name] = sign * overall
     return out
+
+
+def _history(launch: Launch, history: str, k: int) -> np.ndarray:
+    """The history ``history`` along launch phase ``k``'s run (the release phase's dense run),
+    evaluated once per launch (a scan reads it for its first and its finer candidates)."""
+    key = (history, k)
+    if key not in launch.histories:
+        X = launch.dense[1] if k == launch.release else launch.pre[k][1]
+        fn = launch.problem.definition.phases[k].histories[history]
+        launch.histories[key] = np.asarray(mapped(fn, X.shape[0])(X.T, launch.P)).ravel()
+    return launch.histories[key]
 
 
 def halton(n: int, dim: int) -> np.ndarray:
