@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import launchopt
@@ -440,3 +442,36 @@ def test_yaml_tags_that_do_not_fit_their_value(tmp_path, capsys, value, pattern)
     code, out, err = run(capsys, "simulate", write(tmp_path, f"model: dumbbell\nparameters:\n  K: {value}\n" + PULSES))
     assert code == 2 and err.count("\n") == 1 and "internal error" not in err, err
     assert re.search(pattern, err), err
+
+
+@pytest.mark.parametrize("name", ["dumbbell_min_pulse.yaml", "dumbbell_min_pulse_paper.yaml",
+                                  "vehicle_trebuchet_design.yaml", "floating_arm_release.yaml",
+                                  "peers/pytrebuchet_hcw_design.yaml", "peers/pytrebuchet_hcw_design_taut.yaml"])
+def test_the_one_call_validation_agrees_with_the_checks_one_by_one(name):
+    """validate's fast path (every number from one compiled call) passes exactly the inputs
+    that the checks one by one pass: the design's guess, and every input set to NaN, to
+    minus itself, to zero and to 1e300 in turn (negative masses and drag, singular mass
+    matrices, infinite rates...)."""
+    import importlib
+
+    from launchopt.errors import InvalidThrow
+
+    run = importlib.import_module("launchopt.simulate.run")
+    dp = launchopt.load(ROOT / "problems" / name).design_problem()
+    base = dp.inputs(np.clip(dp.guess, dp.lower, dp.upper))
+    cases = [base]
+    for i in range(base.size):
+        for value in (math.nan, -base[i], 0.0, 1e300):
+            P = base.copy()
+            P[i] = value
+            cases.append(P)
+    failing = 0
+    for P in cases:
+        try:
+            run._validate(dp.definition, P)
+            ok = True
+        except InvalidThrow:
+            ok = False
+        failing += not ok
+        assert run._passes(dp.definition, P) == ok, (name, P)
+    assert failing > 0  # the cases reach the checks

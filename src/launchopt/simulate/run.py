@@ -93,7 +93,86 @@ def compile_throw(throw: Throw) -> tuple[ThrowDefinition, np.ndarray]:
 # -- checks of the inputs ----------------------------------------------------------------------
 
 def validate(definition: ThrowDefinition, P: np.ndarray) -> None:
-    """Reject inputs that make no physical sense, before any integration (InvalidThrow)."""
+    """Reject inputs that make no physical sense, before any integration (InvalidThrow).
+
+    Every number the checks read comes from one compiled call (:func:`_checked_values`); only
+    when one of them fails are the checks run one by one, to say which and why."""
+    P = np.asarray(P, dtype=float).ravel()
+    if _passes(definition, P):
+        return
+    _validate(definition, P)
+
+
+_CHECKS: dict[int, tuple] = {}
+
+
+def _checked_values(definition: ThrowDefinition) -> ca.Function:
+    """``P -> (inputs, model parameters, drag values, masses, x0, M(x0), each phase's active
+    margin, and each phase's rates and constraint drift at the state it would start from)``:
+    what :func:`_validate` reads, in one Function (the phase that starts the throw is the
+    first that takes place: phase 0 from its own start, a later one from the initial state)."""
+    if id(definition) not in _CHECKS:
+        model, mech = definition.model, definition.model.mechanism
+        P = definition.P
+        p = definition.parameters(P)
+        x0 = definition.phases[0].start(P) if model.kind == "trebuchet" else definition.initial_state(P)
+        drag = [fn(P) for fn in definition.drag_values.values()]
+        margins, rates, drifts = [], [], []
+        for k, ph in enumerate(definition.phases):  # the phases that may start the throw
+            if k > 0 and (ph.nx != x0.numel() or definition.phases[k - 1].active is None):
+                break
+            start = ph.start(P) if k == 0 else x0
+            margins.append(ph.active(P) if ph.active is not None else ca.SX(1))
+            rates.append(ph.ode(start, P))
+            drifts.append(ph.drift(start, P) if ph.constraint_names else ca.SX(0, 1))
+        col = lambda parts: ca.vertcat(*parts) if parts else ca.SX(0, 1)  # noqa: E731
+        fn = ca.Function("validation_values", [P], [P, p, col(drag), mech.masses(p), x0,
+                                                     mech.mass_matrix_function(x0[: mech.nq], p),
+                                                     col(margins), col(rates), col(drifts)])
+        _CHECKS[id(definition)] = (definition, fn, len(margins))
+    return _CHECKS[id(definition)][1]
+
+
+def _passes(definition: ThrowDefinition, P: np.ndarray) -> bool:
+    """Whether every check of :func:`_validate` passes, from one call (False: run them)."""
+    model, mech = definition.model, definition.model.mechanism
+    inputs, p, drag, masses, x0, M, margins, rates, drifts = (np.asarray(v, dtype=float) for v in
+                                                                _checked_values(definition)(P))
+    if not (np.all(np.isfinite(inputs)) and np.all(np.isfinite(p)) and np.all(np.isfinite(drag))):
+        return False
+    if any(name != "wind" and value < 0 for name, value in zip(definition.drag_values, drag.ravel())):
+        return False
+    masses = masses.ravel()
+    if min(masses) < 0 or sum(masses) <= 0 or not np.all(np.isfinite(x0)) or not np.all(np.isfinite(M)):
+        return False
+    x0 = x0.ravel()
+    if np.min(np.linalg.eigvalsh(0.5 * (M + M.T))) <= 1e-12 * max(1.0, np.abs(M).max()):
+        return False
+    if isinstance(definition.spec.launch, Pulses) and np.any(x0[mech.nq:] != 0):
+        return False
+    if model.kind == "trebuchet" and not masses[mech.point(model.payload)] > 0:
+        return False
+    margins = margins.ravel()
+    first = next((k for k, ph in enumerate(definition.phases[: margins.size])
+                  if ph.active is None or (margins[k] >= 0 if ph.active_inclusive else margins[k] > 0)), None)
+    if first is None:  # no phase among those the values cover takes place: checked one by one
+        return False
+    nx = [ph.nx for ph in definition.phases[: margins.size]]
+    offset = sum(nx[:first])
+    if not np.all(np.isfinite(rates.ravel()[offset:offset + nx[first]])):
+        return False
+    ph = definition.phases[first]
+    if ph.constraint_names:
+        sizes = [q.drift.numel_out(0) if q.constraint_names else 0 for q in definition.phases[: margins.size]]
+        start = sum(sizes[:first])
+        drift = np.abs(drifts.ravel()[start:start + sizes[first]])
+        if drift.size and np.max(drift) > CONSTRAINT_TOL * max(1.0, float(np.max(np.abs(p)))):
+            return False
+    return True
+
+
+def _validate(definition: ThrowDefinition, P: np.ndarray) -> None:
+    """The checks of :func:`validate` one by one, each failure with its message."""
     model, mech = definition.model, definition.model.mechanism
     bad = [name for name, value in zip(definition.inputs, P) if not math.isfinite(value)]
     if bad:
