@@ -289,6 +289,8 @@ def _locate(prop: Propagator, ph: PhaseDefinition, P, xa: np.ndarray, ga: float,
             tau = new
             break
         tau = new
+    if abs(tau - t_cur) <= 1e-15 * max(1.0, dt):  # the last Newton step is below the time's precision
+        return tau, x_cur
     return tau, prop.advance(x_cur, P, tau - t_cur, stiff)
 
 
