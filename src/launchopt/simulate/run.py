@@ -129,7 +129,7 @@ def _checked_values(definition: ThrowDefinition) -> ca.Function:
         fn = ca.Function("validation_values", [P], [P, p, col(drag), mech.masses(p), x0,
                                                      mech.mass_matrix_function(x0[: mech.nq], p),
                                                      col(margins), col(rates), col(drifts)])
-        _CHECKS[id(definition)] = (definition, fn, len(margins))
+        _CHECKS[id(definition)] = (definition, fn)
     return _CHECKS[id(definition)][1]
 
 
