@@ -343,7 +343,7 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
         if not (run.success or run.stalled):  # the coarse optimum is an artefact of its mesh (e.g. just beyond reach)
             sol = _no_solution(ctx, finer, [run], starts, t0, iterations)
             return replace(sol, ipopt_time=ctx.ipopt_time,
-                           message=f"{sol.message} (on the refined mesh: {_describe(options)})")
+                           message=f"{sol.message} (on the refined mesh: {_describe(options, problem.definition)})")
         nlp, best = finer, run
         verified = _verify(ctx, nlp, best, histories)
     sol = _report(ctx, nlp, best, verified, time.perf_counter() - t0, iterations, len(runs) + refinements, options)
