@@ -105,7 +105,7 @@ def test_point_mass_best_angle_matches_the_lambert_w_closed_form(K):
 # the defaults write a flight that has a closed form as it: the other transcriptions here
 # transcribe the flight too, so that they are an independent route to the same optimum
 TRANSCRIPTIONS = {
-    "collocation": dict(transcription="collocation", intervals=60, hessian="limited-memory", flight="transcribed"),
+    "collocation": dict(transcription="collocation", intervals=60, flight="transcribed"),
     "multiple_shooting_rk": dict(intervals=4, flight="transcribed"),
     "cvodes": dict(integrator="cvodes", intervals=2, flight="transcribed"),
     "collocation_exact": dict(transcription="collocation", intervals=60, hessian="exact", flight="transcribed"),
@@ -113,8 +113,9 @@ TRANSCRIPTIONS = {
 
 
 def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():
-    """``hessian: auto``: the dumbbell (its flight its only phase, in closed form) is solved
-    with the exact Hessian, a trebuchet (its launch transcribed) with L-BFGS; the exact and
+    """``hessian: auto``: the dumbbell (its flight its only phase, in closed form) and any
+    collocation are solved with the exact Hessian, a trebuchet's shooting (its launch
+    transcribed) with L-BFGS; the exact and
     the limited-memory Hessians reach the same optimum."""
     dumbbell = load("dumbbell_min_pulse").design_problem()
     trebuchet = load("vehicle_trebuchet_release").design_problem()
@@ -122,6 +123,8 @@ def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():
     assert design_nlp(trebuchet)._ipopt_options["ipopt.hessian_approximation"] == "limited-memory"
     transcribed = dataclasses.replace(dumbbell.options, flight="transcribed")
     assert design_nlp(dumbbell, transcribed)._ipopt_options["ipopt.hessian_approximation"] == "limited-memory"
+    collocated = dataclasses.replace(trebuchet.options, transcription="collocation", intervals=10)
+    assert design_nlp(trebuchet, collocated)._ipopt_options["ipopt.hessian_approximation"] == "exact"
     auto = load("dumbbell_min_pulse").solve(sensitivities=False)
     lbfgs = load("dumbbell_min_pulse").solve(sensitivities=False, hessian="limited-memory")
     assert auto.status == lbfgs.status == "optimal"
@@ -174,6 +177,43 @@ def test_transcriptions_reach_the_same_verified_optimum(name, variables, others)
         for v in variables:
             assert rel(sol.variables[v], base.variables[v]) < 1e-6, (other, v, sol.variables[v], base.variables[v])
         assert rel(sol.objective, base.objective) < 1e-7
+
+
+@pytest.mark.parametrize("name", ["vehicle_trebuchet_release", "floating_arm_release"])
+def test_the_release_window_reaches_the_whole_launch_optimum_more_exactly(name):
+    """M1's and M2's release problems are solved on the release window (the launch simulated
+    by CVODES, the NLP integrating only the last milliseconds to its release time): the same
+    optimum as the whole launch on a 300-step RK4 mesh (the single-shooting NLP, and 4-interval
+    multiple shooting), its quantities closer to the CVODES re-simulation than that mesh's,
+    and the window's NLP at an anchor moved within the bracket gives the same throw."""
+    from launchopt.optimize.designer import VERIFY_INTEGRATOR, _Context, design_nlp, setting_of, windowed
+    from launchopt.simulate.run import run_phases
+
+    problem = load(name)
+    sol = problem.solve(sensitivities=False)
+    assert sol.status == "optimal", sol.message
+    assert sol.transcription.startswith("release window"), sol.transcription
+    dp = problem.design_problem()
+    whole = design_nlp(dp)
+    assert windowed(dp, whole) and not windowed(dp, design_nlp(dp, dataclasses.replace(dp.options, intervals=4)))
+    ctx = _Context(dp, dp.options)
+    setting = setting_of(dp)
+    t = sol.variables["t_release"]
+    w = np.array([t / setting.scales[0], sol.quantities["flight_time"]])
+    boxed = (np.array([t - 5e-3]), np.array([t + 5e-3]))
+    run = ctx.solve(whole, *boxed, w)  # the whole launch, started at the window's optimum
+    assert run.success
+    assert rel(run.z[0], t) < 1e-6
+    assert rel(run.objective, sol.objective) < 1e-7
+    shooting = problem.solve(sensitivities=False, **TRANSCRIPTIONS["multiple_shooting_rk"])
+    assert rel(shooting.variables["t_release"], t) < 1e-6
+    assert sol.max_deviation < 0.1 * shooting.max_deviation  # the window integrates more exactly
+    window = design_nlp(dp, window=True)
+    for moved in (-4e-3, 4e-3):  # anchored elsewhere in the bracket: the same throw at t
+        times, states = run_phases(dp.definition, dp.inputs(np.array([t + moved])), VERIFY_INTEGRATOR, upto=1)[0]
+        window.anchor = np.concatenate([[times[-1]], states[-1]])
+        q, _, _ = window.evaluate(setting, w)
+        assert rel(q["range"], sol.quantities["range"]) < 1e-9, (moved, q["range"], sol.quantities["range"])
 
 
 @pytest.mark.parametrize("name", ["vehicle_trebuchet_counterweight", "vehicle_trebuchet_design"])

@@ -46,6 +46,7 @@ from .nlp import Branch, DesignNLP, RawResult, Setting, branch_at, nlp_key
 from .scan import EVENT_LEVELS, halton, local_optima, release_grid, scan_at, scan_launch, scannable
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
+from .transcription import WINDOW_STEPS
 
 #: Options of the verification re-simulation (events are located exactly whatever the
 #: output grid; 0.05 is fine enough for pictures of the flight).
@@ -108,15 +109,17 @@ class _Verified:
 
 
 def design_nlp(problem: DesignProblem, options: SolverOptions | None = None, branch: Branch | None = None,
-               dips: tuple[tuple[int, int], ...] = ()) -> DesignNLP:
+               dips: tuple[tuple[int, int], ...] = (), window: bool = False) -> DesignNLP:
     """The problem's NLP for these options, branch (default: the guess's) and dips held
-    exactly, built once per process and kept by everything it depends on."""
+    exactly (``window``: its release window, see :class:`DesignNLP`), built once per process
+    and kept by everything it depends on."""
     options = (options or problem.options).untimed()
     if branch is None:
         branch = branch_at(problem.definition, problem.inputs(problem.guess))
-    key = nlp_key(problem, options, branch, dips)
+    key = nlp_key(problem, options, branch, dips) + ("window" if window else "")
     if key not in _NLPS:
-        _NLPS[key] = DesignNLP(problem, options, branch, name=f"launchopt_{_c_name(problem.name)}", dips=dips)
+        name = f"launchopt_{_c_name(problem.name)}" + ("_window" if window else "")
+        _NLPS[key] = DesignNLP(problem, options, branch, name=name, dips=dips, window=window)
     return _NLPS[key]
 
 
@@ -135,8 +138,11 @@ def setting_of(problem: DesignProblem) -> Setting:
     return Setting(np.asarray(problem.theta, float), scales)
 
 
-def _describe(options: SolverOptions, definition=None) -> str:
-    """The transcription in words (with the ``definition``: whether its flight is its closed form)."""
+def _describe(options: SolverOptions, definition=None, window: bool = False) -> str:
+    """The transcription in words (with the ``definition``: whether its flight is its closed
+    form; ``window``: the optimum came from the release window)."""
+    if window:
+        return f"release window: {WINDOW_STEPS} RK4 steps from the CVODES launch, flight in closed form"
     if options.transcription == "collocation":
         text = f"collocation degree={options.degree} intervals={options.intervals}"
     elif options.integrator == "cvodes":
@@ -204,6 +210,13 @@ class _Context:
         nlp = design_nlp(self.problem, options or self.options, branch, dips)
         self.setup_time += time.perf_counter() - t0
         return nlp
+
+    def window_nlp(self, nlp: DesignNLP) -> DesignNLP:
+        """The release window of ``nlp`` (see :func:`windowed`)."""
+        t0 = time.perf_counter()
+        window = design_nlp(self.problem, nlp.options, nlp.branch, window=True)
+        self.setup_time += time.perf_counter() - t0
+        return window
 
     def guess_run(self, z: np.ndarray):
         """A simulation of the design ``z`` for guesses: (branch, free durations, runs) or
@@ -406,6 +419,10 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
     A start whose box holds no feasible point is solved in the full bounds.
     """
     lb, ub, setting = ctx.lb, ctx.ub, ctx.setting
+    if box is not None and warm is None and windowed(ctx.problem, nlp):
+        w0, run = _window_polish(ctx, nlp, w0, label, box)
+        if run is not None:
+            return run
     z0 = np.clip(w0[: nlp.nz] * setting.scales, lb, ub)  # a predicted warm start may overshoot a bound
     w0 = np.concatenate([z0 / setting.scales, w0[nlp.nz:]])
     width = np.where(np.isfinite(ub - lb), TRUST_REGION * (ub - lb), TRUST_REGION * np.maximum(np.abs(z0), 1.0))
@@ -462,6 +479,56 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
             current = stalled
     current.iterations = iterations
     return current
+
+
+def windowed(problem: DesignProblem, nlp: DesignNLP) -> bool:
+    """Whether ``nlp`` has a release window that can stand in for it: the release time is the
+    only design variable and ends the launch, the one phase before a closed-form flight, which
+    single shooting transcribes with no variables of its own and no path constraint on it
+    (the window's NLP then has the same variables and constraints, in the same order)."""
+    phases, o = problem.definition.phases, nlp.options
+    launch_paths = any(phases[0].name in con.phases for con in problem.design.path_constraints)
+    return (list(problem.design.names) == [problem.release_variable] and len(phases) == 2
+            and phases[0].end == "time" and nlp.branch.active[0] and not nlp.dips and not launch_paths
+            and o.flight == "exact" and phases[-1].exact is not None and o.transcription == "multiple_shooting"
+            and o.integrator == "rk" and nlp.nw == nlp.nz + nlp.nD)
+
+
+#: The end of the label of a run on a release window.
+WINDOW_LABEL = ", release window"
+
+
+def _window_polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box) -> tuple[np.ndarray, RawResult | None]:
+    """IPOPT on the release window of ``nlp`` within the scanned peak's bracket ``box``: the
+    launch simulated by CVODES (the verification's tolerance) to the start's release, and
+    the NLP integrating only from there to its release time; the run stands for one of
+    ``nlp`` (same variables and multipliers).
+
+    Returns the start (its flight time the closed-form landing of the simulated throw: the
+    start needs no simulation of its own) and the run, which is None when the start cannot
+    be simulated, IPOPT fails or the optimum lies on the bracket's edge (the peak moves on:
+    :func:`_polish` follows it on the whole launch)."""
+    problem, setting = ctx.problem, ctx.setting
+    lo, hi = np.maximum(ctx.lb, box[0]), np.minimum(ctx.ub, box[1])
+    z = np.clip(w0[: nlp.nz] * setting.scales, lo, hi)
+    P = problem.inputs(z)
+    flight = problem.definition.phases[-1]
+    try:
+        validate(problem.definition, P)
+        t, X = run_phases(problem.definition, P, VERIFY_INTEGRATOR, upto=1)[0]
+        landing = float(np.asarray(flight.exact_landing(flight.start(X[-1], P), P)[0]).ravel()[0])
+    except (SimulationError, InvalidThrow):
+        return w0, None
+    if not (math.isfinite(landing) and landing > 0):
+        return w0, None
+    w0 = np.concatenate([z / setting.scales, [landing]])
+    window = ctx.window_nlp(nlp)
+    window.anchor = np.concatenate([[t[-1]], X[-1]])
+    run = ctx.solve(window, lo, hi, w0, start=f"{label}{WINDOW_LABEL}")
+    edge = 1e-9 * np.maximum(1.0, np.abs(run.z))
+    if not run.success or np.any(((run.z - lo <= edge) & (lo > ctx.lb)) | ((hi - run.z <= edge) & (hi < ctx.ub))):
+        return w0, None
+    return w0, run
 
 
 #: A polish keeps each launch phase's free duration within this fraction of where its box is
@@ -605,13 +672,18 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
             for value, _ in _scan_candidates(ctx, None, z, r, SCAN_CANDIDATES if k == 0 else 1):
                 zc = z.copy()
                 zc[r] = value
-                branch, durations, runs = ctx.guess_run(zc)
-                nlp = ctx.nlp(branch)
+                nlp = ctx.nlp(branch_at(problem.definition, problem.inputs(zc)))
+                if windowed(problem, nlp):  # its release window simulates the start itself
+                    w0 = ctx.start_w(nlp, zc)
+                else:
+                    branch, durations, runs = ctx.guess_run(zc)
+                    nlp = ctx.nlp(branch)
+                    w0 = ctx.start_w(nlp, zc, durations, runs)
                 out.append(
                     (
                         f"{label}, scan {names[r]}={value:.4g}",
                         nlp,
-                        ctx.start_w(nlp, zc, durations, runs),
+                        w0,
                         _bracket(z, r, value, spacing),
                         None,
                     )
@@ -1141,7 +1213,7 @@ def _report(
         ipopt_status=best.status,
         setup_time=ctx.setup_time,
         solve_time=solve_time - ctx.setup_time,
-        transcription=_describe(options, ctx.problem.definition),
+        transcription=_describe(options, ctx.problem.definition, best.start.endswith(WINDOW_LABEL)),
         starts=starts,
         trajectory=verified.trajectory,
         warm=_warm_record(best, options),

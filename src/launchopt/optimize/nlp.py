@@ -29,7 +29,7 @@ import numpy as np
 from ..codegen import compiled_function, nlp_solver
 from ..throw import ThrowDefinition
 from .spec import Design, DesignProblem, SolverOptions
-from .transcription import Transcription, exact_phase, split_phase, transcription
+from .transcription import Transcription, exact_phase, split_phase, transcription, window_phase
 
 #: Bounds of a free phase duration.
 MIN_DURATION, MAX_DURATION = 1e-6, 1e4
@@ -92,11 +92,14 @@ class ThrowGraph:
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
-               splits: dict[int, ca.MX] | None = None, exact: bool = False) -> ThrowGraph:
+               splits: dict[int, ca.MX] | None = None, exact: bool = False,
+               anchor: tuple[ca.MX, ca.MX] | None = None) -> ThrowGraph:
     """The throw's phases transcribed with the free durations ``D`` (one per active phase
     that ends at an event, in order); the phases in ``splits`` (index -> normalized time, an
     NLP variable) as two segments split there. With ``exact``, a flight that has a closed
-    form is written as it (:func:`exact_phase`) instead of being transcribed."""
+    form is written as it (:func:`exact_phase`) instead of being transcribed. With
+    ``anchor`` (a time and the first phase's state then, simulated), the first phase, which
+    ends at a time, is integrated from there to its end only (:func:`window_phase`)."""
     splits = splits or {}
     phases = definition.phases
     free = [k for k, ph in enumerate(phases) if branch.active[k] and ph.end == "event"]
@@ -119,7 +122,10 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
         else:
             duration = D[free.index(k)]
         grading = LAUNCH_GRADING if k == last_launch else 1.0
-        if exact and ph.exact is not None and k not in splits:
+        if anchor is not None and k == 0:
+            res = window_phase(ph.ode, P, anchor[1], ph.end_time(P) - anchor[0])
+            transcribed.append(k)
+        elif exact and ph.exact is not None and k not in splits:
             res = exact_phase(ph, P, x0, duration)
         elif k in splits:
             res, split_states[k] = split_phase(tr, ph.name, ph.ode, P, x0, duration, splits[k], grading)
@@ -217,10 +223,14 @@ class _Rows:
 def hessian_of(options: SolverOptions, graphs: list[ThrowGraph]) -> str:
     """IPOPT's Hessian for these options and transcribed throws: ``auto`` is exact where no
     phase is transcribed (every phase a closed form: a few variables, a cheap Hessian, fewer
-    iterations), limited-memory otherwise (a transcribed launch's exact Hessian costs more
-    than the iterations it saves)."""
+    iterations) and in collocation (algebra expanded to SX: its Hessian is sparse and cheap,
+    and L-BFGS on M1's 60 intervals ran out of iterations on one machine, converging on
+    another), limited-memory in shooting (an RK4 launch's exact Hessian costs more than the
+    iterations it saves)."""
     if options.hessian != "auto":
         return options.hessian
+    if options.transcription == "collocation":
+        return "exact"
     return "limited-memory" if any(g.transcribed for g in graphs) else "exact"
 
 
@@ -256,10 +266,16 @@ class DesignNLP:
         the history is stationary (its rate == 0), and the bound is held there as well as at
         the mesh points: a sharp dip between mesh points (a sling's tension in the whip) is
         then held exactly rather than by a backoff.
+    window
+        The release window of a machine whose release time is the only design variable: the
+        launch (the first phase, ended at that time) starts from ``anchor`` (its time, then
+        the state then: a CVODES simulation, set before each solve) and is integrated only
+        from there to the release (:func:`~launchopt.optimize.transcription.window_phase`).
+        Same variables and constraints, in the same order, as the NLP without it.
     """
 
     def __init__(self, problem: DesignProblem, options: SolverOptions, branch: Branch, name: str = "design",
-                 dips: tuple[tuple[int, int], ...] = ()):
+                 dips: tuple[tuple[int, int], ...] = (), window: bool = False):
         t0 = time.perf_counter()
         definition, design = problem.definition, problem.design
         self.definition, self.design, self.options, self.branch = definition, design, options, branch
@@ -279,8 +295,11 @@ class DesignNLP:
         self.dips = tuple(dips)
         S = ca.MX.sym("sigma", len(self.dips))
         tr = transcription(options)
+        anchor = ca.MX.sym("anchor", 1 + definition.phases[0].nx) if window else ca.MX(0, 1)
+        self.window = window
+        self.anchor = np.zeros(anchor.numel())  # the window's time and state (set before a solve)
         graph = transcribe(definition, tr, P, D, branch, {k: S[i] for i, (_, k) in enumerate(self.dips)},
-                           exact=options.flight == "exact")
+                           exact=options.flight == "exact", anchor=(anchor[0], anchor[1:]) if window else None)
         self.graph = graph
         stationary = [_history_rate(definition.phases[k], design.path_constraints[j].history)(graph.split_states[k], P)
                       for j, k in self.dips]
@@ -346,11 +365,12 @@ class DesignNLP:
         self.nD = len(free)
         self.nS = len(self.dips)
         self.internal_sizes = [v.numel() for v in graph.variables]
-        pvec = ca.vertcat(theta, scales, fscale, backoff)
+        pvec = ca.vertcat(theta, scales, fscale, backoff, anchor)
         nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
         ipopt = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
-            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian_of(options, [graph]),
+            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation":
+                "exact" if window and options.hessian == "auto" else hessian_of(options, [graph]),  # a few RK4 steps
             "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
             # a polish, not a search: every start comes from a scan or a previous optimum, so
             # IPOPT starts near the central path and is not pushed off active bounds, which
@@ -366,7 +386,7 @@ class DesignNLP:
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
         self.solver, self._library = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
         self.compiled = self._library is not None
-        args = [w, theta, scales]
+        args = [w, theta, scales] + ([anchor] if window else [])
         self.quantity_fn = ca.Function(f"{name}_quantities", args, [qvec, f_raw, g_user])
         if self.compiled:  # evaluated around every solve: compiled too
             self.quantity_fn = compiled_function(self.quantity_fn)
@@ -425,9 +445,18 @@ class DesignNLP:
 
     # -- solving -------------------------------------------------------------------------
 
+    @property
+    def _anchored(self) -> tuple:
+        """The release window's anchor as the last argument of the NLP's Functions (none without one)."""
+        return (self.anchor,) if self.window else ()
+
+    def _parameters(self, setting: Setting, fscale: float) -> np.ndarray:
+        """The NLP's parameter vector: the setting's, then the window's anchor."""
+        return np.concatenate([setting.parameters(fscale, len(self.design.path_constraints)), self.anchor])
+
     def evaluate(self, setting: Setting, w: np.ndarray) -> tuple[dict[str, float], float, np.ndarray]:
         """Quantities, objective and constraint sides at ``w``."""
-        qv, f, g = self.quantity_fn(w, setting.theta, setting.scales)
+        qv, f, g = self.quantity_fn(w, setting.theta, setting.scales, *self._anchored)
         q = dict(zip(self.quantity_names, (float(v) for v in np.asarray(qv).ravel())))
         return q, float(f), np.asarray(g).ravel()
 
@@ -448,11 +477,14 @@ class DesignNLP:
         starts from its multipliers; with ``deadline`` (a ``time.perf_counter()`` instant) it
         stops by then (``Maximum_WallTime_Exceeded``); ``durations``: bounds of the free
         durations (default MIN_DURATION, MAX_DURATION)."""
-        f0 = float(self.objective_fn(w0, setting.theta, setting.scales))
+        if self.compiled:  # the compiled quantities hold the objective: no MX evaluation of the launch
+            f0 = float(self.quantity_fn(w0, setting.theta, setting.scales, *self._anchored)[1])
+        else:
+            f0 = float(self.objective_fn(w0, setting.theta, setting.scales, *self._anchored))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
         lbx, ubx = self._bounds(setting, lbz, ubz, durations)
         w0 = np.clip(w0, lbx, ubx)
-        args = dict(x0=w0, p=setting.parameters(fscale, len(self.design.path_constraints)), lbx=lbx, ubx=ubx,
+        args = dict(x0=w0, p=self._parameters(setting, fscale), lbx=lbx, ubx=ubx,
                     lbg=self.lbg, ubg=self.ubg)
         solver = self.solver
         if warm is not None and warm.lam_g is not None and warm.lam_g.size == self.lbg.size:
@@ -585,7 +617,7 @@ class DesignNLP:
         t0 = time.perf_counter()
         res = solver(
             x0=np.clip(np.append(w0, s0), lbx, ubx),
-            p=setting.parameters(1.0, len(self.design.path_constraints)),
+            p=self._parameters(setting, 1.0),
             lbx=lbx,
             ubx=ubx,
             lbg=lbg,

@@ -9,7 +9,9 @@ expression (a free duration that ends at an event, or what a fixed end time leav
 * :class:`CvodesShooting` - the same intervals, each integrated by CVODES with forward
   sensitivities;
 * :class:`Collocation` - Legendre collocation of ``degree`` on ``intervals`` intervals;
-* :func:`exact_phase` - a flight that has a closed form, written as it (any transcription).
+* :func:`exact_phase` - a flight that has a closed form, written as it (any transcription);
+* :func:`window_phase` - the end of a launch phase from a state simulated near its end (the
+  release window: the release time is then the only thing the NLP integrates over).
 
 Each returns a :class:`PhaseResult`: the end state, the states the NLP knows along the
 phase (for path constraints such as ``max_height``), the extra variables with the
@@ -215,6 +217,22 @@ def exact_phase(ph, P: ca.MX, x0: ca.MX, D: ca.MX) -> PhaseResult:
     apex = ca.fmin(ca.fmax(ph.apex(x0, P), 0), D)
     path.append(ph.exact(x0, P, apex))
     return PhaseResult(path[-2], ca.horzcat(*path))
+
+
+#: RK4 steps of a release window (:func:`window_phase`): over the few milliseconds of a scan's
+#: bracket a step is a few 1e-4 s, so RK4 is exact there to about 1e-11 of the state (the
+#: verification of M1 agrees to 3e-11, of M2 to 3e-13).
+WINDOW_STEPS = 16
+
+
+def window_phase(f: ca.Function, P: ca.MX, xa: ca.MX, span: ca.MX) -> PhaseResult:
+    """A launch phase's end ``span`` (either sign) after the state ``xa`` (an NLP parameter: the
+    phase simulated up to a time near its end), by WINDOW_STEPS RK4 steps: the release time
+    of a given machine enters the NLP only through this short stretch."""
+    inline = f.n_instructions() < INLINE_INSTRUCTIONS
+    run = rk4_step(f, f.name(), inline).mapaccum(WINDOW_STEPS)
+    X = run(xa, ca.repmat(P, 1, WINDOW_STEPS), ca.repmat(span / WINDOW_STEPS, 1, WINDOW_STEPS))
+    return PhaseResult(X[:, -1], ca.horzcat(xa, X))
 
 
 def split_phase(tr: Transcription, name: str, f: ca.Function, P: ca.MX, x0: ca.MX, D: ca.MX, sigma: ca.MX,
