@@ -19,6 +19,7 @@ from conftest import TIGHT, G
 from launchopt import flight, models
 from launchopt.errors import InvalidThrow, SimulationError
 from launchopt.simulate import Drag, IntegratorOptions, Propagator, Pulses, Release, Throw, Trajectory, simulate
+from launchopt.simulate.integrators import rk4_step
 from launchopt.simulate.run import compile_throw
 
 ALL_MODELS = models.names()
@@ -193,6 +194,47 @@ def test_dumbbell_landing_is_located_off_grid(K, drop):
     assert tr.ground == pytest.approx(rc0[1] - drop, abs=1e-12)
     XT, _ = flight.linear_drag_position(T, *rc0, *vc0, M, K, G)
     assert tr.range == pytest.approx(float(XT) - rc0[0], rel=1e-9)
+
+
+@pytest.mark.parametrize("error", [0.0, 1e-9, -1e-6, 1e-3, -0.3, 0.7])
+def test_a_landing_hint_changes_the_cost_not_the_landing(error, monkeypatch):
+    """An expected flight time (an optimizer's, off by ``error``) sizes the first window and
+    puts a sample on it; the landing is the closed form's whatever the hint, and a hint good
+    to 1e-9 costs one CVODES call: the Newton step from that sample is a checked RK4 nudge,
+    not an integrator restart."""
+    M, K = DB["m1"] + DB["m2"], 5.0
+    rc0, vc0 = dumbbell_launch(DB, PX, 0.0, PY)
+    throw = Throw(models.get("dumbbell"), DB, launch=Pulses("paper", dict(Px=PX, Py=PY)), drag=Drag("linear", K))
+    T = flight.linear_drag_landing_time(vc0[1], M, K, 0.0, G)
+    calls = []
+    grid = Propagator.grid
+    monkeypatch.setattr(Propagator, "grid", lambda self, *a, **k: calls.append(a[2]) or grid(self, *a, **k))
+    tr = simulate(throw, TIGHT, flight_time=T * (1 + error))
+    assert tr.flight_time == pytest.approx(T, rel=0, abs=1e-9)  # CVODES at 1e-12 over 10 s: a few 1e-11
+    XT, _ = flight.linear_drag_position(T, *rc0, *vc0, M, K, G)
+    assert tr.range == pytest.approx(float(XT) - rc0[0], rel=1e-10)
+    assert tr.landing.y == pytest.approx(tr.ground, abs=1e-12)  # located on the integrated path exactly
+    if abs(error) <= 1e-9:
+        assert len(calls) == 1, calls
+
+
+def test_a_nudge_is_an_rk4_step_only_where_it_is_as_exact_as_cvodes():
+    """Propagator.advance takes a short step as one RK4 step when two half steps agree with it
+    to a hundredth of the tolerances; it then equals CVODES's own step, and a step too long
+    for RK4 is left to CVODES."""
+    definition, P = compile_throw(generic_throw("vehicle_trebuchet", Drag("linear", 3.0)))
+    ph = definition.phases[0]
+    prop = Propagator(ph.ode, TIGHT)
+    x0 = np.asarray(ph.start(P), float).ravel()
+    x1 = prop.grid(x0, P, 0.5, 1)[-1]  # mid-swing
+    fine = rk4_step(ph.ode, "fine").mapaccum(64)  # 64 steps: exact to round-off
+    for dt in (1e-11, -1e-7, 1e-6):
+        nudged = prop._nudged(x1, P, dt)
+        assert nudged is not None
+        np.testing.assert_allclose(nudged, np.asarray(fine(x1, P, dt / 64))[:, -1], rtol=1e-14, atol=1e-14)
+        # CVODES's own restart agrees to its tolerance (rtol = atol = 1e-12)
+        np.testing.assert_allclose(nudged, prop.grid(x1, P, dt, 1)[-1], rtol=1e-11, atol=1e-11)
+    assert prop._nudged(x1, P, 0.2) is None
 
 
 @pytest.mark.parametrize("method", ["cvodes", "rk"])

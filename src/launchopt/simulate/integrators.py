@@ -42,6 +42,11 @@ INTERVAL_SHARE = 100
 #: Spectral radius of the ODE's Jacobian (1 / time unit) above which a phase starts with BDF.
 STIFF_RATE = 1e3
 
+#: A CVODES advance shorter than NUDGE_SPAN output spacings (an event's Newton correction,
+#: often 1e-11 s) is first tried as one RK4 step, kept when two half steps agree with it to
+#: NUDGE_SHARE of CVODES's own tolerance: no integrator restart for it.
+NUDGE_SPAN, NUDGE_SHARE = 1e-3, 1e-2
+
 
 @dataclass(frozen=True)
 class IntegratorOptions:
@@ -158,6 +163,7 @@ class Propagator:
         if options.method == "rk":
             self._rk4 = rk4_step(f, "propagator")
             self._rk_grids: dict[int, ca.Function] = {}
+        self._nudge: ca.Function | None = None
 
     def stiff(self, x, P) -> bool:
         """Whether the ODE is stiff at ``x`` (spectral radius of its Jacobian above STIFF_RATE)."""
@@ -303,8 +309,26 @@ class Propagator:
         ``step``)."""
         if dt == 0.0:
             return np.asarray(x0, dtype=float).ravel()
+        if self.options.method == "cvodes" and abs(dt) <= NUDGE_SPAN * self.options.output_step:
+            x = self._nudged(x0, P, dt)
+            if x is not None:
+                return x
         n = 1 if self.options.method == "cvodes" else None
         return self.grid(x0, P, dt, n, stiff)[-1]
+
+    def _nudged(self, x0, P, dt: float) -> np.ndarray | None:
+        """The state after a short ``dt`` by one RK4 step, when two half steps agree with it
+        to NUDGE_SHARE of the tolerances (else None: CVODES integrates it)."""
+        if self._nudge is None:
+            step = rk4_step(self.f, "nudge")
+            x, P_, h = self._x, ca.SX.sym("P", self.f.size1_in(1)), ca.SX.sym("h")
+            whole = step(x, P_, h)
+            halves = step(step(x, P_, h / 2), P_, h / 2)
+            self._nudge = ca.Function("nudge", [x, P_, h], [halves, halves - whole])
+        x, gap = (np.asarray(v).ravel() for v in self._nudge(np.asarray(x0, dtype=float).ravel(),
+                                                               np.asarray(P, dtype=float).ravel(), dt))
+        tol = NUDGE_SHARE * (self.options.atol + self.options.rtol * np.abs(x))
+        return x if np.all(np.isfinite(x)) and np.all(np.abs(gap) <= tol) else None
 
     def rate(self, x, P) -> np.ndarray:
         """The right-hand side f(x, P)."""

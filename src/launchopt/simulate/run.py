@@ -260,24 +260,45 @@ def _before(g: float, ga: float) -> bool:
     return g > 0 if ga > 0 else g < 0
 
 
-def _locate(prop: Propagator, ph: PhaseDefinition, P, xa: np.ndarray, ga: float, gb: float, dt: float,
-            stiff: bool, guess: float | None = None) -> tuple[float, np.ndarray]:
-    """Time after ``xa`` at which the event function crosses zero, within ``(0, dt]``.
+def _event_values(ph: PhaseDefinition, x, P) -> tuple[float, float]:
+    """The event function and its rate at ``x``, in one call."""
+    key = id(ph.event)
+    if key not in _EVENT_VALUES:
+        xs, Ps = ca.SX.sym("x", ph.nx), ca.SX.sym("P", ph.event.size1_in(1))
+        _EVENT_VALUES[key] = (ca.Function("event_values", [xs, Ps], [ph.event(xs, Ps), ph.event_rate(xs, Ps)]),
+                              ph.event)  # the event is kept: its id stays its own
+    g, rate = _EVENT_VALUES[key][0](x, P)
+    return float(g), float(rate)
+
+
+_EVENT_VALUES: dict[int, tuple[ca.Function, ca.Function]] = {}
+
+
+def _locate(prop: Propagator, ph: PhaseDefinition, P, xa: np.ndarray, xb: np.ndarray, ga: float, gb: float,
+            dt: float, stiff: bool, guess: float | None = None) -> tuple[float, np.ndarray]:
+    """Time after ``xa`` at which the event function crosses zero, within ``(0, dt]`` (``xb``:
+    the state at ``dt``).
 
     Newton steps on g (its rate is the event's time derivative) from ``guess`` (default:
-    the linear interpolation), kept inside the shrinking bracket, bisection when Newton
-    leaves it (a jump of a guarded event function is found by bisection). Each trial state
-    is integrated from the previous one (forwards or backwards).
+    the linear interpolation; a guess on either sample: a Newton step from that sample),
+    kept inside the shrinking bracket, bisection when Newton leaves it (a jump of a guarded
+    event function is found by bisection). Each trial state is integrated from the previous
+    one (forwards or backwards).
     """
     a, b = 0.0, dt
     tau = dt * ga / (ga - gb) if ga != gb else dt
-    if guess is not None and 0.0 < guess < dt:
-        tau = guess
     t_cur, x_cur = 0.0, xa
+    near = 1e-9 * max(1.0, dt)
+    if guess is not None and 0.0 < guess < dt and min(guess, dt - guess) > near:
+        tau = guess
+    elif guess is not None and (abs(guess) <= near or abs(guess - dt) <= near):  # a sample at the guess
+        t_cur, x_cur, g = (dt, xb, gb) if abs(guess - dt) <= near else (0.0, xa, ga)
+        rate = _event_values(ph, x_cur, P)[1]
+        new = t_cur - g / rate if rate != 0 and math.isfinite(rate) else tau
+        tau = new if a <= new <= b else tau
     for _ in range(100):
         x_cur, t_cur = prop.advance(x_cur, P, tau - t_cur, stiff), tau
-        g = float(ph.event(x_cur, P))
-        rate = float(ph.event_rate(x_cur, P))
+        g, rate = _event_values(ph, x_cur, P)
         if _before(g, ga):
             a = tau
         else:
@@ -317,9 +338,13 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
         raise SimulationError(f"starts on the ground (height {_ground(ph, x0, P):.6g}) without rising: "
                               "nothing is thrown")
     times, states = [np.array([t0])], [x0[None, :]]
-    first = FIRST_WINDOW
-    if hint is not None and math.isfinite(hint) and hint > 0:
-        first = hint + 2 * spacing
+    first, first_samples = FIRST_WINDOW, None
+    if hint is not None and math.isfinite(hint) and 0 < hint < limit:
+        # the hint is a sample of the first window, two samples before its end: a good hint
+        # (the NLP's landing) puts a sample on the crossing, and Newton steps from there
+        n_hint = prop.samples(hint, spacing)
+        if hint * (n_hint + 2) / n_hint <= limit:
+            first, first_samples = hint * (n_hint + 2) / n_hint, n_hint + 2
     first = min(first, limit)
     # windows that double from the first up to WINDOW (a lift-off after 0.7 s is not paid
     # for 2 s of integration and events), then WINDOW each, to the limit
@@ -329,7 +354,7 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
     x_start, risen = x0, g0 * d < 0
     for w, span in enumerate(spans):  # a counted loop: it ends whatever the rounding of the times
         start = sum(spans[:w])
-        n = prop.samples(span, spacing)
+        n = first_samples if w == 0 and first_samples is not None else prop.samples(span, spacing)
         X = prop.grid(x_start, P, span, n, stiff)
         t = t0 + start + np.linspace(0.0, span, n + 1)
         if not np.all(np.isfinite(X)):
@@ -338,11 +363,11 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
         if w == 0 and g0 == 0:  # leaves the event surface in the right direction: not a crossing
             g[0] = -d * math.inf if d else g[0]
         for k in _crossings(g, d):
-            xa, ga, gb, ta, dt = X[k - 1], g[k - 1], g[k], t[k - 1], t[k] - t[k - 1]
+            xa, xb, ga, gb, ta, dt = X[k - 1], X[k], g[k - 1], g[k], t[k - 1], t[k] - t[k - 1]
             if w == 0 and k == 1 and g0 == 0:  # up and down within the first interval
-                xa, ga, gb, ta, dt = _first_rise(prop, ph, P, x0, t0, dt, stiff)
+                xa, xb, ga, gb, ta, dt = _first_rise(prop, ph, P, x0, t0, dt, stiff)
             guess = t0 + hint - ta if hint is not None else None
-            tau, x_end = _locate(prop, ph, P, xa, ga, gb, dt, stiff, guess)
+            tau, x_end = _locate(prop, ph, P, xa, xb, ga, gb, dt, stiff, guess)
             if not _guarded(ph, x_end, P):  # a crossing where the guard fails does not count
                 continue
             times.append(np.append(t[1:k], ta + tau))
@@ -378,7 +403,7 @@ def _first_rise(prop: Propagator, ph: PhaseDefinition, P, x0, t0: float, dt: flo
     if k is None or k == 1:
         raise SimulationError(f"rises less above the ground height {_ground(ph, x0, P):.6g} than the "
                               "integrator resolves")
-    return X[k - 1], g[k - 1], g[k], t0 + (k - 1) * dt / n, dt / n
+    return X[k - 1], X[k], g[k - 1], g[k], t0 + (k - 1) * dt / n, dt / n
 
 
 def _to_time(prop: Propagator, ph: PhaseDefinition, P, x0, t0: float, T: float, spacing: float, stiff: bool):
