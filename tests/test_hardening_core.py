@@ -275,7 +275,9 @@ def test_out_of_reach_is_claimed_only_where_the_mesh_resolves_the_miss():
     range from eq 14, the landing by bisection here). With the flight transcribed by RK4 on
     200 steps the elastic NLP's closest design spins 154 turns, far beyond what the mesh
     follows (re-simulated range 3e-8): that proves nothing, and the report says so instead of
-    a 'best achievable' that the re-simulation contradicts. Where the mesh resolves the miss
+    a 'best achievable' that the re-simulation contradicts (or, from a start 1e-13 away, it
+    ends on a 54-turn design whose miss the mesh resolves though not its range: out of reach,
+    its best value named as the best found on a mesh to refine). Where the mesh resolves the miss
     (the impulse dumbbell asked for 2000: 802 at J1 = J2 = 5000) it stays out of reach."""
     from conftest import PROBLEMS, G
 
@@ -294,7 +296,17 @@ def test_out_of_reach_is_claimed_only_where_the_mesh_resolves_the_miss():
     assert sol.status == "out_of_reach", sol.message
     assert abs(sol.quantities["range"] - longest) < 1e-6 * longest, (sol.quantities["range"], longest)
     sol = paper.solve(trajectory=False, sensitivities=False, flight="transcribed")
-    assert sol.status == "failed" and "does not resolve" in sol.message, sol.message
+    # the elastic NLP is local: from one start it ends on a 154-turn design the mesh does not
+    # follow, from a start 1e-13 away on a resolved one; either way nothing is claimed that the
+    # re-simulation contradicts, and no best beyond the longest throw in the bounds
+    if sol.status == "failed":
+        assert "does not resolve" in sol.message, sol.message
+    else:
+        assert sol.status == "out_of_reach" and sol.resimulated, sol.message
+        assert sol.quantities["range"] <= longest * (1 + 1e-9)
+        resolved = sol.max_deviation <= 1e-6 * max(1.0, sol.quantities["range"])
+        assert ("best achievable" in sol.message) == resolved, sol.message
+        assert resolved or "best found on a mesh that deviates" in sol.message and "refine" in sol.message
     impulse = launchopt.load(PROBLEMS / "dumbbell_min_pulse.yaml").with_parameters({"target": "2000"})
     sol = impulse.solve(trajectory=False, sensitivities=False)
     assert sol.status == "out_of_reach" and "best achievable 802.01" in sol.message, sol.message

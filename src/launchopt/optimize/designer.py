@@ -617,6 +617,9 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
         if w.size == nlp.nw and _same_branch(warm.warm.get("branch"), branch):
             w = w.copy()  # the warm NLP's own variables: no simulation of the guess is needed
             w[: nlp.nz] = z / ctx.setting.scales
+            if windowed(problem, nlp):  # the release window, bracketed around the warm release
+                r = names.index(problem.release_variable)
+                return [("warm", nlp, w, _bracket(z, r, z[r], _scan_spacing(ctx, r)), None)]
             return [("warm", nlp, w, None, _previous_run(warm, nlp))]
         branch, durations, runs = ctx.guess_run(z)
         nlp = ctx.nlp(branch)
@@ -1304,12 +1307,20 @@ def _no_solution(ctx: _Context, nlp: DesignNLP, runs, starts, t0, iterations, se
                          f"the miss; {_describe(nlp.options, problem.definition)}): refine the mesh "
                          "(solver.steps or solver.intervals) "
                          "to decide", elastic, verified, cons)
+        # the miss is proven; its best value only where the mesh follows the throw there (as
+        # closely as an optimum's verification asks)
+        resolved = verified.worst <= 10 * nlp.options.verify_tol
+        best = "best achievable" if resolved else \
+            f"best found on a mesh that deviates by {verified.worst:.1e} (relative) there"
         missed = [
-            f"{c.text} (best achievable {c.lhs:.8g})"
+            f"{c.text} ({best} {c.lhs:.8g})"
             for c in cons
             if c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))
         ]
-        return plain("out_of_reach", "out of reach within the bounds: " + "; ".join(missed), elastic, verified, cons)
+        message = "out of reach within the bounds: " + "; ".join(missed)
+        if not resolved:
+            message += "; refine the mesh (solver.steps or solver.intervals) to find the best value"
+        return plain("out_of_reach", message, elastic, verified, cons)
     best = seed or elastic
     message = f"IPOPT failed ({_reached(seed) if seed else elastic.status}); the elastic problem failed too"
     return plain(
