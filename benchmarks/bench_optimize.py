@@ -179,8 +179,35 @@ def _result(way: ScipyWay, method: str, elapsed: float, x, message: str) -> Scip
     env = way.env(x)
     if env is None:
         return ScipyResult(method, elapsed, sims, math.nan, math.inf, dict(zip(way.names, x)), message)
-    return ScipyResult(method, elapsed, sims, way.value(env), way.violation(env),
-                       dict(zip(way.names, map(float, x))), message)
+    variables = dict(zip(way.names, map(float, x)))
+    violation = max(way.violation(env), path_violation(way.problem, variables))
+    return ScipyResult(method, elapsed, sims, way.value(env), violation, variables, message)
+
+
+def path_violation(problem: launchopt.Problem, variables: dict[str, float]) -> float:
+    """How far the design breaks its path constraints (relative to max(1, |bound|, the
+    history's size), as launchopt's verification measures it) by
+    launchopt's dense check, its extremes refined between the samples: the scipy way samples a
+    history every 1 ms, and a sharp dip of the sling's tension between samples passes it (the
+    taut HCW design once reached 150.8413, 4e-5 above the optimum, with a tension of -0.10 N)."""
+    dp = problem.design_problem()
+    if not dp.design.path_constraints:
+        return 0.0
+    from launchopt.optimize import design_nlp
+
+    traj = problem.simulate(variables, launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12), refine_extremes=True)
+    nlp = design_nlp(dp)
+    qv = np.array([traj.values.get(k, math.nan) for k in nlp.quantity_names])
+    z = np.array([variables[n] for n in dp.design.names])
+    bounds = np.asarray(nlp.path_bounds(qv, z, dp.theta)).ravel()
+    worst = 0.0
+    for con, bound in zip(dp.design.path_constraints, bounds):
+        value = traj.values[con.quantity]
+        gap = value - bound if con.op == ">=" else bound - value
+        size = max((float(np.max(np.abs(ph.forces[con.history]))) for ph in traj.phases
+                    if ph.name in con.phases and con.history in ph.forces), default=1.0)
+        worst = max(worst, -gap / max(1.0, abs(bound), size))
+    return worst
 
 
 def scipy_slsqp_scaled(problem: launchopt.Problem) -> ScipyResult:

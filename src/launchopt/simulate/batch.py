@@ -22,9 +22,10 @@ from ..throw import PhaseDefinition
 from .integrators import rk4_step
 
 #: Columns of one compiled block (a call pads the last block), at most; fewer columns run in
-#: the smallest of BLOCKS that holds them (a scan's few candidates do not pay for 256).
+#: the smallest of BLOCKS that holds them, a multiple of 16 (a scan's 48 release levels do not
+#: pay for 64, nor its few candidates for 256: a map of compiled code compiles nothing new).
 BLOCK = 256
-BLOCKS = (16, 64, BLOCK)
+BLOCKS = tuple(range(16, BLOCK + 1, 16))
 
 #: RK4 steps of one compiled call.
 STEPS = 32
