@@ -218,6 +218,31 @@ def test_a_landing_hint_changes_the_cost_not_the_landing(error, monkeypatch):
         assert len(calls) == 1, calls
 
 
+@pytest.mark.parametrize("K", [0.0, 5.0, 200.0])
+def test_batched_closed_form_landings_are_the_full_newton_ones(K, monkeypatch):
+    """A scan's closed-form landings run 8 Newton steps first and the full 24 where those
+    leave NaN: every landing equals the full one's (8 already converge on M1 from K = 0 to
+    200), and with the quick version cut to 1 step (under drag) the fallback still gives them all."""
+    from launchopt.codegen import mapped
+    from launchopt.simulate import batch
+
+    definition, P = compile_throw(generic_throw("vehicle_trebuchet", Drag("linear", K)))
+    launch, ph = definition.phases[0], definition.phases[-1]
+    prop = Propagator(launch.ode, TIGHT)
+    X = prop.grid(np.asarray(launch.start(P), float).ravel(), P, 1.9, 95)
+    X0 = np.column_stack([np.asarray(ph.start(x, P)).ravel() for x in X[1:]])
+    Pc = np.asarray(P, float).reshape(-1, 1)
+    full = np.asarray(mapped(ph.exact_landing, X0.shape[1])(X0, Pc)[0]).ravel()
+    assert np.isfinite(full).sum() > 50
+    np.testing.assert_allclose(batch.to_event(ph, X0, Pc, 0.1, 1e9)["time"], full, rtol=1e-14, atol=0)
+    if K == 0:  # in vacuum the drag-free start is the landing
+        return
+    one = definition._exact_landing(ph, definition._pvalues["g"], newton=1)
+    assert np.isnan(np.asarray(mapped(one, X0.shape[1])(X0, Pc)[0])).sum() > 50  # one step lands few
+    monkeypatch.setattr(ph, "quick_landing", one)
+    np.testing.assert_allclose(batch.to_event(ph, X0, Pc, 0.1, 1e9)["time"], full, rtol=1e-14, atol=0)
+
+
 def test_a_nudge_is_an_rk4_step_only_where_it_is_as_exact_as_cvodes():
     """Propagator.advance takes a short step as one RK4 step when two half steps agree with it
     to a hundredth of the tolerances; it then equals CVODES's own step, and a step too long

@@ -195,10 +195,18 @@ def _exact_to_event(
     ph: PhaseDefinition, X0: np.ndarray, P: np.ndarray, max_time: float, history: str | None
 ) -> dict[str, np.ndarray]:
     """The landing of a flight that has a closed form (a point under linear drag), for every
-    column in one call of its compiled landing Function (Newton on the closed form)."""
+    column in one call of its compiled landing Function (Newton on the closed form): its quick
+    version first, the full one for the columns it leaves NaN (the same landings: the quick
+    one is NaN unless its Newton steps land the height to 1e-13)."""
     N = X0.shape[1]
-    t, end, apex = (np.asarray(a) for a in mapped(_compiled_landing(ph), N)(X0, P))
+    quick = ph.quick_landing is not None
+    t, end, apex = (np.asarray(a, float) for a in mapped(_compiled_landing(ph, quick), N)(X0, P))
     t = t.ravel()
+    again = np.nonzero(np.isnan(t))[0] if quick else np.zeros(0, int)
+    if again.size:
+        Pa = P if P.shape[1] == 1 else P[:, again]
+        ta, ea, aa = (np.asarray(a, float) for a in mapped(_compiled_landing(ph), again.size)(X0[:, again], Pa))
+        t[again], end[:, again], apex.reshape(-1)[again] = ta.ravel(), ea, aa.ravel()
     t = np.where(t <= max_time, t, np.nan)
     out = {"time": t, "end": np.where(np.isfinite(t)[None, :], end, np.nan)}
     if history is not None:
@@ -211,7 +219,11 @@ def _exact_to_event(
 _LANDINGS: dict[int, tuple] = {}
 
 
-def _compiled_landing(ph: PhaseDefinition):
+def _compiled_landing(ph: PhaseDefinition, quick: bool = False):
+    if quick:
+        if id(ph.quick_landing) not in _LANDINGS:
+            _LANDINGS[id(ph.quick_landing)] = (ph.quick_landing, compiled_function(ph.quick_landing))
+        return _LANDINGS[id(ph.quick_landing)][1]
     if id(ph.exact_landing) not in _LANDINGS:
         _LANDINGS[id(ph.exact_landing)] = (ph.exact_landing, compiled_function(ph.exact_landing))
     return _LANDINGS[id(ph.exact_landing)][1]

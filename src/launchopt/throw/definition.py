@@ -157,6 +157,7 @@ class PhaseDefinition:
     exact: ca.Function | None = None
     apex: ca.Function | None = None
     exact_landing: ca.Function | None = None
+    quick_landing: ca.Function | None = None  # the same in fewer Newton steps (NaN where they do not do)
 
     def takes_place(self, P) -> bool:
         """Whether the phase happens at the inputs ``P`` (numbers)."""
@@ -599,6 +600,7 @@ class ThrowDefinition:
         ):  # the closed-form landing's Newton assumes level ground
             phase.exact, phase.apex = self._linear_flight(pvec[0], self._pvalues["g"])
             phase.exact_landing = self._exact_landing(phase, self._pvalues["g"])
+            phase.quick_landing = self._exact_landing(phase, self._pvalues["g"], newton=self.QUICK_NEWTON)
         elif (
             model.kind == "body"
             and not drag.physical
@@ -625,17 +627,24 @@ class ThrowDefinition:
         x0 = ca.SX.sym("x0", phase.nx)
         phase.apex = ca.Function("flight_apex", [x0, self.P], [point_apex(phase.body(x0, self.P), self.P)])
         phase.exact_landing = self._exact_landing(phase, self._pvalues["g"], point_exact)
+        phase.quick_landing = self._exact_landing(phase, self._pvalues["g"], point_exact, self.QUICK_NEWTON)
 
     #: Newton steps of the closed-form landing (from the drag-free time, an upper bound from
     #: which the concave height converges monotonically; quadratically near the root).
     LANDING_NEWTON = 24
 
-    def _exact_landing(self, phase: PhaseDefinition, g: ca.SX, centre: ca.Function | None = None) -> ca.Function:
+    #: ... and of the quick landing that batched scans try first (M1 lands to 1e-13 of its
+    #: height in 8 from K = 0 to 1000; the rest is left NaN and taken by the full 24).
+    QUICK_NEWTON = 8
+
+    def _exact_landing(self, phase: PhaseDefinition, g: ca.SX, centre: ca.Function | None = None,
+                       newton: int | None = None) -> ca.Function:
         """``(x0, P) -> (flight time, landing state, apex height)`` of the closed-form flight:
         Newton on the height above the ground, unrolled, from the drag-free landing time (NaN
         where the point never comes down to the ground). ``centre``: the closed form of a
         body's centre of mass (``phase.exact`` is the point's own by default), on which the
-        Newton steps run before the body's state is made once at the landing."""
+        Newton steps (``newton``, default LANDING_NEWTON) run before the body's state is made
+        once at the landing."""
         x0 = ca.SX.sym("x0", phase.nx)
         c0 = phase.body(x0, self.P)  # the point, or a body's centre of mass
         h0 = phase.event(x0, self.P)  # height above the ground at release
@@ -643,21 +652,23 @@ class ThrowDefinition:
         fly = centre if centre is not None else phase.exact
         disc = vy0 * vy0 + 2 * g * h0
         t = (vy0 + ca.sqrt(ca.fmax(disc, 0))) / g
-        for _ in range(self.LANDING_NEWTON):
+        for _ in range(self.LANDING_NEWTON if newton is None else newton):
             c = fly(c0, self.P, t)
             height, vy = h0 + c[1] - c0[1], c[3]
             t = t - ca.if_else(vy < 0, height / ca.if_else(vy < 0, vy, 1), 0)
         x = phase.exact(x0, self.P, t)
+        landed = 1e-9 if newton is None else 1e-13  # a quick landing only where it converged
         ok = ca.logic_and(
             ca.logic_and(disc >= 0, h0 >= 0),
-            ca.logic_and(t > 0, ca.fabs(phase.event(x, self.P)) <= 1e-9 * ca.fmax(1, ca.fabs(h0))),
+            ca.logic_and(t > 0, ca.fabs(phase.event(x, self.P)) <= landed * ca.fmax(1, ca.fabs(h0))),
         )
         ok = ca.logic_and(ok, ca.logic_not(ca.logic_and(h0 == 0, vy0 <= 0)))
         nan = ca.SX(float("nan"))
         apex_t = ca.fmin(ca.fmax(phase.apex(x0, self.P), 0), t)
         apex = ca.fmax(ca.fmax(c0[1], fly(c0, self.P, apex_t)[1]), phase.body(x, self.P)[1])
         return ca.Function(
-            "flight_landing", [x0, self.P], [ca.if_else(ok, t, nan), ca.if_else(ok, x, nan), ca.if_else(ok, apex, nan)]
+            "flight_landing" if newton is None else "flight_landing_quick", [x0, self.P],
+            [ca.if_else(ok, t, nan), ca.if_else(ok, x, nan), ca.if_else(ok, apex, nan)]
         )
 
     def _linear_flight(self, mass: ca.SX, g: ca.SX) -> tuple[ca.Function, ca.Function]:
