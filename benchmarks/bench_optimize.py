@@ -185,9 +185,9 @@ def _result(way: ScipyWay, method: str, elapsed: float, x, message: str) -> Scip
 
 
 def path_violation(problem: launchopt.Problem, variables: dict[str, float]) -> float:
-    """How far the design breaks its path constraints (relative to max(1, |bound|, the
-    history's size), as launchopt's verification measures it) by
-    launchopt's dense check, its extremes refined between the samples: the scipy way samples a
+    """How far the design breaks its path constraints by launchopt's dense check, its extremes
+    refined between the samples, relative to max(1, |bound|, the history's size) as the
+    verification measures it: the scipy way samples a
     history every 1 ms, and a sharp dip of the sling's tension between samples passes it (the
     taut HCW design once reached 150.8413, 4e-5 above the optimum, with a tension of -0.10 N)."""
     dp = problem.design_problem()

@@ -88,7 +88,7 @@ class ThrowGraph:
     paths: dict[int, ca.MX]               # phase index -> states along it
     free: list[int]                       # indices of the phases with a free duration
     split_states: dict[int, ca.MX] = field(default_factory=dict)  # split phase index -> state at the split
-    transcribed: list[int] = field(default_factory=list)  # indices of the phases transcribed (not closed forms)
+    transcribed: list[int] = field(default_factory=list)  # phases transcribed on a mesh (not closed forms or windows)
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
@@ -123,8 +123,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
             duration = D[free.index(k)]
         grading = LAUNCH_GRADING if k == last_launch else 1.0
         if anchor is not None and k == 0:
-            res = window_phase(ph.ode, P, anchor[1], ph.end_time(P) - anchor[0])
-            transcribed.append(k)
+            res = window_phase(ph.ode, P, anchor[1], ph.end_time(P) - anchor[0])  # a few steps: not a mesh
         elif exact and ph.exact is not None and k not in splits:
             res = exact_phase(ph, P, x0, duration)
         elif k in splits:
@@ -222,11 +221,11 @@ class _Rows:
 
 def hessian_of(options: SolverOptions, graphs: list[ThrowGraph]) -> str:
     """IPOPT's Hessian for these options and transcribed throws: ``auto`` is exact where no
-    phase is transcribed (every phase a closed form: a few variables, a cheap Hessian, fewer
-    iterations) and in collocation (algebra expanded to SX: its Hessian is sparse and cheap,
-    and L-BFGS on M1's 60 intervals ran out of iterations on one machine, converging on
-    another), limited-memory in shooting (an RK4 launch's exact Hessian costs more than the
-    iterations it saves)."""
+    phase is transcribed on a mesh (every phase a closed form or a release window: a few
+    variables, a cheap Hessian, fewer iterations) and in collocation (algebra expanded to SX:
+    its Hessian is sparse and cheap, and L-BFGS on M1's 60 intervals ran out of iterations on
+    one machine, converging on another), limited-memory in shooting on a mesh (an RK4
+    launch's exact Hessian costs more than the iterations it saves)."""
     if options.hessian != "auto":
         return options.hessian
     if options.transcription == "collocation":
@@ -369,8 +368,7 @@ class DesignNLP:
         nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
         ipopt = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
-            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation":
-                "exact" if window and options.hessian == "auto" else hessian_of(options, [graph]),  # a few RK4 steps
+            "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian_of(options, [graph]),
             "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
             # a polish, not a search: every start comes from a scan or a previous optimum, so
             # IPOPT starts near the central path and is not pushed off active bounds, which

@@ -220,13 +220,10 @@ _LANDINGS: dict[int, tuple] = {}
 
 
 def _compiled_landing(ph: PhaseDefinition, quick: bool = False):
-    if quick:
-        if id(ph.quick_landing) not in _LANDINGS:
-            _LANDINGS[id(ph.quick_landing)] = (ph.quick_landing, compiled_function(ph.quick_landing))
-        return _LANDINGS[id(ph.quick_landing)][1]
-    if id(ph.exact_landing) not in _LANDINGS:
-        _LANDINGS[id(ph.exact_landing)] = (ph.exact_landing, compiled_function(ph.exact_landing))
-    return _LANDINGS[id(ph.exact_landing)][1]
+    fn = ph.quick_landing if quick else ph.exact_landing
+    if id(fn) not in _LANDINGS:
+        _LANDINGS[id(fn)] = (fn, compiled_function(fn))  # the Function is kept: its id stays its own
+    return _LANDINGS[id(fn)][1]
 
 
 def _blocked(functions: dict, xa: np.ndarray, xb: np.ndarray, P: np.ndarray, h: float):
