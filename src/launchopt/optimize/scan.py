@@ -34,8 +34,10 @@ FLIGHT_STEP = 0.1
 #: the whip peaks of a release time, which need the full ``scan`` samples).
 EVENT_LEVELS = 48
 
-#: Integration of the launch for the scan.
-SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-8, atol=1e-8)
+#: Integration of the launch for the scan: it ranks candidates (the best within 1 % seed IPOPT)
+#: and climbs to a start; IPOPT polishes, CVODES at 1e-12 verifies. At 1e-6 rather than 1e-8
+#: the M1 design's 630 launches took 4.8 s rather than 6.4, to the same optimum.
+SCAN_INTEGRATOR = IntegratorOptions(rtol=1e-6, atol=1e-6)
 
 
 @dataclass
