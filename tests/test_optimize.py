@@ -132,6 +132,44 @@ def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():
         assert rel(auto.variables[v], lbfgs.variables[v]) < 1e-7
 
 
+@pytest.mark.parametrize("name, settings", [
+    ("dumbbell_min_pulse", [{}, {"K": 0}, {"K": 15, "target": 20}, {"K": 2, "target": 60, "turns": 1}]),
+    ("dumbbell_min_pulse_paper", [{}, {"K": 10}]),
+])
+def test_the_sqp_method_and_ipopt_reach_the_same_verified_optimum(name, settings):
+    """``nlp_solver: auto`` solves the closed-form dumbbells by CasADi's SQP method (the
+    status says so), and reaches the optimum IPOPT reaches, each verified by its own CVODES
+    re-simulation; the trebuchets' transcribed launches stay with IPOPT."""
+    assert design_nlp(load(name).design_problem()).sqp_first
+    assert not design_nlp(load("vehicle_trebuchet_release").design_problem()).sqp_first
+    for overrides in settings:
+        problem = load(name).with_parameters(overrides) if overrides else load(name)
+        sqp = problem.solve(sensitivities=False)
+        ipopt = problem.solve(sensitivities=False, nlp_solver="ipopt")
+        assert sqp.status == ipopt.status == "optimal", (overrides, sqp.message, ipopt.message)
+        assert sqp.ipopt_status.endswith("(sqpmethod)") and "sqpmethod" not in ipopt.ipopt_status
+        assert sqp.message.startswith("verified") and ipopt.message.startswith("verified")
+        for v in sqp.variables:
+            assert rel(sqp.variables[v], ipopt.variables[v]) < 1e-8, (overrides, v)
+
+
+def test_ipopt_takes_over_where_the_sqp_method_does_not_converge(monkeypatch):
+    """An SQP method cut to one iteration cannot converge: IPOPT then solves the same NLP from
+    the same start, to the same optimum."""
+    from launchopt.optimize import nlp as nlp_module
+
+    problem = load("dumbbell_min_pulse")
+    reference = problem.solve(sensitivities=False)
+    nlp = design_nlp(problem.design_problem())
+    monkeypatch.setattr(nlp_module, "SQP_MAX_ITER", 1)
+    monkeypatch.setattr(nlp, "_sqp", None)
+    fallback = problem.solve(sensitivities=False)
+    assert reference.ipopt_status.endswith("(sqpmethod)")
+    assert fallback.status == "optimal" and "sqpmethod" not in fallback.ipopt_status
+    for v in reference.variables:
+        assert rel(fallback.variables[v], reference.variables[v]) < 1e-8
+
+
 @pytest.mark.parametrize("name", ["dumbbell_min_pulse", "vehicle_trebuchet_release"])
 def test_a_closed_form_flight_adds_no_variables_and_matches_its_transcription(name):
     """With ``flight: exact`` the flight (linear drag, level ground) is its closed form: the

@@ -85,23 +85,24 @@ def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
 
 
 def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True,
-               library: Path | None = None) -> tuple[ca.Function, Path | None]:
-    """An IPOPT ``nlpsol``; compiled (and cached) when ``jit`` and a compiler are available.
+               library: Path | None = None, plugin: str = "ipopt") -> tuple[ca.Function, Path | None]:
+    """An ``nlpsol`` (IPOPT, or another CasADi ``plugin`` such as ``sqpmethod``); compiled
+    (and cached) when ``jit`` and a compiler are available.
 
-    ``library``: the compiled functions of this same NLP (e.g. for other IPOPT options),
-    used as they are.
+    ``library``: the compiled functions of this same NLP for this same plugin (e.g. for other
+    options), used as they are.
 
     Returns
     -------
     (solver, the library of its compiled functions or None)
     """
     if library is not None:
-        return ca.nlpsol(name, "ipopt", str(library), options), library
-    solver = ca.nlpsol(name, "ipopt", nlp, options)
+        return ca.nlpsol(name, plugin, str(library), options), library
+    solver = ca.nlpsol(name, plugin, nlp, options)
     library = _compiled(name, solver.generate_dependencies) if jit and compiler() else None
     if library is None:
         return solver, None
-    return ca.nlpsol(name, "ipopt", str(library), options), library
+    return ca.nlpsol(name, plugin, str(library), options), library
 
 
 class Evaluator:
@@ -119,10 +120,16 @@ class Evaluator:
         self.function = function
         self.shapes_in = [(function.size1_in(i), function.size2_in(i)) for i in range(function.n_in())]
         self.shapes_out = [(function.size1_out(i), function.size2_out(i)) for i in range(function.n_out())]
-        dense = all(function.sparsity_in(i).is_dense() for i in range(function.n_in())) and \
-            all(function.sparsity_out(i).is_dense() for i in range(function.n_out()))
+        dense_in = all(function.sparsity_in(i).is_dense() for i in range(function.n_in()))
+        dense_out = all(function.sparsity_out(i).is_dense() for i in range(function.n_out()))
         size = sum(r * c for r, c in self.shapes_in + self.shapes_out)
-        self.buffered = dense and size > 0 and hasattr(function, "buffer")  # FunctionBuffer: CasADi >= 3.6
+        # FunctionBuffer: CasADi >= 3.6; __call__ (for maps) wants dense outputs, values() scatters sparse ones
+        self.buffered = dense_in and size > 0 and hasattr(function, "buffer")
+        self.dense_out = dense_out
+        self.nnz_out = [function.nnz_out(i) for i in range(function.n_out())]
+        sparsities = [function.sparsity_out(i) for i in range(function.n_out())]
+        self.found_out = [None if sp.is_dense() else np.array(sp.find(), dtype=int)  # column-major places
+                          for sp in sparsities]
         self.keep = size <= self.KEEP
         self._local = threading.local()
 
@@ -131,7 +138,7 @@ class Evaluator:
         if held is None:
             buffer, run = self.function.buffer()
             ins = [np.zeros(r * c) for r, c in self.shapes_in]
-            outs = [np.zeros(r * c) for r, c in self.shapes_out]
+            outs = [np.zeros(n) for n in self.nnz_out]
             for i, a in enumerate(ins):
                 buffer.set_arg(i, memoryview(a))
             for i, a in enumerate(outs):
@@ -142,7 +149,7 @@ class Evaluator:
         return held
 
     def __call__(self, *args):
-        if not self.buffered or len(args) != len(self.shapes_in):
+        if not (self.buffered and self.dense_out) or len(args) != len(self.shapes_in):
             return self.function(*args)
         values = []
         for x, (r, c) in zip(args, self.shapes_in):
@@ -172,7 +179,49 @@ class Evaluator:
         return out[0] if len(out) == 1 else out
 
 
+    def values(self, *args) -> tuple[np.ndarray, ...]:
+        """The outputs at numeric arguments (each of the input's size, or a scalar), each
+        flattened column-major, in a tuple: the quickest call (a few microseconds where
+        CasADi's conversions cost tens)."""
+        if self.buffered and len(args) == len(self.shapes_in):
+            try:
+                buffer, run, ins, outs = self._buffers()
+            except (NotImplementedError, RuntimeError, TypeError):
+                self.buffered = False
+            else:
+                for a, x in zip(ins, args):
+                    x = np.asarray(x, dtype=float)
+                    if x.size != a.size and x.size != 1:
+                        raise ValueError(f"{self.function.name()}: an argument of {x.size} numbers where "
+                                         f"{a.size} are expected")
+                    a[:] = x.ravel(order="F") if x.size == a.size else x.item()
+                run()
+                if buffer.ret() == 0:
+                    return tuple(a.copy() if found is None else _scattered(a, found, r * c)
+                                 for a, found, (r, c) in zip(outs, self.found_out, self.shapes_out))
+        outs = self.function.call([np.asarray(x, dtype=float) for x in args])  # says what went wrong
+        return tuple(np.asarray(o.full()).ravel(order="F") for o in outs)
+
+
+def _scattered(nonzeros: np.ndarray, found: np.ndarray, size: int) -> np.ndarray:
+    out = np.zeros(size)
+    out[found] = nonzeros
+    return out
+
+
 _MAPPED: dict[tuple[int, int], tuple[ca.Function, Evaluator]] = {}
+_NUMERIC: dict[int, tuple[ca.Function, Evaluator]] = {}
+
+
+def numeric(function: ca.Function) -> Evaluator:
+    """``function`` as an :class:`Evaluator`, built once per function: for calls on numbers
+    (``numeric(f).values(x, P)``)."""
+    key = id(function)
+    if key not in _NUMERIC:
+        if len(_NUMERIC) > 4096:
+            _NUMERIC.clear()
+        _NUMERIC[key] = (function, Evaluator(function))  # the Function is kept: its id stays its own
+    return _NUMERIC[key][1]
 
 
 def mapped(function: ca.Function, n: int) -> Evaluator:

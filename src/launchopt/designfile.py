@@ -34,6 +34,7 @@ from .messages import shorten
 from .optimize.spec import (
     FLIGHTS,
     HESSIANS,
+    NLP_SOLVERS,
     QUANTITY_NAMES,
     SOLVER_LIMITS,
     Constraint,
@@ -46,8 +47,8 @@ from .optimize.spec import (
 from .yamlfile import Section, describe, suggestion
 
 #: Keys of ``solver`` that configure the NLP (the others configure simulation).
-NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "starts", "scan", "tol", "max_iter",
-            "verify_tol", "refinements", "jit", "flight", "time_limit")
+NLP_KEYS = ("transcription", "intervals", "steps", "degree", "hessian", "nlp_solver", "starts", "scan", "tol",
+            "max_iter", "verify_tol", "refinements", "jit", "flight", "time_limit")
 
 #: Names an ``expect`` block may pin besides design variables and quantities.
 EXPECT_EXTRA = ("objective",)
@@ -293,6 +294,8 @@ def read_solver_options(sec: Section | None, integrator_given: str | None, kind:
             values[key] = sec.number(key, positive=True)
     if "flight" in sec:
         values["flight"] = sec.text("flight", choices=FLIGHTS)
+    if "nlp_solver" in sec:
+        values["nlp_solver"] = sec.text("nlp_solver", choices=NLP_SOLVERS)
     if "hessian" in sec:
         values["hessian"] = sec.text("hessian", choices=HESSIANS)
     elif transcription == "collocation":

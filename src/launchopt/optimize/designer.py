@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..codegen import mapped
+from ..codegen import mapped, numeric
 from ..errors import InvalidThrow, SimulationError
 from ..simulate import IntegratorOptions, Trajectory
 from ..simulate.run import run_phases, simulate, validate
@@ -233,8 +233,9 @@ class _Context:
             return branch, None, None
         if exact:  # the NLP writes the flight in its closed form: its landing is all it needs
             flight = phases[-1]
-            x0 = np.asarray(flight.start(runs[-1][1][-1], P) if runs else flight.start(P), float).ravel()
-            t, end, _ = (np.asarray(a, float).ravel() for a in flight.exact_landing(x0, P))
+            start = numeric(flight.start)
+            x0 = (start.values(runs[-1][1][-1], P) if runs else start.values(P))[0]
+            t, end, _ = numeric(flight.exact_landing).values(x0, P)
             if not np.isfinite(t[0]):
                 return branch, None, None
             t0 = float(runs[-1][0][-1]) if runs else 0.0
@@ -1062,12 +1063,12 @@ def _resimulate(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool =
     deviation = {k: abs(run.quantities[k] - q[k]) for k in nlp.quantity_names if k in used}
     worst = max((d / max(1.0, abs(q[k])) for k, d in deviation.items()), default=0.0)
     qv = np.array([q[k] for k in nlp.quantity_names])
-    f, g = nlp.criteria(qv, run.z, ctx.setting.theta)
+    f, g = numeric(nlp.criteria).values(qv, run.z, ctx.setting.theta)
     path_violation = 0.0
     gaps = np.zeros(len(design.path_constraints))
     phases, interior = {}, {}
     if design.path_constraints:
-        bounds = np.asarray(nlp.path_bounds(qv, run.z, ctx.setting.theta)).ravel()
+        bounds = numeric(nlp.path_bounds).values(qv, run.z, ctx.setting.theta)[0]
         for i, con in enumerate(design.path_constraints):
             extreme, magnitude, phases[i], interior[i] = _phase_extreme(problem, traj, P, con)
             q[f"{con.quantity} over {'/'.join(con.phases)}"] = extreme
@@ -1080,8 +1081,8 @@ def _resimulate(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool =
         q,
         deviation,
         worst,
-        float(f),
-        np.asarray(g).ravel(),
+        float(f[0]),
+        g,
         path_violation,
         path_gaps=gaps,
         extreme_phase=phases,
@@ -1145,7 +1146,7 @@ def _path_reports(ctx: _Context, nlp: DesignNLP, run: RawResult, q: dict) -> tup
 def _rhs_values(ctx: _Context, nlp: DesignNLP, run: RawResult, q) -> list[float]:
     """Numeric right sides of the constraints at the design (for the report)."""
     qv = np.array([q.get(k, run.quantities.get(k, math.nan)) for k in nlp.quantity_names])
-    return [float(v) for v in np.asarray(nlp.sides(qv, run.z, ctx.setting.theta)[1]).ravel()]
+    return [float(v) for v in numeric(nlp.sides).values(qv, run.z, ctx.setting.theta)[1]]
 
 
 def _branch_record(branch: Branch | None) -> dict:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiled_function, nlp_solver
+from ..codegen import compiled_function, nlp_solver, numeric
 from ..throw import ThrowDefinition
 from .spec import Design, DesignProblem, SolverOptions
 from .transcription import Transcription, exact_phase, split_phase, transcription, window_phase
@@ -47,6 +47,14 @@ NOT_STALLED = ("Maximum_WallTime_Exceeded", "Infeasible_Problem_Detected", "Inva
 
 #: IPOPT's statuses of a run whose first step could not be computed.
 STEP_FAILURES = ("Restoration_Failed", "Error_In_Step_Computation")
+
+#: ``nlp_solver: auto`` solves an NLP whose phases are all closed forms, with at most this many
+#: variables, by CasADi's SQP method first (IPOPT's fixed cost, about 0.3 ms an iteration here,
+#: was most of a dumbbell solve) ...
+SQP_MAX_VARIABLES = 8
+
+#: ... within this many iterations (the dumbbells take 4-6); otherwise IPOPT solves it.
+SQP_MAX_ITER = 30
 
 #: IPOPT's wall-time limit under a deadline is the time left rounded up to a power of this
 #: (one solver per power, not one per run).
@@ -70,7 +78,7 @@ class Branch:
 
 def branch_at(definition: ThrowDefinition, P) -> Branch:
     """The branch of the throw at the inputs ``P`` (numbers)."""
-    margins = np.asarray(definition.conditions(P)).ravel()
+    margins = numeric(definition.conditions).values(P)[0]
     return Branch(tuple(ph.takes_place(P) for ph in definition.phases), tuple(1 if m > 0 else -1 for m in margins))
 
 
@@ -154,7 +162,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
 
 @dataclass
 class RawResult:
-    """What one IPOPT run returned, before verification."""
+    """What one NLP solve (IPOPT's, or the SQP method's) returned, before verification."""
 
     success: bool
     status: str
@@ -391,6 +399,10 @@ class DesignNLP:
         self.objective_fn = ca.Function("objective", args, [f_raw])
         self._nlp_parts = (w, pvec, g_user, parts, sign)
         self._nlp, self._ipopt_options, self._warm = nlp, ipopt, None
+        # tiny and algebraic (no mesh, no window): the SQP method first
+        self.sqp_first = (options.nlp_solver == "auto" and not graph.transcribed and not window
+                          and self.nw <= SQP_MAX_VARIABLES and ipopt["ipopt.hessian_approximation"] == "exact")
+        self._sqp: ca.Function | None = None
         self._name, self._jit = name, options.jit and shooting_rk
         self._elastic = None
         self._variants: dict[tuple, ca.Function] = {}
@@ -454,9 +466,9 @@ class DesignNLP:
 
     def evaluate(self, setting: Setting, w: np.ndarray) -> tuple[dict[str, float], float, np.ndarray]:
         """Quantities, objective and constraint sides at ``w``."""
-        qv, f, g = self.quantity_fn(w, setting.theta, setting.scales, *self._anchored)
-        q = dict(zip(self.quantity_names, (float(v) for v in np.asarray(qv).ravel())))
-        return q, float(f), np.asarray(g).ravel()
+        qv, f, g = numeric(self.quantity_fn).values(w, setting.theta, setting.scales, *self._anchored)
+        q = dict(zip(self.quantity_names, map(float, qv)))
+        return q, float(f[0]), g
 
     def _bounds(self, setting: Setting, lbz, ubz, durations=None) -> tuple[np.ndarray, np.ndarray]:
         n_internal = self.nw - self.nz - self.nD - self.nS
@@ -471,12 +483,13 @@ class DesignNLP:
     def solve(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
               warm: RawResult | None = None, start: str = "", deadline: float | None = None,
               durations: tuple[np.ndarray, np.ndarray] | None = None) -> RawResult:
-        """One IPOPT run from ``w0``; with ``warm`` (a previous run of this NLP) IPOPT also
+        """One solve from ``w0``: the SQP method's where :attr:`sqp_first` and it converges,
+        else IPOPT's; with ``warm`` (a previous run of this NLP) IPOPT also
         starts from its multipliers; with ``deadline`` (a ``time.perf_counter()`` instant) it
         stops by then (``Maximum_WallTime_Exceeded``); ``durations``: bounds of the free
         durations (default MIN_DURATION, MAX_DURATION)."""
         if self.compiled:  # the compiled quantities hold the objective: no MX evaluation of the launch
-            f0 = float(self.quantity_fn(w0, setting.theta, setting.scales, *self._anchored)[1])
+            f0 = float(numeric(self.quantity_fn).values(w0, setting.theta, setting.scales, *self._anchored)[1][0])
         else:
             f0 = float(self.objective_fn(w0, setting.theta, setting.scales, *self._anchored))
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
@@ -489,8 +502,15 @@ class DesignNLP:
             ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
             args.update(lam_g0=warm.lam_g * ratio, lam_x0=warm.lam_x * ratio)
             solver = self._warm_solver()
-        timed = self._timed(solver, deadline) if deadline is not None else solver
         t0 = time.perf_counter()
+        if self.sqp_first:
+            sqp = self._sqp_solver()
+            res = sqp(**args)
+            stats = sqp.stats()
+            if stats.get("success") and self._complementary(res, lbx, ubx):
+                return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start,
+                                    " (sqpmethod)")
+        timed = self._timed(solver, deadline) if deadline is not None else solver
         res = timed(**args)
         stats = timed.stats()
         if stats.get("return_status") in STEP_FAILURES and stats.get("iter_count", 0) <= 1:
@@ -499,7 +519,11 @@ class DesignNLP:
             timed = self._variant(solver, {"ipopt.mumps_scaling": 0}, deadline)
             res = timed(**args)
             stats = timed.stats()
-        elapsed = time.perf_counter() - t0
+        return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start)
+
+    def _result(self, res: dict, stats: dict, setting: Setting, lbx: np.ndarray, ubx: np.ndarray, fscale: float,
+                elapsed: float, start: str, solver: str = "") -> RawResult:
+        """The RawResult of one solver run (``solver``: appended to its status, e.g. the SQP method's)."""
         inf_pr, inf_du = _last_infeasibilities(stats)
         w = np.asarray(res["x"]).ravel()
         w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
@@ -509,7 +533,7 @@ class DesignNLP:
         lam = np.asarray(res["lam_g"]).ravel()
         return RawResult(
             success=bool(stats.get("success")),
-            status=str(stats.get("return_status")),
+            status=str(stats.get("return_status")) + solver,
             iterations=int(stats.get("iter_count", 0)),
             w=w,
             z=w[: self.nz] * setting.scales,
@@ -528,6 +552,33 @@ class DesignNLP:
             inf_pr=inf_pr,
             inf_du=inf_du,
         )
+
+    def _complementary(self, res: dict, lbx: np.ndarray, ubx: np.ndarray) -> bool:
+        """Whether every multiplier of a solve belongs to a constraint or bound that holds at its
+        bound, to 10 ``tol`` in their product. The SQP method's test of convergence is
+        stationarity and feasibility only: warm-started with the multipliers of an inequality
+        the new parameters move off its bound, it stops at its start."""
+        pairs = ((np.asarray(res["g"]).ravel(), np.asarray(res["lam_g"]).ravel(), self.lbg, self.ubg),
+                 (np.asarray(res["x"]).ravel(), np.asarray(res["lam_x"]).ravel(), lbx, ubx))
+        for value, lam, lower, upper in pairs:
+            with np.errstate(invalid="ignore"):
+                slack = np.where(lam < 0, value - lower, np.where(lam > 0, upper - value, 0.0))
+            slack = np.where(np.isfinite(slack), slack, 1.0)  # an infinite bound: its multiplier must be 0
+            if np.any(np.abs(lam) * slack > 10 * self.options.tol):
+                return False
+        return True
+
+    def _sqp_solver(self) -> ca.Function:
+        """This NLP for CasADi's SQP method: exact Hessian, convexified by reflecting its
+        negative eigenvalues, QPs by qrqp; tolerances ``tol``, silent (compiled like IPOPT's)."""
+        if self._sqp is None:
+            quiet = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
+            opts = {"qpsol": "qrqp", "qpsol_options": quiet, "convexify_strategy": "eigen-reflect",
+                    "tol_pr": self.options.tol, "tol_du": self.options.tol, "max_iter": SQP_MAX_ITER,
+                    "print_time": False, "print_iteration": False, "print_header": False, "print_status": False,
+                    "error_on_fail": False}
+            self._sqp, _ = nlp_solver(f"{self._name}_sqp", self._nlp, opts, jit=self._jit, plugin="sqpmethod")
+        return self._sqp
 
     def _warm_solver(self) -> ca.Function:
         """The same NLP with IPOPT told to start from the given multipliers (its compiled code

@@ -27,6 +27,7 @@ QUANTITY_NAMES = BASE_QUANTITIES
 TRANSCRIPTIONS = ("multiple_shooting", "collocation")
 SHOOTING_INTEGRATORS = ("rk", "cvodes")
 HESSIANS = ("auto", "limited-memory", "exact")
+NLP_SOLVERS = ("auto", "ipopt")
 FLIGHTS = ("exact", "transcribed")
 
 #: Intervals per phase when a transcription or shooting integrator is chosen without them:
@@ -157,8 +158,14 @@ class SolverOptions:
         Starting points (the guess, then quasi-random points in the bounds).
     scan
         Samples of the release-time scan that precedes IPOPT on trebuchets.
+    nlp_solver
+        ``auto``: an NLP with every phase a closed form and at most SQP_MAX_VARIABLES
+        variables (the dumbbells) is first solved by CasADi's SQP method (exact Hessian, the
+        qrqp active-set QP solver: about a tenth of IPOPT's fixed cost per iteration), and by
+        IPOPT when that does not converge; every other NLP by IPOPT. ``ipopt``: IPOPT always.
     tol, max_iter
-        IPOPT's tolerance and iteration limit.
+        IPOPT's tolerance and iteration limit (the SQP method's primal and dual tolerance is
+        ``tol`` too).
     verify_tol
         Largest deviation of a used quantity between the NLP and the CVODES re-simulation,
         relative to max(1, |value|), before the mesh is refined.
@@ -183,6 +190,7 @@ class SolverOptions:
     steps: int = 100
     degree: int = 3
     hessian: str = "auto"
+    nlp_solver: str = "auto"
     starts: int = 1
     scan: int = 1000
     tol: float = 1e-10
@@ -202,6 +210,8 @@ class SolverOptions:
             raise ValueError(f"unknown flight {self.flight!r}; expected one of {FLIGHTS}")
         if self.hessian not in HESSIANS:
             raise ValueError(f"unknown hessian {self.hessian!r}; expected one of {HESSIANS}")
+        if self.nlp_solver not in NLP_SOLVERS:
+            raise ValueError(f"unknown nlp_solver {self.nlp_solver!r}; expected one of {NLP_SOLVERS}")
         for name in ("intervals", "steps", "degree", "starts", "scan", "max_iter"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:

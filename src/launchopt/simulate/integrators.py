@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from .. import interrupts
+from ..codegen import numeric
 from ..errors import InvalidThrow, SimulationError
 
 METHODS = ("cvodes", "rk")
@@ -167,7 +168,8 @@ class Propagator:
 
     def stiff(self, x, P) -> bool:
         """Whether the ODE is stiff at ``x`` (spectral radius of its Jacobian above STIFF_RATE)."""
-        J = np.asarray(self._jacobian(x, P))
+        J = numeric(self._jacobian).values(x, P)[0]  # column-major: J transposed, the same eigenvalues
+        J = J.reshape(self.f.size1_in(0), -1)
         if not np.all(np.isfinite(J)):
             return False
         return float(np.max(np.abs(np.linalg.eigvals(J)))) > STIFF_RATE
@@ -325,14 +327,13 @@ class Propagator:
             whole = step(x, P_, h)
             halves = step(step(x, P_, h / 2), P_, h / 2)
             self._nudge = ca.Function("nudge", [x, P_, h], [halves, halves - whole])
-        x, gap = (np.asarray(v).ravel() for v in self._nudge(np.asarray(x0, dtype=float).ravel(),
-                                                               np.asarray(P, dtype=float).ravel(), dt))
+        x, gap = numeric(self._nudge).values(x0, P, dt)
         tol = NUDGE_SHARE * (self.options.atol + self.options.rtol * np.abs(x))
         return x if np.all(np.isfinite(x)) and np.all(np.abs(gap) <= tol) else None
 
     def rate(self, x, P) -> np.ndarray:
         """The right-hand side f(x, P)."""
-        return np.asarray(self.f(x, P)).ravel()
+        return numeric(self.f).values(x, P)[0]
 
 
 _PROPAGATORS: dict[tuple[int, IntegratorOptions], tuple[ca.Function, Propagator]] = {}

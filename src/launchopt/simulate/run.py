@@ -18,7 +18,7 @@ from collections.abc import Iterator, Mapping
 import casadi as ca
 import numpy as np
 
-from ..codegen import mapped
+from ..codegen import mapped, numeric
 from ..errors import EventNotReached, InvalidThrow, SimulationError
 from ..expr import Expression, parse
 from ..mechanics import RATE_PREFIX
@@ -136,8 +136,9 @@ def _checked_values(definition: ThrowDefinition) -> ca.Function:
 def _passes(definition: ThrowDefinition, P: np.ndarray) -> bool:
     """Whether every check of :func:`_validate` passes, from one call (False: run them)."""
     model, mech = definition.model, definition.model.mechanism
-    inputs, p, drag, masses, x0, M, margins, rates, drifts = (np.asarray(v, dtype=float) for v in
-                                                                _checked_values(definition)(P))
+    fn = _checked_values(definition)
+    inputs, p, drag, masses, x0, M, margins, rates, drifts = numeric(fn).values(P)
+    M = M.reshape(fn.size2_out(5), fn.size1_out(5)).T
     if not (np.all(np.isfinite(inputs)) and np.all(np.isfinite(p)) and np.all(np.isfinite(drag))):
         return False
     if any(name != "wind" and value < 0 for name, value in zip(definition.drag_values, drag.ravel())):
@@ -267,8 +268,8 @@ def _event_values(ph: PhaseDefinition, x, P) -> tuple[float, float]:
         xs, Ps = ca.SX.sym("x", ph.nx), ca.SX.sym("P", ph.event.size1_in(1))
         _EVENT_VALUES[key] = (ca.Function("event_values", [xs, Ps], [ph.event(xs, Ps), ph.event_rate(xs, Ps)]),
                               ph.event)  # the event is kept: its id stays its own
-    g, rate = _EVENT_VALUES[key][0](x, P)
-    return float(g), float(rate)
+    g, rate = numeric(_EVENT_VALUES[key][0]).values(x, P)
+    return float(g[0]), float(rate[0])
 
 
 _EVENT_VALUES: dict[int, tuple[ca.Function, ca.Function]] = {}
@@ -323,8 +324,7 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
     first rise above the ground it lands on (a body launched from the ground height counts
     as above it when it rises).
     """
-    g0 = float(ph.event(x0, P))
-    rate0 = float(ph.event_rate(x0, P))
+    g0, rate0 = _event_values(ph, x0, P)
     d = ph.direction
     flight = ph.is_flight
     if not math.isfinite(g0):
@@ -432,7 +432,7 @@ def run_phases(definition: ThrowDefinition, P: np.ndarray, options: IntegratorOp
     t, x_prev = 0.0, None
     phases = definition.phases if upto is None else definition.phases[:upto]
     for k, ph in enumerate(phases):
-        x = np.asarray(ph.start(P) if k == 0 else ph.start(x_prev, P), dtype=float).ravel()
+        x = (numeric(ph.start).values(P) if k == 0 else numeric(ph.start).values(x_prev, P))[0]
         if not np.all(np.isfinite(x)):
             raise SimulationError(f"phase {ph.name!r} starts from a state that is not finite")
         prop = propagator(ph.ode, options)
@@ -631,7 +631,7 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
     starts = [X[0] for _, X in runs]
     ends = [X[-1] for _, X in runs]
     times = [float(t[-1]) for t, _ in runs]
-    point = np.asarray(definition.quantities(*starts, *ends, *times, P)).ravel()
+    point = numeric(definition.quantities).values(*starts, *ends, *times, P)[0]
     values = dict(zip(definition.point_quantity_names, map(float, point)))
     raw = [_evaluate_record(ph, X, P, histories) for ph, (_, X) in zip(phases, runs)]
     evaluated = {(k, name.split(":", 1)[1]): v.ravel() for k, record in enumerate(raw)
@@ -640,9 +640,10 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
     records = tuple(_phase_record(ph, t, X, P, histories, record)
                     for ph, (t, X), record in zip(phases, runs, raw))
     flight = phases[-1]
-    departure = _state(times[-2] if len(phases) > 1 else 0.0, np.asarray(flight.body(starts[-1], P)).ravel())
-    landing = _state(times[-1], np.asarray(flight.body(ends[-1], P)).ravel())
-    ground = float(definition.ground(P))
+    body = numeric(flight.body)
+    departure = _state(times[-2] if len(phases) > 1 else 0.0, body.values(starts[-1], P)[0])
+    landing = _state(times[-1], body.values(ends[-1], P)[0])
+    ground = float(numeric(definition.ground).values(P)[0][0])
     warnings = []
     if model.kind == "trebuchet":
         low = values.get("min_payload_height", math.nan)
@@ -650,8 +651,8 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
         if math.isfinite(low) and low < ground - 1e-6 * scale:
             warnings.append(f"the payload passes below the ground during the launch (down to {low:.6g}, "
                             f"ground {ground:.6g})")
-    p = np.asarray(definition.parameters(P)).ravel()
-    origin = float(definition.origin(starts[0], P))
+    p = numeric(definition.parameters).values(P)[0]
+    origin = float(numeric(definition.origin).values(starts[0], P)[0][0])
     terrain = None
     if definition.terrain_varies:
         xs = np.concatenate([[origin, landing.x]] + [pts[:, 0] for rec in records for pts in rec.points.values()])

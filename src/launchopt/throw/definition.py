@@ -27,6 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..codegen import numeric
 from ..errors import InvalidThrow
 from ..expr import Expression, ExpressionError
 from ..mechanics import RATE_PREFIX, Constraint, Mechanism, Point, Symbols
@@ -163,7 +164,7 @@ class PhaseDefinition:
         """Whether the phase happens at the inputs ``P`` (numbers)."""
         if self.active is None:
             return True
-        margin = float(self.active(P))
+        margin = float(numeric(self.active).values(P)[0][0])
         return margin >= 0 if self.active_inclusive else margin > 0
 
     @property
@@ -250,7 +251,7 @@ class ThrowDefinition:
     def drag_info(self, P) -> dict:
         """The drag as a JSON-ready description with its numeric values at ``P``."""
         info = self.spec.drag.info()
-        info.update({name: float(fn(P)) for name, fn in self.drag_values.items()})
+        info.update({name: float(numeric(fn).values(P)[0][0]) for name, fn in self.drag_values.items()})
         if self.spec.drag.law == "none":
             info["K"] = 0.0
         return info
