@@ -131,6 +131,8 @@ class Evaluator:
         self.found_out = [None if sp.is_dense() else np.array(sp.find(), dtype=int)  # column-major places
                           for sp in sparsities]
         self.keep = size <= self.KEEP
+        self.names_in = function.name_in()
+        self.names_out = function.name_out()
         self._local = threading.local()
 
     def _buffers(self):
@@ -197,10 +199,26 @@ class Evaluator:
                     a[:] = x.ravel(order="F") if x.size == a.size else x.item()
                 run()
                 if buffer.ret() == 0:
+                    self._local.last = buffer
                     return tuple(a.copy() if found is None else _scattered(a, found, r * c)
                                  for a, found, (r, c) in zip(outs, self.found_out, self.shapes_out))
+        self._local.last = None
         outs = self.function.call([np.asarray(x, dtype=float) for x in args])  # says what went wrong
         return tuple(np.asarray(o.full()).ravel(order="F") for o in outs)
+
+    def named(self, **inputs) -> dict[str, np.ndarray]:
+        """A call by input names (the others at their defaults), as :meth:`values`: the outputs
+        by name, flattened (an ``nlpsol``'s ``x``, ``lam_g``..., an integrator's ``xf``)."""
+        args = [inputs.pop(name) if name in inputs else self.function.default_in(i)
+                for i, name in enumerate(self.names_in)]
+        if inputs:
+            raise TypeError(f"{self.function.name()} has no input named {', '.join(sorted(inputs))}")
+        return dict(zip(self.names_out, self.values(*args)))
+
+    def stats(self) -> dict:
+        """The statistics of the last call (made through its buffer, or by the Function)."""
+        last = getattr(self._local, "last", None)
+        return last.stats() if last is not None else self.function.stats()
 
 
 def _scattered(nonzeros: np.ndarray, found: np.ndarray, size: int) -> np.ndarray:

@@ -504,20 +504,20 @@ class DesignNLP:
             solver = self._warm_solver()
         t0 = time.perf_counter()
         if self.sqp_first:
-            sqp = self._sqp_solver()
-            res = sqp(**args)
+            sqp = numeric(self._sqp_solver())
+            res = sqp.named(**args)
             stats = sqp.stats()
             if stats.get("success") and self._complementary(res, lbx, ubx):
                 return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start,
                                     " (sqpmethod)")
-        timed = self._timed(solver, deadline) if deadline is not None else solver
-        res = timed(**args)
+        timed = numeric(self._timed(solver, deadline) if deadline is not None else solver)
+        res = timed.named(**args)
         stats = timed.stats()
         if stats.get("return_status") in STEP_FAILURES and stats.get("iter_count", 0) <= 1:
             # MUMPS's automatic scaling (chosen by the matrix's size) failed on the first KKT
             # system (M2's collocation on 80 intervals): the same run without it
-            timed = self._variant(solver, {"ipopt.mumps_scaling": 0}, deadline)
-            res = timed(**args)
+            timed = numeric(self._variant(solver, {"ipopt.mumps_scaling": 0}, deadline))
+            res = timed.named(**args)
             stats = timed.stats()
         return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start)
 
@@ -576,7 +576,7 @@ class DesignNLP:
             opts = {"qpsol": "qrqp", "qpsol_options": quiet, "convexify_strategy": "eigen-reflect",
                     "tol_pr": self.options.tol, "tol_du": self.options.tol, "max_iter": SQP_MAX_ITER,
                     "print_time": False, "print_iteration": False, "print_header": False, "print_status": False,
-                    "error_on_fail": False}
+                    "error_on_fail": False, "show_eval_warnings": False}  # its line search backs off from NaN
             self._sqp, _ = nlp_solver(f"{self._name}_sqp", self._nlp, opts, jit=self._jit, plugin="sqpmethod")
         return self._sqp
 

@@ -212,7 +212,7 @@ class Propagator:
     def _over(self, what: str) -> TooManySteps:
         return TooManySteps(what, self.options)
 
-    def _run_cvodes(self, n: int, x0, params, stiff: bool) -> ca.DM:
+    def _run_cvodes(self, n: int, x0, params, stiff: bool) -> np.ndarray:
         """Adams/functional unless told the ODE is stiff; BDF/Newton when Adams fails."""
         if self._steps is None:
             out = self._attempts(n, x0, params, stiff, None)
@@ -221,7 +221,7 @@ class Propagator:
             return out
         return self._budgeted(n, np.asarray(x0, dtype=float), np.asarray(params, dtype=float), stiff)
 
-    def _budgeted(self, n: int, x0: np.ndarray, params: np.ndarray, stiff: bool) -> ca.DM:
+    def _budgeted(self, n: int, x0: np.ndarray, params: np.ndarray, stiff: bool) -> np.ndarray:
         limit, most = self.options.max_steps, self.options.interval_steps
         remaining = limit - self._steps
         if remaining <= 0:
@@ -243,9 +243,9 @@ class Propagator:
             pieces.append(np.asarray(self._budgeted(k, x, chunk, stiff)))
             x = pieces[-1][:, -1]
             done += k
-        return ca.DM(np.hstack(pieces))
+        return np.hstack(pieces)
 
-    def _attempts(self, n: int, x0, params, stiff: bool, cap: int | None) -> ca.DM | None:
+    def _attempts(self, n: int, x0, params, stiff: bool, cap: int | None) -> np.ndarray | None:
         """Adams (unless stiff), then BDF; None when BDF too runs out of steps (CV_TOO_MUCH_WORK).
         Under a budget, the steps of a call that succeeds are counted, and ``cap`` for one that fails."""
         for bdf in ((True,) if stiff else (False, True)):
@@ -253,7 +253,7 @@ class Propagator:
             interrupts.check()  # one that CasADi swallowed elsewhere (in IPOPT, say) stops here
             try:
                 with interrupts.noted():
-                    out = F(x0=x0, p=params)["xf"]
+                    out = numeric(F).named(x0=x0, p=params)["xf"].reshape(n, -1).T  # (nx, n)
             except RuntimeError as err:
                 _interrupted(err)
                 if cap is not None:
@@ -267,7 +267,7 @@ class Propagator:
                 raise SimulationError(f"CVODES failed ({reason}); check the parameters, or loosen rtol/atol") \
                     from None
             if cap is not None:
-                self._steps += int(F.stats()["nsteps"])
+                self._steps += int(numeric(F).stats()["nsteps"])
                 if self._steps > self.options.max_steps:
                     raise self._over(f"needs more than {self.options.max_steps} steps")
             return out
