@@ -84,6 +84,26 @@ def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
     return ca.external(function.name(), str(library)) if library else function
 
 
+#: A Function evaluated on grids this many times in a process is compiled (see :func:`hot`).
+HOT_CALLS = 16
+
+_HOT: dict[int, list] = {}
+
+
+def hot(function: ca.Function) -> ca.Function:
+    """``function`` until it has been asked for HOT_CALLS times, then its compiled version
+    (:func:`compiled_function`, cached on disk): a phase's event evaluated on every sample of
+    every scanned launch (the HCW's normal force, thousands of samples a scan) runs in C,
+    while a few simulations never wait for a compiler."""
+    entry = _HOT.get(id(function))
+    if entry is None:
+        entry = _HOT[id(function)] = [function, 0, None]  # the Function is kept: its id stays its own
+    entry[1] += 1
+    if entry[2] is None and entry[1] >= HOT_CALLS:
+        entry[2] = compiled_function(function)
+    return entry[2] if entry[2] is not None else function
+
+
 def nlp_solver(name: str, nlp: dict, options: dict, jit: bool = True,
                library: Path | None = None, plugin: str = "ipopt") -> tuple[ca.Function, Path | None]:
     """An ``nlpsol`` (IPOPT, or another CasADi ``plugin`` such as ``sqpmethod``); compiled

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..codegen import mapped
+from ..codegen import hot, mapped
 from ..errors import InvalidThrow, SimulationError
 from ..simulate import IntegratorOptions, propagator
 from ..simulate.batch import to_event
@@ -187,14 +187,14 @@ def scan_at(launch: Launch, values: np.ndarray) -> Scan:
         Pc[index] = values
     else:  # the same inputs for every candidate: passed once (Functions broadcast them)
         Pc = P[:, None]
-    F0 = np.asarray(mapped(flight.start, n)(X, Pc))
+    F0 = np.asarray(mapped(hot(flight.start), n)(X, Pc))
     fly = to_event(flight, F0, Pc, FLIGHT_STEP, SCAN_INTEGRATOR.max_flight_time, history="height")
     starts = [np.repeat(np.asarray(X_k[0])[:, None], n, axis=1) for _, X_k in pre] + \
         [np.repeat(launch.x0[:, None], n, axis=1), F0]
     ends = [np.repeat(np.asarray(X_k[-1])[:, None], n, axis=1) for _, X_k in pre] + [X, fly["end"]]
     pre_times = [np.full(n, float(t_k[-1])) for t_k, _ in pre]
     all_times = pre_times + [times, times + fly["time"]]
-    Q = np.asarray(mapped(definition.quantities, n)(*starts, *ends, *[t[None, :] for t in all_times], Pc))
+    Q = np.asarray(mapped(hot(definition.quantities), n)(*starts, *ends, *[t[None, :] for t in all_times], Pc))
     quantities = {name: Q[i] for i, name in enumerate(definition.point_quantity_names)}
     landed = np.isfinite(fly["time"])
     for name in quantities:
@@ -281,17 +281,18 @@ def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True
     if slope is not None:  # g(x, level) = g(x, 0) + slope * level: one evaluation per sample
         P0 = P.copy()
         P0[index] = 0.0
-        G = np.asarray(mapped(ph.event, X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
+        G = np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
     else:
         Pl = np.repeat(P[:, None], m, axis=1)
         Pl[index] = levels
-        G = np.asarray(mapped(ph.event, X.shape[0] * m)(np.repeat(X.T, m, axis=1), np.tile(Pl, (1, X.shape[0]))))
+        G = np.asarray(mapped(hot(ph.event), X.shape[0] * m)(np.repeat(X.T, m, axis=1),
+                                                            np.tile(Pl, (1, X.shape[0]))))
         G = G.reshape(X.shape[0], m)
     d = ph.direction
     guard = None
     if ph.guard is not None:  # crossings where the guard fails do not count
         if guard_fixed:
-            guard = np.asarray(mapped(ph.guard, X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
+            guard = np.asarray(mapped(hot(ph.guard), X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
         else:
             Pl = np.repeat(P[:, None], m, axis=1)
             Pl[index] = levels
@@ -336,8 +337,8 @@ def _level_structure(ph, index: int) -> tuple[float | None, bool]:
 
 def _hermite(ph, P, xa: np.ndarray, xb: np.ndarray, dt, s) -> np.ndarray:
     """Cubic Hermite interpolation of states (columns) at the fractions s of their steps."""
-    fa = np.asarray(mapped(ph.ode, xa.shape[1])(xa, P))
-    fb = np.asarray(mapped(ph.ode, xb.shape[1])(xb, P))
+    fa = np.asarray(mapped(hot(ph.ode), xa.shape[1])(xa, P))
+    fb = np.asarray(mapped(hot(ph.ode), xb.shape[1])(xb, P))
     h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
     return h00 * xa + h10 * dt * fa + h01 * xb + h11 * dt * fb
 
@@ -383,7 +384,7 @@ def _history(launch: Launch, history: str, k: int) -> np.ndarray:
     if key not in launch.histories:
         X = launch.dense[1] if k == launch.release else launch.pre[k][1]
         fn = launch.problem.definition.phases[k].histories[history]
-        launch.histories[key] = np.asarray(mapped(fn, X.shape[0])(X.T, launch.P)).ravel()
+        launch.histories[key] = np.asarray(mapped(hot(fn), X.shape[0])(X.T, launch.P)).ravel()
     return launch.histories[key]
 
 

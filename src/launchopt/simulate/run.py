@@ -18,7 +18,7 @@ from collections.abc import Iterator, Mapping
 import casadi as ca
 import numpy as np
 
-from ..codegen import mapped, numeric
+from ..codegen import hot, mapped, numeric
 from ..errors import EventNotReached, InvalidThrow, SimulationError
 from ..expr import Expression, parse
 from ..mechanics import RATE_PREFIX
@@ -359,7 +359,7 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
         t = t0 + start + np.linspace(0.0, span, n + 1)
         if not np.all(np.isfinite(X)):
             raise SimulationError(f"the integration of phase {ph.name!r} blew up near t = {t0 + start:.6g}")
-        g = np.asarray(mapped(ph.event, X.shape[0])(X.T, P)).ravel()
+        g = np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P)).ravel()
         if w == 0 and g0 == 0:  # leaves the event surface in the right direction: not a crossing
             g[0] = -d * math.inf if d else g[0]
         for k in _crossings(g, d):
