@@ -417,7 +417,10 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
     on the box's edge recentres a box twice as wide, and only an improvement is accepted —
     except in the variable ``follow`` (the scanned release), whose box keeps the width of the
     peak's bracket and moves with the peak, so that it never takes in a neighbouring peak.
-    A start whose box holds no feasible point is solved in the full bounds.
+    A start whose box holds no feasible point is solved in the full bounds. A throw whose
+    phases are all closed forms and that has no release to scan (the dumbbells) has no such
+    peaks: it is polished in the full bounds at once (from a guess far from the target its
+    box held no feasible point, and proving that took IPOPT 6-9 ms of a 3 ms solve).
     """
     lb, ub, setting = ctx.lb, ctx.ub, ctx.setting
     if box is not None and warm is None and windowed(ctx.problem, nlp):
@@ -427,6 +430,8 @@ def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawRe
     z0 = np.clip(w0[: nlp.nz] * setting.scales, lb, ub)  # a predicted warm start may overshoot a bound
     w0 = np.concatenate([z0 / setting.scales, w0[nlp.nz:]])
     width = np.where(np.isfinite(ub - lb), TRUST_REGION * (ub - lb), TRUST_REGION * np.maximum(np.abs(z0), 1.0))
+    if box is None and not nlp.graph.transcribed and ctx.problem.release_variable is None:
+        width = np.full(len(z0), np.inf)
     low, high = z0 - width, z0 + width
     if box is not None:  # a given box where it is finite, the default elsewhere
         low = np.where(np.isfinite(box[0]), box[0], low)

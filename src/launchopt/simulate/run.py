@@ -342,7 +342,9 @@ def _to_event(prop: Propagator, ph: PhaseDefinition, P, x0: np.ndarray, t0: floa
     if hint is not None and math.isfinite(hint) and 0 < hint < limit:
         # the hint is a sample of the first window, two samples before its end: a good hint
         # (the NLP's landing) puts a sample on the crossing, and Newton steps from there
-        n_hint = prop.samples(hint, spacing)
+        # (at least the spacing's samples, a power of two of them: CVODES's grid is a Function
+        # built per sample count, and every flight time of a sweep would build its own)
+        n_hint = 1 << (prop.samples(hint, spacing) - 1).bit_length()
         if hint * (n_hint + 2) / n_hint <= limit:
             first, first_samples = hint * (n_hint + 2) / n_hint, n_hint + 2
     first = min(first, limit)
