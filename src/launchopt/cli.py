@@ -304,11 +304,11 @@ def solution_text(problem: Problem, sol) -> str:
     lines = [f"{problem.name}: {model.title} [{model.section}]"]
     if problem.description:
         lines.append(f"  {problem.description.strip()}")
-    starts = f", {sol.starts} IPOPT runs" if sol.starts > 1 else ""
+    starts = f", {sol.starts} NLP solves" if sol.starts > 1 else ""
     u = units_of(problem)
     lines += [
         f"  status            {sol.status}: {sol.message}",
-        f"  ipopt             {sol.ipopt_status}, {sol.iterations} iterations{starts}",
+        f"  NLP solver        {sol.ipopt_status}, {sol.iterations} iterations{starts}",
         f"  transcription     {sol.transcription}",
         f"  units             {u.title}",
     ]
@@ -364,7 +364,7 @@ def solution_text(problem: Problem, sol) -> str:
     lines += solution_lines(problem, sol)
     lines.append(
         f"  time              setup {sol.setup_time:.3f} s, solve {sol.solve_time:.3f} s "
-        f"(IPOPT {sol.ipopt_time:.3f} s; the rest: scan, guesses, verification)"
+        f"(NLP solvers {sol.ipopt_time:.3f} s; the rest: scan, guesses, verification)"
     )
     return "\n".join(lines)
 

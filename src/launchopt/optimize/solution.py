@@ -57,15 +57,16 @@ class Solution:
     constraints
         The user's constraints at the design.
     iterations, ipopt_status
-        Of the IPOPT run that produced the design.
+        Of the NLP solve that produced the design: IPOPT's, or CasADi's SQP method's (its
+        status then ends in ``(sqpmethod)``, see ``solver.nlp_solver``).
     setup_time, solve_time
         Seconds spent building (or loading) the NLP, and solving (scan, IPOPT, verification).
     ipopt_time
-        The part of ``solve_time`` spent inside IPOPT.
+        The part of ``solve_time`` spent inside the NLP solvers (IPOPT, the SQP method).
     transcription
         Which transcription produced it, e.g. ``multiple_shooting/rk intervals=1 steps=100``.
     starts
-        How many IPOPT runs were made.
+        How many NLP solves were made.
     trajectory
         The verified throw (None when none could be simulated).
     warm
