@@ -200,7 +200,6 @@ class Evaluator:
         out = tuple(a.reshape((c, r)).T.copy() for a, (r, c) in zip(outs, self.shapes_out))
         return out[0] if len(out) == 1 else out
 
-
     def values(self, *args) -> tuple[np.ndarray, ...]:
         """The outputs at numeric arguments (each of the input's size, or a scalar), each
         flattened column-major, in a tuple: the quickest call (a few microseconds where

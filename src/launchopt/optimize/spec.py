@@ -162,7 +162,8 @@ class SolverOptions:
         ``auto``: an NLP with every phase a closed form and at most SQP_MAX_VARIABLES
         variables (the dumbbells) is first solved by CasADi's SQP method (exact Hessian, the
         qrqp active-set QP solver: about a tenth of IPOPT's fixed cost per iteration), and by
-        IPOPT when that does not converge; every other NLP by IPOPT. ``ipopt``: IPOPT always.
+        IPOPT when that does not converge (or leaves a multiplier on a constraint that is
+        off its bound); every other NLP by IPOPT. ``ipopt``: IPOPT always.
     tol, max_iter
         IPOPT's tolerance and iteration limit (the SQP method's primal and dual tolerance is
         ``tol`` too).
