@@ -111,8 +111,8 @@ def main() -> None:
         worst = max(abs(a["variables"][n] / b["variables"][n] - 1) for r in results[1:] for a, b in
                     zip(r["rows"], base["rows"]) for n in b["variables"] if b["variables"][n])
         print(f"\nlargest relative difference of a design variable from the cold baseline: {worst:.1e}")
-        print(f"targets: warm 2 processes >= 400 solves/s: {pool['rate']:.0f} "
-              f"({'met' if pool['rate'] >= 400 and pool['failed'] == 0 else 'NOT met'})"
+        print(f"targets (issue 10): warm 2 processes >= 500 solves/s: {pool['rate']:.0f} "
+              f"({'met' if pool['rate'] >= 500 and pool['failed'] == 0 else 'NOT met'})"
               + (f"; Dask within 1.5x of the pool: {pool['rate'] / dask[0]['rate']:.2f}x "
                  f"({'met' if pool['rate'] / dask[0]['rate'] <= 1.5 else 'NOT met'})" if dask else ""))
 
@@ -142,7 +142,7 @@ def main() -> None:
               f"(p90 {1e3 * np.percentile(times, 90):.1f} ms), median {statistics.median(iterations):g} IPOPT "
               f"iterations, range error <= {worst:.1e} (relative); a cold solve takes "
               f"{1e3 * statistics.median(direct):.1f} ms ({statistics.median(direct) * 1e3 / med:.1f}x). "
-              f"Target <= 10 ms: {'met' if med <= 10 else 'NOT met'}")
+              f"target (issue 10) <= 4 ms: {'met' if med <= 4 else 'NOT met'}")
 
 
 if __name__ == "__main__":
