@@ -139,7 +139,7 @@ def main() -> None:
             direct.append(time.perf_counter() - t0)
         med = 1e3 * statistics.median(times)
         print(f"\naim: table of 41 entries built in {build:.2f} s; 100 distances: median {med:.1f} ms "
-              f"(p90 {1e3 * np.percentile(times, 90):.1f} ms), median {statistics.median(iterations):g} IPOPT "
+              f"(p90 {1e3 * np.percentile(times, 90):.1f} ms), median {statistics.median(iterations):g} NLP "
               f"iterations, range error <= {worst:.1e} (relative); a cold solve takes "
               f"{1e3 * statistics.median(direct):.1f} ms ({statistics.median(direct) * 1e3 / med:.1f}x). "
               f"target (issue 10) <= 4 ms: {'met' if med <= 4 else 'NOT met'}")
