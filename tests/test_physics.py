@@ -536,3 +536,31 @@ def test_trebuchet_max_height_is_the_payloads_apex():
     tr = simulate(Throw(models.get("vehicle_trebuchet"), launch=Release(0.88)), options(output_step=1e-3))
     apex = tr.release.y + tr.release.vy**2 / (2 * G)
     assert tr.max_height == pytest.approx(apex, rel=1e-7)
+
+
+def test_buffered_calls_give_casadis_own_numbers():
+    """``codegen.numeric``: a Function called through its buffer returns what CasADi's own call
+    returns (column-major, sparse outputs scattered into their zeros, a scalar broadcast); an
+    integrator called by input name integrates as its own call does, and its statistics are
+    the buffered call's; a wrong size is an error, not a silent truncation."""
+    import casadi as ca
+
+    from launchopt.codegen import numeric
+
+    x, M = ca.SX.sym("x", 3), ca.SX.sym("M", 2, 2)
+    f = ca.Function("f", [x, M], [ca.jacobian(ca.vertcat(x[0] * x[1], ca.sin(x[2])), x), M @ M, ca.sum1(x)])
+    assert not f.sparsity_out(0).is_dense()
+    xv, Mv = np.array([0.3, -1.2, 2.0]), np.array([[1.0, 2.0], [-3.0, 0.5]])
+    for got, own in zip(numeric(f).values(xv, Mv), f(xv, Mv)):
+        assert np.array_equal(got, np.asarray(ca.DM(own).full()).ravel(order="F"))
+    assert np.array_equal(numeric(f).values(2.0, Mv)[2], [6.0])
+    with pytest.raises(ValueError, match="2 numbers where 3"):
+        numeric(f).values(xv[:2], Mv)
+    q = ca.SX.sym("q", 2)
+    F = ca.integrator("oscillator", "cvodes", {"x": q, "ode": ca.vertcat(q[1], -q[0])}, 0.0, [1.0, 2.0],
+                      {"abstol": 1e-12, "reltol": 1e-12})
+    buffered = numeric(F).named(x0=[1.0, 0.0])["xf"].reshape(2, 2).T
+    assert np.allclose(buffered[0], np.cos([1.0, 2.0]), atol=1e-10)
+    own = np.asarray(F(x0=[1.0, 0.0])["xf"])
+    assert np.array_equal(buffered, own)
+    assert numeric(F).stats()["nsteps"] == F.stats()["nsteps"] > 0
