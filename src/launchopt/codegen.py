@@ -1,10 +1,14 @@
-"""IPOPT solvers whose functions are compiled to C, cached on disk.
+"""CasADi Functions made quick: NLP solvers and hot Functions compiled to C (cached on disk),
+and calls on numbers through buffers.
 
 CasADi generates the C code of an NLP's functions (objective, constraints, their
-derivatives); gcc turns it into a shared library that IPOPT then calls instead of CasADi's
-virtual machine. Compiling costs about a second, so the library is kept in a cache keyed
-by a hash of the generated code: the next run of the same model and transcription loads
-it in milliseconds. Without a C compiler the interpreted solver is used.
+derivatives); gcc turns it into a shared library that IPOPT (or the SQP method) then calls
+instead of CasADi's virtual machine. Compiling costs about a second, so the library is kept
+in a cache keyed by a hash of the generated code: the next run of the same model and
+transcription loads it in milliseconds. Without a C compiler the interpreted solver is used.
+A Function evaluated on grids again and again is compiled the same way once it is hot
+(:func:`hot`). Numbers go in and out through a Function's buffer (:class:`Evaluator`,
+:func:`numeric`, :func:`mapped`): microseconds where CasADi's conversions cost tens.
 
 The cache lives in ``$LAUNCHOPT_CACHE`` (default ``~/.cache/launchopt``).
 """
