@@ -28,7 +28,11 @@ from ..simulate.run import run_phases, validate
 from .spec import DesignProblem
 
 #: RK4 step of the scanned flights (time units): the scan ranks candidates, IPOPT polishes.
-FLIGHT_STEP = 0.1
+#: On the HCW's Cd(Re) flights at its optimum, ranges deviate from those at a step of 0.025
+#: by 7e-7 (0.05), 3e-6 (0.1), 1.1e-5 (0.2) and 2.7e-5 (0.4): far inside the 1 % that seeds
+#: IPOPT. At 0.2 rather than 0.1 the HCW designs took 3.7 and 7.8 s rather than 4.2 and 8.5,
+#: to the same optima.
+FLIGHT_STEP = 0.2
 
 #: Levels of a release event scanned at most (an event release is smooth in its level, unlike
 #: the whip peaks of a release time, which need the full ``scan`` samples).
