@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import numpy as np
 import pytest
 
-from conftest import TIGHT, G
+from conftest import PAPER, TIGHT, G
 from launchopt import flight, models
 from launchopt.errors import InvalidThrow, SimulationError
 from launchopt.simulate import Drag, IntegratorOptions, Propagator, Pulses, Release, Throw, Trajectory, simulate
@@ -564,3 +564,31 @@ def test_buffered_calls_give_casadis_own_numbers():
     own = np.asarray(F(x0=[1.0, 0.0])["xf"])
     assert np.array_equal(buffered, own)
     assert numeric(F).stats()["nsteps"] == F.stats()["nsteps"] > 0
+
+
+def test_a_hot_propagator_integrates_compiled_code_to_the_same_states():
+    """Once a phase's ODE has been integrated HOT_CALLS times, CVODES steps through its
+    compiled right-hand side (and Jacobian): the same steps and the same states as CasADi's
+    virtual machine gave, on M1's launch at 1e-12."""
+    import casadi as ca
+
+    from launchopt import codegen, load
+
+    if codegen.compiler() is None:
+        pytest.skip("no C compiler: CVODES keeps the interpreted right-hand side")
+    problem = load(PAPER / "vehicle_trebuchet.yaml")
+    definition, P = problem.definition(), problem.input_values()
+    launch = definition.phases[0]
+    x0 = codegen.numeric(launch.start).values(P)[0]
+    args = launch.ode.sx_in()
+    ode = ca.Function("m1_launch_ode_copy", args, launch.ode.call(args))  # its own count of calls
+    prop = Propagator(ode, IntegratorOptions(rtol=1e-12, atol=1e-12))
+    first = prop.grid(x0, P, 1.0, 50)
+    steps = codegen.numeric(prop._cvodes_grid(50, False)).stats()["nsteps"]
+    assert prop._dae_used.class_name() != "External"
+    for _ in range(codegen.HOT_CALLS):
+        hot = prop.grid(x0, P, 1.0, 50)
+    assert prop._dae_used.class_name() == "External"
+    assert codegen.numeric(prop._cvodes_grid(50, False)).stats()["nsteps"] == steps
+    assert np.allclose(hot, first, rtol=1e-13, atol=1e-13)
+    assert not np.allclose(first[-1], x0)  # it moved

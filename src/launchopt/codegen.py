@@ -80,11 +80,20 @@ def _compiled(name: str, generate) -> Path | None:
         return _library(name, source.read_bytes(), source)
 
 
-def compiled_function(function: ca.Function, jit: bool = True) -> ca.Function:
-    """``function`` compiled to C (cached on disk), or itself when that is not possible."""
+def compiled_function(function: ca.Function, jit: bool = True, jacobian: bool = False) -> ca.Function:
+    """``function`` compiled to C (cached on disk), or itself when that is not possible;
+    with its Jacobian in the same library when ``jacobian`` (what CVODES asks a DAE for)."""
     if not jit or compiler() is None:
         return function
-    library = _compiled(function.name(), function.generate)
+
+    def with_jacobian(file: str) -> str:
+        generator = ca.CodeGenerator(file)
+        generator.add(function)
+        generator.add(function.jacobian())
+        generator.generate()
+        return file
+
+    library = _compiled(function.name(), with_jacobian if jacobian else function.generate)
     return ca.external(function.name(), str(library)) if library else function
 
 
@@ -94,17 +103,18 @@ HOT_CALLS = 16
 _HOT: dict[int, list] = {}
 
 
-def hot(function: ca.Function) -> ca.Function:
+def hot(function: ca.Function, jacobian: bool = False) -> ca.Function:
     """``function`` until it has been asked for HOT_CALLS times, then its compiled version
-    (:func:`compiled_function`, cached on disk): a phase's event evaluated on every sample of
-    every scanned launch (the HCW's normal force, thousands of samples a scan) runs in C,
+    (:func:`compiled_function`, cached on disk; with its Jacobian when ``jacobian``): a
+    phase's event evaluated on every sample of every scanned launch (the HCW's normal force,
+    thousands of samples a scan) runs in C, and so does the right-hand side CVODES calls,
     while a few simulations never wait for a compiler."""
     entry = _HOT.get(id(function))
     if entry is None:
         entry = _HOT[id(function)] = [function, 0, None]  # the Function is kept: its id stays its own
     entry[1] += 1
     if entry[2] is None and entry[1] >= HOT_CALLS:
-        entry[2] = compiled_function(function)
+        entry[2] = compiled_function(function, jacobian=jacobian)
     return entry[2] if entry[2] is not None else function
 
 

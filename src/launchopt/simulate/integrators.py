@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from .. import interrupts
-from ..codegen import numeric
+from ..codegen import hot, numeric
 from ..errors import InvalidThrow, SimulationError
 
 METHODS = ("cvodes", "rk")
@@ -155,10 +155,10 @@ class Propagator:
         self.options = options
         self.f = f
         x, P = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("P", f.size1_in(1))
-        T = ca.SX.sym("T")
-        self._x, self._params = x, ca.vertcat(P, T)
-        self._scaled = T * f(x, P)
+        self._x = x
         self._cvodes: dict[tuple[int, bool, int | None], ca.Function] = {}
+        self._dae = _dae(f)
+        self._dae_used: ca.Function | None = None  # the DAE Function of the integrators built
         self._steps: int | None = None  # steps under the current budget (None: no budget)
         self._jacobian = ca.Function("ode_jacobian", [x, P], [ca.jacobian(f(x, P), x)])
         if options.method == "rk":
@@ -175,6 +175,10 @@ class Propagator:
         return float(np.max(np.abs(np.linalg.eigvals(J)))) > STIFF_RATE
 
     def _cvodes_grid(self, n: int, stiff: bool, cap: int | None = None) -> ca.Function:
+        dae = hot(self._dae, jacobian=True)  # compiled once hot: CVODES's steps in C
+        if dae is not self._dae_used:
+            self._cvodes.clear()
+            self._dae_used = dae
         key = (n, stiff, cap)
         if key not in self._cvodes:
             opts = dict(abstol=self.options.atol, reltol=self.options.rtol, disable_internal_warnings=True,
@@ -186,7 +190,6 @@ class Propagator:
                             nonlinear_solver_iteration="functional")
             if cap is not None:
                 opts.update(max_num_steps=cap)
-            dae = {"x": self._x, "p": self._params, "ode": self._scaled}
             grid = np.linspace(0.0, 1.0, n + 1)[1:]
             self._cvodes[key] = ca.integrator(f"cvodes_{n}", "cvodes", dae, 0.0, grid, opts)
         return self._cvodes[key]
@@ -334,6 +337,22 @@ class Propagator:
     def rate(self, x, P) -> np.ndarray:
         """The right-hand side f(x, P)."""
         return numeric(self.f).values(x, P)[0]
+
+
+_DAES: dict[int, tuple[ca.Function, ca.Function]] = {}
+
+
+def _dae(f: ca.Function) -> ca.Function:
+    """The DAE Function CVODES integrates for the ODE ``f``, on normalized time:
+    ``(t, x, z, p = [P; T], u) -> (ode = T f(x, P), alg, quad, zero)``, one per ODE (the
+    propagators of all tolerances share it, and so its compiled version)."""
+    if id(f) not in _DAES:
+        x, P, T = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("P", f.size1_in(1)), ca.SX.sym("T")
+        t, none = ca.SX.sym("t"), ca.SX(0, 1)
+        dae = ca.Function(f"{f.name()}_dae", [t, x, none, ca.vertcat(P, T), none], [T * f(x, P), none, none, none],
+                          ["t", "x", "z", "p", "u"], ["ode", "alg", "quad", "zero"])
+        _DAES[id(f)] = (f, dae)  # the ODE is kept: its id stays its own
+    return _DAES[id(f)][1]
 
 
 _PROPAGATORS: dict[tuple[int, IntegratorOptions], tuple[ca.Function, Propagator]] = {}
