@@ -239,6 +239,11 @@ class Evaluator:
         outs = self.function.call([np.asarray(x, dtype=float) for x in args])  # says what went wrong
         return tuple(np.asarray(o.full()).ravel(order="F") for o in outs)
 
+    def scalar(self, *args) -> float:
+        """The first output's first entry at numeric arguments, as :meth:`values`: a scalar
+        Function's value (the ground level, an activity margin)."""
+        return float(self.values(*args)[0][0])
+
     def named(self, **inputs) -> dict[str, np.ndarray]:
         """A call by input names (the others at their defaults), as :meth:`values`: the outputs
         by name, flattened (an ``nlpsol``'s ``x``, ``lam_g``..., an integrator's ``xf``)."""

@@ -17,7 +17,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiled_function, mapped
+from ..codegen import Evaluator, compiled_function, mapped
 from ..throw import PhaseDefinition
 from .integrators import rk4_step
 
@@ -79,7 +79,7 @@ def _block_functions(ph: PhaseDefinition, history: str | None):
         event = ca.Function(f"batch_{ph.name}_event", [x, P], [ph.event(x, P)])
         # one column compiled to C (cached on disk by its code), mapped over each block size
         single = [compiled_function(f) for f in (steps, event, _hermite_locate(ph))]
-        fns = {size: tuple(f.map(size) for f in single) for size in BLOCKS}
+        fns = {size: tuple(Evaluator(f.map(size)) for f in single) for size in BLOCKS}  # called through buffers
         _FUNCTIONS[key] = (ph.ode, fns)
     return _FUNCTIONS[key][1]
 

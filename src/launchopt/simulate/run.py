@@ -645,7 +645,7 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
     body = numeric(flight.body)
     departure = _state(times[-2] if len(phases) > 1 else 0.0, body.values(starts[-1], P)[0])
     landing = _state(times[-1], body.values(ends[-1], P)[0])
-    ground = float(numeric(definition.ground).values(P)[0][0])
+    ground = numeric(definition.ground).scalar(P)
     warnings = []
     if model.kind == "trebuchet":
         low = values.get("min_payload_height", math.nan)
@@ -654,7 +654,7 @@ def trajectory(definition: ThrowDefinition, P, runs, options: IntegratorOptions,
             warnings.append(f"the payload passes below the ground during the launch (down to {low:.6g}, "
                             f"ground {ground:.6g})")
     p = numeric(definition.parameters).values(P)[0]
-    origin = float(numeric(definition.origin).values(starts[0], P)[0][0])
+    origin = numeric(definition.origin).scalar(starts[0], P)
     terrain = None
     if definition.terrain_varies:
         xs = np.concatenate([[origin, landing.x]] + [pts[:, 0] for rec in records for pts in rec.points.values()])

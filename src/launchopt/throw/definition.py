@@ -164,7 +164,7 @@ class PhaseDefinition:
         """Whether the phase happens at the inputs ``P`` (numbers)."""
         if self.active is None:
             return True
-        margin = float(numeric(self.active).values(P)[0][0])
+        margin = numeric(self.active).scalar(P)
         return margin >= 0 if self.active_inclusive else margin > 0
 
     @property
@@ -251,7 +251,7 @@ class ThrowDefinition:
     def drag_info(self, P) -> dict:
         """The drag as a JSON-ready description with its numeric values at ``P``."""
         info = self.spec.drag.info()
-        info.update({name: float(numeric(fn).values(P)[0][0]) for name, fn in self.drag_values.items()})
+        info.update({name: numeric(fn).scalar(P) for name, fn in self.drag_values.items()})
         if self.spec.drag.law == "none":
             info["K"] = 0.0
         return info
