@@ -94,31 +94,46 @@ def profile_hcw(repeat: int) -> None:
 def function_breakdown(repeat: int, top: int = 12) -> None:
     """Wall time per HCW simulation spent in each CasADi Function (by name; ``mapN_...`` is a
     Function mapped over N samples, ``cvodes_N`` an integration to N output points), measured by
-    wrapping ``casadi.Function.__call__`` for ``repeat`` runs."""
+    wrapping ``casadi.Function.__call__`` and the buffered calls of
+    :class:`launchopt.codegen.Evaluator` (the outermost call counts) for ``repeat`` runs."""
     import casadi as ca
+
+    from launchopt.codegen import Evaluator
 
     problem = launchopt.load(ROOT / "problems" / HCW)
     problem.simulate()
     spent: dict[str, float] = collections.defaultdict(float)
     calls: collections.Counter = collections.Counter()
-    original = ca.Function.__call__
+    depth = [0]
 
-    def timed(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return original(self, *args, **kwargs)
-        finally:
-            spent[self.name()] += time.perf_counter() - t0
-            calls[self.name()] += 1
+    def timing(original, name_of):
+        def timed(self, *args, **kwargs):
+            if depth[0]:
+                return original(self, *args, **kwargs)
+            depth[0] += 1
+            t0 = time.perf_counter()
+            try:
+                return original(self, *args, **kwargs)
+            finally:
+                depth[0] -= 1
+                spent[name_of(self)] += time.perf_counter() - t0
+                calls[name_of(self)] += 1
 
-    ca.Function.__call__ = timed
+        return timed
+
+    wrapped = [(ca.Function, "__call__", lambda f: f.name()), (Evaluator, "__call__", lambda e: e.function.name()),
+               (Evaluator, "values", lambda e: e.function.name())]
+    originals = [getattr(cls, attr) for cls, attr, _ in wrapped]
+    for (cls, attr, name_of), original in zip(wrapped, originals):
+        setattr(cls, attr, timing(original, name_of))
     try:
         t0 = time.perf_counter()
         for _ in range(repeat):
             problem.simulate()
         total = (time.perf_counter() - t0) / repeat
     finally:
-        ca.Function.__call__ = original
+        for (cls, attr, _), original in zip(wrapped, originals):
+            setattr(cls, attr, original)
     inside = sum(spent.values()) / repeat
     print(f"CasADi Function calls per HCW simulation: {1e3 * inside:.1f} of {1e3 * total:.1f} ms "
           f"(the rest is Python); the {top} largest:")

@@ -490,7 +490,7 @@ def _record_function(ph: PhaseDefinition, full: bool) -> tuple[ca.Function, tupl
 def _evaluate_record(ph: PhaseDefinition, X: np.ndarray, P, full: bool) -> dict[str, np.ndarray]:
     """The outputs of :func:`_record_function` on the rows of X (each ``(rows, len(X))``)."""
     fn, names = _record_function(ph, full)
-    outs = mapped(fn, X.shape[0])(X.T, P)
+    outs = mapped(hot(fn), X.shape[0])(X.T, P)  # compiled once hot: every sample of every run
     outs = outs if isinstance(outs, tuple) else (outs,)
     return {name: np.asarray(out) for name, out in zip(names, outs)}
 
