@@ -35,7 +35,8 @@ solve (the release-timed trebuchets have several): the last column says so, and 
 the scipy way ends infeasible.
 
 ``--profile NAME`` instead profiles one solve of that problem (after a first one) with
-cProfile and prints the top calls by cumulative time.
+cProfile and prints the top calls by cumulative time, then times another solve Function by
+Function (:mod:`functiontimes`).
 
 Run: ``python benchmarks/bench_optimize.py [--repeat N] [--only NAME ...] [--skip-scipy]
 [--profile NAME]``.
@@ -57,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy_way
+from functiontimes import function_times
 from scipy.optimize import minimize
 
 import launchopt
@@ -390,6 +392,12 @@ def profile(rel: str, top: int = 25) -> None:
         module = Path(path).stem
         if (module, name) in BREAKDOWN:
             print(f"  {BREAKDOWN[module, name]:58s} {cumulative:7.2f} s  ({calls} calls of {module}.{name})")
+    with function_times() as times:
+        t0 = time.perf_counter()
+        problem.solve()
+        total = time.perf_counter() - t0
+    print()
+    times.report("solve (without the profiler)", total, 1, top=15)
 
 
 def main() -> None:

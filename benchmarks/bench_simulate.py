@@ -43,7 +43,6 @@ Run: ``python benchmarks/bench_simulate.py [--repeat N] [--profile]``.
 from __future__ import annotations
 
 import argparse
-import collections
 import cProfile
 import functools
 import io
@@ -54,6 +53,7 @@ import time
 from pathlib import Path
 
 import scipy_way
+from functiontimes import function_times
 
 import launchopt
 from launchopt.simulate import IntegratorOptions
@@ -92,53 +92,16 @@ def profile_hcw(repeat: int) -> None:
 
 
 def function_breakdown(repeat: int, top: int = 12) -> None:
-    """Wall time per HCW simulation spent in each CasADi Function (by name; ``mapN_...`` is a
-    Function mapped over N samples, ``cvodes_N`` an integration to N output points), measured by
-    wrapping ``casadi.Function.__call__`` and the buffered calls of
-    :class:`launchopt.codegen.Evaluator` (the outermost call counts) for ``repeat`` runs."""
-    import casadi as ca
-
-    from launchopt.codegen import Evaluator
-
+    """Wall time per HCW simulation spent in each CasADi Function (see
+    :func:`functiontimes.function_times`) over ``repeat`` runs."""
     problem = launchopt.load(ROOT / "problems" / HCW)
     problem.simulate()
-    spent: dict[str, float] = collections.defaultdict(float)
-    calls: collections.Counter = collections.Counter()
-    depth = [0]
-
-    def timing(original, name_of):
-        def timed(self, *args, **kwargs):
-            if depth[0]:
-                return original(self, *args, **kwargs)
-            depth[0] += 1
-            t0 = time.perf_counter()
-            try:
-                return original(self, *args, **kwargs)
-            finally:
-                depth[0] -= 1
-                spent[name_of(self)] += time.perf_counter() - t0
-                calls[name_of(self)] += 1
-
-        return timed
-
-    wrapped = [(ca.Function, "__call__", lambda f: f.name()), (Evaluator, "__call__", lambda e: e.function.name()),
-               (Evaluator, "values", lambda e: e.function.name())]
-    originals = [getattr(cls, attr) for cls, attr, _ in wrapped]
-    for (cls, attr, name_of), original in zip(wrapped, originals):
-        setattr(cls, attr, timing(original, name_of))
-    try:
+    with function_times() as times:
         t0 = time.perf_counter()
         for _ in range(repeat):
             problem.simulate()
-        total = (time.perf_counter() - t0) / repeat
-    finally:
-        for (cls, attr, _), original in zip(wrapped, originals):
-            setattr(cls, attr, original)
-    inside = sum(spent.values()) / repeat
-    print(f"CasADi Function calls per HCW simulation: {1e3 * inside:.1f} of {1e3 * total:.1f} ms "
-          f"(the rest is Python); the {top} largest:")
-    for name, t in sorted(spent.items(), key=lambda kv: -kv[1])[:top]:
-        print(f"  {name:58s} {1e3 * t / repeat:6.2f} ms  {calls[name] / repeat:4.1f} calls")
+        total = time.perf_counter() - t0
+    times.report("HCW simulation", total, repeat, top)
 
 
 def main() -> None:
