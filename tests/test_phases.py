@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import launchopt
-from conftest import PEERS, TIGHT, G, run_cli
+from conftest import PEERS, PROBLEMS, TIGHT, G, run_cli
 from launchopt import Drag, Throw, models, simulate
 
 PYTREBUCHET = PEERS / "pytrebuchet_hcw.yaml"
@@ -297,6 +297,40 @@ def test_taut_optimum_keeps_the_sling_taut_in_a_dense_independent_simulation(sol
     k = int(np.argmin(tension))
     assert 0 < k < len(tension) - 1 and sling.t[-1] - sling.t[k] < 0.5
     assert traj.range == pytest.approx(data["quantities"]["range"], rel=1e-8)
+
+
+def test_a_start_holds_the_dip_of_its_simulation_exactly_from_the_first_solve():
+    """At the taut HCW design's pinned optimum, simulated, the least sling tension lies inside
+    the sling phase (in the whip, not at either end): a start there splits the sling phase
+    and holds the tension's minimum exactly from the first solve, the split starting at the
+    simulated dip. At the file's guess the least tension is at the phase's start: no split.
+    A ceiling on a closed-form flight is exact already: the dumbbell's NLP is not split."""
+    from launchopt.optimize import designer as d
+
+    problem = launchopt.load(TAUT)
+    dp = problem.design_problem()
+    ctx = d._Context(dp, dp.options)
+    names = [ph.name for ph in dp.definition.phases]
+    (case,) = problem.expect
+    optimum = np.array([case.values[n].value for n in dp.design.names])
+    for z, interior in ((optimum, True), (dp.guess, False)):
+        sling = problem.simulate(dict(zip(dp.design.names, z)), TIGHT).phase("sling")
+        k = int(np.argmin(sling.forces["sling_tension"]))
+        assert (0 < k < len(sling.t) - 1) == interior  # by an independent simulation
+        nlp, w0 = d._start_nlp(ctx, z)
+        assert nlp.dips == (((0, names.index("sling")),) if interior else ())
+        if interior:
+            sigma = w0[nlp.nz + nlp.nD]  # the split, in the sling phase's normalized time
+            at = sling.t[0] + sigma * (sling.t[-1] - sling.t[0])
+            assert abs(at - sling.t[k]) < (sling.t[-1] - sling.t[0]) / 100, (at, sling.t[k])
+            assert d._start_nlp(ctx, z, dips=False)[0].dips == ()
+
+    text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text().split("expect:")[0]
+    ceiling = launchopt.loads(text.replace("revolutions >= turns]", "revolutions >= turns, {path: height <= 12}]"))
+    cp = ceiling.design_problem()
+    assert cp.design.path_constraints
+    nlp, _ = d._start_nlp(d._Context(cp, cp.options), cp.guess)
+    assert nlp.dips == () and not nlp.graph.transcribed
 
 
 def test_a_polish_ends_each_launch_phase_at_the_first_crossing_of_its_event():

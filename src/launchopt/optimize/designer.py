@@ -303,7 +303,15 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
     runs = []
     follow = problem.design.names.index(problem.release_variable) if problem.release_variable else None
     for label, nlp, w0, bracket, previous in starts:
-        runs.append((nlp, _polish(ctx, nlp, w0, label, bracket, previous, follow if bracket is not None else None)))
+        run = _polish(ctx, nlp, w0, label, bracket, previous, follow if bracket is not None else None)
+        if nlp.dips and not (run.success or run.stalled):  # the dip the start showed did not hold: the mesh alone
+            z = np.clip(w0[: nlp.nz] * ctx.setting.scales, ctx.lb, ctx.ub)
+            nlp, w_plain = _start_nlp(ctx, z, dips=False)
+            again = _polish(ctx, nlp, w_plain, f"{label}, on the mesh", bracket, None,
+                            follow if bracket is not None else None)
+            again.iterations += run.iterations
+            run = again
+        runs.append((nlp, run))
     if problem.release_variable in problem.design.names and (len(problem.design.names) > 1 or warm is not None) \
             and scannable(problem):
         # the range is multi-peaked in the release: a warm start follows its own peak, which
@@ -349,7 +357,7 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
             break
         refinements += 1
         options = options.refined(_refinement_factor(verified.worst, options))
-        finer = ctx.nlp(best.branch, options)
+        finer = ctx.nlp(best.branch, options, nlp.dips)
         _, _, guess_runs = ctx.guess_run(best.z)
         run = _polish(ctx, finer, finer.initial_w(ctx.setting, best.z, best.durations, guess_runs),
                       f"refined {options.steps}", _trust_region(best.z, ctx.lb, ctx.ub))
@@ -591,9 +599,8 @@ def _rescan(ctx: _Context, nlp: DesignNLP, run: RawResult) -> RawResult:
         value = found[0][0]
         z = run.z.copy()
         z[r] = value
-        branch, durations, runs = ctx.guess_run(z)
-        target = ctx.nlp(branch)
-        new = _polish(ctx, target, ctx.start_w(target, z, durations, runs), run.start + ", rescanned",
+        target, w0 = _start_nlp(ctx, z)
+        new = _polish(ctx, target, w0, run.start + ", rescanned",
                       _bracket(z, r, value, spacing), follow=r)
         new.iterations += run.iterations
         better = ctx.sign * new.objective < ctx.sign * run.objective - 1e-9 * max(1.0, abs(run.objective))
@@ -685,9 +692,7 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
                 if windowed(problem, nlp):  # its release window simulates the start itself
                     w0 = ctx.start_w(nlp, zc)
                 else:
-                    branch, durations, runs = ctx.guess_run(zc)
-                    nlp = ctx.nlp(branch)
-                    w0 = ctx.start_w(nlp, zc, durations, runs)
+                    nlp, w0 = _start_nlp(ctx, zc)
                 out.append(
                     (
                         f"{label}, scan {names[r]}={value:.4g}",
@@ -699,10 +704,53 @@ def _starts(ctx: _Context, warm: Solution | None) -> list[tuple]:
                 )
             if out and out[-1][0].split(",")[0] == label:
                 continue
-        branch, durations, runs = ctx.guess_run(z)
-        nlp = ctx.nlp(branch)
-        out.append((label, nlp, ctx.start_w(nlp, z, durations, runs), None, None))
+        nlp, w0 = _start_nlp(ctx, z)
+        out.append((label, nlp, w0, None, None))
     return out
+
+
+def _start_nlp(ctx: _Context, z: np.ndarray, dips: bool = True) -> tuple[DesignNLP, np.ndarray]:
+    """The NLP of a start at the design ``z`` and its initial variables, read off a
+    simulation of it; with ``dips``, the path constraints whose extreme lies inside a meshed
+    phase of that simulation are held there exactly from the first solve (:func:`_start_dips`)."""
+    branch, durations, runs = ctx.guess_run(z)
+    held = _start_dips(ctx, z, runs) if dips else ()
+    nlp = ctx.nlp(branch, dips=held)
+    return nlp, ctx.start_w(nlp, z, durations, runs)
+
+
+def _start_dips(ctx: _Context, z: np.ndarray, runs) -> tuple[tuple[int, int], ...]:
+    """(constraint, phase) of every path constraint whose history, in a start's simulation
+    ``runs``, has its extreme inside (not at either end of) a phase that the NLP meshes.
+
+    Such an extreme (the taut sling's tension in the whip) falls between mesh points: on the
+    mesh alone, IPOPT crawled along the near-active mesh points (60 + 165 iterations on the
+    taut HCW design) to a point the verification then found broken between them, and the dip
+    was held exactly only after that (43 more). Held from the start, the same optimum took
+    23 + 33 iterations. A closed-form phase is not meshed: its extremes are exact already."""
+    problem = ctx.problem
+    definition = problem.definition
+    if runs is None or not problem.design.path_constraints:
+        return ()
+    P = problem.inputs(z)
+    closed = ctx.options.flight == "exact"
+    out, held = [], set()
+    for j, con in enumerate(problem.design.path_constraints):
+        sign = -1.0 if con.op == ">=" else 1.0
+        found = []
+        for k, ph in enumerate(definition.phases):
+            if ph.name not in con.phases or con.history not in ph.histories or len(runs[k][0]) < 3:
+                continue
+            values = np.asarray(mapped(ph.histories[con.history], len(runs[k][0]))(runs[k][1].T, P)).ravel()
+            at = int(np.argmax(sign * values))
+            meshed = not (closed and ph.exact is not None)
+            found.append((float(sign * values[at]), k, meshed and 0 < at < len(values) - 1))
+        if found:
+            _, k, inside = max(found)
+            if inside and k not in held:
+                out.append((j, k))
+                held.add(k)
+    return tuple(out)
 
 
 #: Sampled designs (the best by their scanned release) that climb by Nelder-Mead before IPOPT,
