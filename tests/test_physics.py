@@ -566,23 +566,29 @@ def test_buffered_calls_give_casadis_own_numbers():
     assert numeric(F).stats()["nsteps"] == F.stats()["nsteps"] > 0
 
 
-def test_a_hot_propagator_integrates_compiled_code_to_the_same_states():
+def test_a_hot_propagator_integrates_compiled_code_to_the_same_states(tmp_path, monkeypatch):
     """Once a phase's ODE has been integrated HOT_CALLS times, CVODES steps through its
     compiled right-hand side (and Jacobian): the same steps and the same states as CasADi's
-    virtual machine gave, on M1's launch at 1e-12."""
+    virtual machine gave, on M1's launch at 1e-12. A later process (a new Function of the
+    same ODE) finds it in the disk cache and uses it from its first integration."""
     import casadi as ca
 
     from launchopt import codegen, load
 
     if codegen.compiler() is None:
         pytest.skip("no C compiler: CVODES keeps the interpreted right-hand side")
+    monkeypatch.setenv("LAUNCHOPT_CACHE", str(tmp_path))  # an empty cache
     problem = load(PAPER / "vehicle_trebuchet.yaml")
     definition, P = problem.definition(), problem.input_values()
     launch = definition.phases[0]
     x0 = codegen.numeric(launch.start).values(P)[0]
     args = launch.ode.sx_in()
-    ode = ca.Function("m1_launch_ode_copy", args, launch.ode.call(args))  # its own count of calls
-    prop = Propagator(ode, IntegratorOptions(rtol=1e-12, atol=1e-12))
+
+    def propagator() -> Propagator:
+        ode = ca.Function("m1_launch_ode_copy", args, launch.ode.call(args))  # its own count of calls
+        return Propagator(ode, IntegratorOptions(rtol=1e-12, atol=1e-12))
+
+    prop = propagator()
     first = prop.grid(x0, P, 1.0, 50)
     steps = codegen.numeric(prop._cvodes_grid(50, False)).stats()["nsteps"]
     assert prop._dae_used.class_name() != "External"
@@ -592,3 +598,7 @@ def test_a_hot_propagator_integrates_compiled_code_to_the_same_states():
     assert codegen.numeric(prop._cvodes_grid(50, False)).stats()["nsteps"] == steps
     assert np.allclose(hot, first, rtol=1e-13, atol=1e-13)
     assert not np.allclose(first[-1], x0)  # it moved
+    assert any(tmp_path.glob("m1_launch_ode_copy_dae_*.so"))
+    later = propagator()
+    assert np.allclose(later.grid(x0, P, 1.0, 50), first, rtol=1e-13, atol=1e-13)
+    assert later._dae_used.class_name() == "External"

@@ -44,13 +44,18 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
 
 
-def _library(name: str, code: bytes, source: Path) -> Path | None:
-    """The cached shared library of this C code, compiled now if it is not cached yet."""
+def _key(data: bytes) -> str:
+    """The cache key of what is compiled from ``data`` (with these flags, by this CasADi)."""
+    return hashlib.sha256(data + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:24]
+
+
+def _library(name: str, code: bytes, source: Path, key: str | None = None) -> Path | None:
+    """The cached shared library of this C code (kept under ``key``, by default its code's
+    hash), compiled now if it is not cached yet."""
     cc = compiler()
     if cc is None or len(code) > MAX_SOURCE_BYTES:
         return None
-    key = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:24]
-    library = cache_dir() / f"{name}_{key}.so"
+    library = cache_dir() / f"{name}_{key or _key(code)}.so"
     if not library.exists():
         library.parent.mkdir(parents=True, exist_ok=True)
         partial = library.with_suffix(f".{os.getpid()}.tmp")
@@ -67,9 +72,9 @@ def _library(name: str, code: bytes, source: Path) -> Path | None:
 _CWD_LOCK = threading.Lock()
 
 
-def _compiled(name: str, generate) -> Path | None:
+def _compiled(name: str, generate, key: str | None = None) -> Path | None:
     """Generate C code with ``generate(file name)`` (CasADi writes into the working
-    directory, so in a scratch one) and return its cached library."""
+    directory, so in a scratch one) and return its cached library (see :func:`_library`)."""
     with tempfile.TemporaryDirectory() as tmp, _CWD_LOCK:
         here = os.getcwd()
         try:
@@ -77,12 +82,14 @@ def _compiled(name: str, generate) -> Path | None:
             source = Path(tmp) / generate(f"{name}.c")
         finally:
             os.chdir(here)
-        return _library(name, source.read_bytes(), source)
+        return _library(name, source.read_bytes(), source, key)
 
 
-def compiled_function(function: ca.Function, jit: bool = True, jacobian: bool = False) -> ca.Function:
-    """``function`` compiled to C (cached on disk), or itself when that is not possible;
-    with its Jacobian in the same library when ``jacobian`` (what CVODES asks a DAE for)."""
+def compiled_function(function: ca.Function, jit: bool = True, jacobian: bool = False,
+                      key: str | None = None) -> ca.Function:
+    """``function`` compiled to C (cached on disk, under ``key`` when given), or itself when
+    that is not possible; with its Jacobian in the same library when ``jacobian`` (what
+    CVODES asks a DAE for)."""
     if not jit or compiler() is None:
         return function
 
@@ -93,7 +100,7 @@ def compiled_function(function: ca.Function, jit: bool = True, jacobian: bool = 
         generator.generate()
         return file
 
-    library = _compiled(function.name(), with_jacobian if jacobian else function.generate)
+    library = _compiled(function.name(), with_jacobian if jacobian else function.generate, key)
     return ca.external(function.name(), str(library)) if library else function
 
 
@@ -108,13 +115,18 @@ def hot(function: ca.Function, jacobian: bool = False) -> ca.Function:
     (:func:`compiled_function`, cached on disk; with its Jacobian when ``jacobian``): a
     phase's event evaluated on every sample of every scanned launch (the HCW's normal force,
     thousands of samples a scan) runs in C, and so does the right-hand side CVODES calls,
-    while a few simulations never wait for a compiler."""
+    while a few simulations never wait for a compiler. A version compiled by an earlier
+    process (cached under the hash of the Function's serialization) is used at once."""
     entry = _HOT.get(id(function))
     if entry is None:
-        entry = _HOT[id(function)] = [function, 0, None]  # the Function is kept: its id stays its own
+        key = _key(function.serialize().encode() + (b" jacobian" if jacobian else b"")) if compiler() else None
+        entry = _HOT[id(function)] = [function, 0, None, key]  # the Function is kept: its id stays its own
+        library = cache_dir() / f"{function.name()}_{key}.so"
+        if key is not None and library.exists():
+            entry[2] = ca.external(function.name(), str(library))
     entry[1] += 1
-    if entry[2] is None and entry[1] >= HOT_CALLS:
-        entry[2] = compiled_function(function, jacobian=jacobian)
+    if entry[2] is None and entry[1] >= HOT_CALLS and entry[3] is not None:
+        entry[2] = compiled_function(function, jacobian=jacobian, key=entry[3])
     return entry[2] if entry[2] is not None else function
 
 
