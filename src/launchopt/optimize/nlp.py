@@ -390,7 +390,10 @@ class DesignNLP:
         # compiled: RK shooting. CVODES cannot be compiled, and collocation's expanded sparse
         # code compiles for longer than it saves
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
-        self.solver, self._library = nlp_solver(name, nlp, ipopt, jit=options.jit and shooting_rk)
+        self._variants: dict[tuple, ca.Function] = {}  # IPOPT solvers by role and options (see _solver_of)
+        self._library = None
+        if options.jit and shooting_rk:  # compiled now: every solver of it loads the library
+            self._variants["base", ()], self._library = nlp_solver(name, nlp, ipopt, jit=True)
         self.compiled = self._library is not None
         args = [w, theta, scales] + ([anchor] if window else [])
         self.quantity_fn = ca.Function(f"{name}_quantities", args, [qvec, f_raw, g_user])
@@ -398,14 +401,13 @@ class DesignNLP:
             self.quantity_fn = compiled_function(self.quantity_fn)
         self.objective_fn = ca.Function("objective", args, [f_raw])
         self._nlp_parts = (w, pvec, g_user, parts, sign)
-        self._nlp, self._ipopt_options, self._warm = nlp, ipopt, None
+        self._nlp, self._ipopt_options = nlp, ipopt
         # tiny and algebraic (no mesh, no window): the SQP method first
         self.sqp_first = (options.nlp_solver == "auto" and not graph.transcribed and not window
                           and self.nw <= SQP_MAX_VARIABLES and ipopt["ipopt.hessian_approximation"] == "exact")
         self._sqp: ca.Function | None = None
         self._name, self._jit = name, options.jit and shooting_rk
-        self._elastic = None
-        self._variants: dict[tuple, ca.Function] = {}
+        self._elastic: tuple[dict, dict] | None = None  # the elastic NLP and its IPOPT options
         self.setup_time = time.perf_counter() - t0
 
     def _parameter_env(self, P, theta, z) -> dict:
@@ -497,11 +499,11 @@ class DesignNLP:
         w0 = np.clip(w0, lbx, ubx)
         args = dict(x0=w0, p=self._parameters(setting, fscale), lbx=lbx, ubx=ubx,
                     lbg=self.lbg, ubg=self.ubg)
-        solver = self.solver
+        role = "base"
         if warm is not None and warm.lam_g is not None and warm.lam_g.size == self.lbg.size:
             ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
             args.update(lam_g0=warm.lam_g * ratio, lam_x0=warm.lam_x * ratio)
-            solver = self._warm_solver()
+            role = "warm"
         t0 = time.perf_counter()
         if self.sqp_first:
             sqp = numeric(self._sqp_solver())
@@ -510,13 +512,13 @@ class DesignNLP:
             if stats.get("success") and self._complementary(res, lbx, ubx):
                 return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start,
                                     " (sqpmethod)")
-        timed = numeric(self._timed(solver, deadline) if deadline is not None else solver)
+        timed = numeric(self._solver_of(role, deadline=deadline))
         res = timed.named(**args)
         stats = timed.stats()
         if stats.get("return_status") in STEP_FAILURES and stats.get("iter_count", 0) <= 1:
             # MUMPS's automatic scaling (chosen by the matrix's size) failed on the first KKT
             # system (M2's collocation on 80 intervals): the same run without it
-            timed = numeric(self._variant(solver, {"ipopt.mumps_scaling": 0}, deadline))
+            timed = numeric(self._solver_of(role, {"ipopt.mumps_scaling": 0}, deadline))
             res = timed.named(**args)
             stats = timed.stats()
         return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start)
@@ -580,39 +582,51 @@ class DesignNLP:
             self._sqp, _ = nlp_solver(f"{self._name}_sqp", self._nlp, opts, jit=self._jit, plugin="sqpmethod")
         return self._sqp
 
-    def _warm_solver(self) -> ca.Function:
-        """The same NLP with IPOPT told to start from the given multipliers (its compiled code
-        is the same, so the cached library is reused)."""
-        if self._warm is None:
-            # near the optimum: no gradient-based scaling pass (it costs a Jacobian per solve)
-            opts = dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes",
-                                               "ipopt.nlp_scaling_method": "none",
-                                               "ipopt.warm_start_bound_push": 1e-9,
-                                               "ipopt.warm_start_mult_bound_push": 1e-9})
-            self._warm_options = opts
-            self._warm, _ = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
-        return self._warm
+    @property
+    def solver(self) -> ca.Function:
+        """IPOPT on this NLP, without a wall-time limit."""
+        return self._solver_of("base")
 
-    def _timed(self, solver: ca.Function, deadline: float) -> ca.Function:
-        """``solver`` with IPOPT's ``max_wall_time`` set to the time left before ``deadline``,
-        rounded up to a power of TIMED_STEP (so that a solve builds few of them)."""
-        return self._variant(solver, {}, deadline)
+    def prepare(self, time_limit: float | None) -> None:
+        """Build the solvers that a solve under ``time_limit`` (s) starts with: the SQP
+        method's where it goes first, IPOPT's cold and warm-started ones (before a fork, so
+        that every worker inherits them)."""
+        deadline = None if time_limit is None else time.perf_counter() + time_limit
+        if self.sqp_first:
+            self._sqp_solver()
+        for role in ("base", "warm"):
+            self._solver_of(role, deadline=deadline)
 
-    def _variant(self, solver: ca.Function, extra: dict, deadline: float | None = None) -> ca.Function:
-        """``solver`` (this NLP's, its warm-started or its elastic one) with other IPOPT
-        options ``extra``, and the time left before ``deadline`` as its ``max_wall_time``;
-        built once (from the same compiled library)."""
-        extra = dict(extra)
+    def _options_of(self, role: str) -> dict:
+        """IPOPT's options for a role: ``base``; ``warm``, started from given multipliers (near
+        the optimum: no gradient-based scaling pass, which costs a Jacobian per solve);
+        ``elastic`` (:meth:`elastic_solver`)."""
+        if role == "warm":
+            return dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes",
+                                                "ipopt.nlp_scaling_method": "none",
+                                                "ipopt.warm_start_bound_push": 1e-9,
+                                                "ipopt.warm_start_mult_bound_push": 1e-9})
+        return self._elastic_problem()[1] if role == "elastic" else self._ipopt_options
+
+    def _solver_of(self, role: str, extra: dict | None = None, deadline: float | None = None) -> ca.Function:
+        """This NLP's IPOPT for a role (see :meth:`_options_of`) with other IPOPT options
+        ``extra`` and, by ``deadline``, the time left as its ``max_wall_time``, rounded up to a
+        power of TIMED_STEP (so that a solve builds few of them).
+
+        Each is built once, when it is first asked for, from the compiled library when there
+        is one: an uncompiled collocation NLP takes seconds to build (its expanded Hessian),
+        and a solve under a deadline never builds the untimed solver."""
+        extra = dict(extra or {})
         if deadline is not None:
             left = max(deadline - time.perf_counter(), 1e-3)
             extra["ipopt.max_wall_time"] = TIMED_STEP ** math.ceil(math.log(left, TIMED_STEP))
-        key = (id(solver), tuple(sorted(extra.items())))
+        key = (role, tuple(sorted(extra.items())))
         if key not in self._variants:
-            if solver is self._elastic:
-                built = nlp_solver("elastic", self._elastic_nlp, dict(self._elastic_options, **extra), jit=False)
+            opts = dict(self._options_of(role), **extra)
+            if role == "elastic":
+                built = nlp_solver("elastic", self._elastic_problem()[0], opts, jit=False)
             else:
-                opts = self._ipopt_options if solver is self.solver else self._warm_options
-                built = nlp_solver(self._name, self._nlp, dict(opts, **extra), jit=self._jit, library=self._library)
+                built = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
             self._variants[key] = built[0]
         return self._variants[key]
 
@@ -625,6 +639,10 @@ class DesignNLP:
         """An NLP that keeps the dynamics, the events and the branch and minimizes the total
         violation of the user's constraints and path constraints (``out of reach``: how close
         can the design come?)."""
+        return self._solver_of("elastic")
+
+    def _elastic_problem(self) -> tuple[dict, dict]:
+        """The elastic NLP (see :meth:`elastic_solver`) and its IPOPT options, built once."""
         if self._elastic is None:
             w, pvec, g_user, parts, _ = self._nlp_parts
             n, npath = self.n_user, len(self.design.path_constraints)
@@ -638,17 +656,14 @@ class DesignNLP:
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                     "ipopt.max_iter": self.options.max_iter, "ipopt.hessian_approximation": "limited-memory",
                     "error_on_fail": False, "show_eval_warnings": False}
-            self._elastic, _ = nlp_solver("elastic", nlp, opts, jit=False)
-            self._elastic_nlp, self._elastic_options = nlp, opts
+            self._elastic = (nlp, opts)
         return self._elastic
 
     def solve_elastic(self, setting: Setting, lbz: np.ndarray, ubz: np.ndarray, w0: np.ndarray,
                       deadline: float | None = None) -> RawResult:
         """Minimize the total violation of the user's constraints (see :meth:`elastic_solver`),
         by ``deadline`` if given."""
-        solver = self.elastic_solver()
-        if deadline is not None:
-            solver = self._timed(solver, deadline)
+        solver = self._solver_of("elastic", deadline=deadline)
         n, m = self.n_user, self.n_elastic
         _, _, lhs0 = self.evaluate(setting, w0)
         s0 = np.concatenate(

@@ -343,12 +343,13 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 
 
 def _prepare(problem: Problem) -> None:
-    """Build the problem's NLP and its warm-start solver (loaded from the disk cache when
-    compiled before), so that forked workers start with them."""
+    """Build the problem's NLP and the solvers a solve starts with (loaded from the disk cache
+    when compiled before), so that forked workers start with them."""
     from ..optimize.designer import design_nlp
 
     if problem.design is not None:
-        design_nlp(problem.design_problem())._warm_solver()
+        design = problem.design_problem()
+        design_nlp(design).prepare(design.options.time_limit)
 
 
 def check_scheduler_address(address: object) -> str:
