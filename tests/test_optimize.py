@@ -562,6 +562,32 @@ def test_a_generous_time_limit_changes_nothing():
         design_nlp(problem.design_problem())  # the limit bounds the solve, not the NLP
 
 
+def test_a_collocation_nlp_stops_at_its_deadline_with_the_one_solver_it_built():
+    """A transcribed NLP's solver is expensive to build (seconds to minutes in collocation), so
+    its deadline is a clock IPOPT consults every iteration, not an option fixed when it is
+    built: a run whose deadline has passed stops at once with the wall-time status, the next
+    one (a deadline far off) converges, and one solver serves every deadline."""
+    import time
+
+    from launchopt.optimize.designer import _Context
+    from launchopt.optimize.nlp import WALL_TIME_STATUS
+
+    problem = load("dumbbell_min_pulse")
+    dp = problem.design_problem(problem.solver_options.changed(transcription="collocation", intervals=20,
+                                                               flight="transcribed"))
+    nlp = design_nlp(dp)
+    assert nlp.graph.transcribed
+    ctx = _Context(dp, dp.options)
+    _, durations, runs = ctx.guess_run(dp.guess)
+    w0 = ctx.start_w(nlp, dp.guess, durations, runs)
+    late = nlp.solve(ctx.setting, ctx.lb, ctx.ub, w0, deadline=time.perf_counter() - 1.0)
+    assert late.status == WALL_TIME_STATUS and late.iterations <= 1 and not late.success
+    done = nlp.solve(ctx.setting, ctx.lb, ctx.ub, w0, deadline=time.perf_counter() + 600.0)
+    assert done.success, done.status
+    now = time.perf_counter()
+    assert nlp._solver_of("base", deadline=now + 1.0) is nlp._solver_of("base", deadline=now + 600.0)
+
+
 @pytest.mark.parametrize("value", [0, -1, "soon"])
 def test_a_bad_time_limit_is_bad_input(value):
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text() + f"\nsolver: {{time_limit: {value}}}\n"

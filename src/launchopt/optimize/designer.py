@@ -42,7 +42,7 @@ from ..codegen import mapped, numeric
 from ..errors import InvalidThrow, SimulationError
 from ..simulate import IntegratorOptions, Trajectory
 from ..simulate.run import run_phases, simulate, validate
-from .nlp import Branch, DesignNLP, RawResult, Setting, branch_at, nlp_key
+from .nlp import WALL_TIME_STATUS, Branch, DesignNLP, RawResult, Setting, branch_at, nlp_key
 from .scan import EVENT_LEVELS, halton, local_optima, release_grid, scan_at, scan_launch, scannable
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
@@ -158,8 +158,6 @@ class TimeLimitReached(Exception):
     """The solve's ``time_limit`` ran out (raised inside a solve, reported by :func:`solve_design`)."""
 
 
-#: IPOPT's status of a run stopped by its wall-time limit.
-WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
 
 
 class _Context:
@@ -406,12 +404,22 @@ def _needs_refinement(verified: _Verified, options: SolverOptions) -> bool:
     return verified.worst > options.verify_tol or verified.path_violation > FEASIBILITY_TOL
 
 
+#: The largest refinement of a collocation mesh in one step (RK4 shooting: 16). Building an
+#: expanded collocation NLP grows faster than its mesh (the HCW design: 40 intervals 5 s, 80
+#: about 20 s, 160 about 200 s, most of it the Hessian's symbolic derivation): a mesh refined
+#: 8x at once (its error estimate) never finished building within 30 minutes.
+COLLOCATION_REFINEMENT = 4
+
+
 def _refinement_factor(worst: float, options: SolverOptions) -> int:
     """How much finer the mesh must be: RK4's and collocation's errors fall as h**4 (degree 3:
-    h**(2d) at the mesh points), aimed at a third of the tolerance, as a power of 2 in [2, 16]."""
-    order = 4 if options.transcription == "multiple_shooting" else 2 * options.degree
+    h**(2d) at the mesh points), aimed at a third of the tolerance, as a power of 2 in [2, 16]
+    (collocation: at most COLLOCATION_REFINEMENT; another refinement follows if need be)."""
+    collocation = options.transcription != "multiple_shooting"
+    order = 2 * options.degree if collocation else 4
     need = (3 * worst / options.verify_tol) ** (1 / order) if math.isfinite(worst) else 2
-    return int(min(16, max(2, 2 ** math.ceil(math.log2(max(need, 1.0))))))
+    most = COLLOCATION_REFINEMENT if collocation else 16
+    return int(min(most, max(2, 2 ** math.ceil(math.log2(max(need, 1.0))))))
 
 
 def _polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box=None, warm: RawResult | None = None,

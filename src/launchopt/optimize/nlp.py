@@ -48,6 +48,49 @@ NOT_STALLED = ("Maximum_WallTime_Exceeded", "Infeasible_Problem_Detected", "Inva
 #: IPOPT's statuses of a run whose first step could not be computed.
 STEP_FAILURES = ("Restoration_Failed", "Error_In_Step_Computation")
 
+#: IPOPT's status of a run stopped by its wall-time limit (or by the clock of an NLP whose
+#: solvers are expensive to build, :class:`_Clock`).
+WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
+
+
+class _Clock(ca.Callback):
+    """IPOPT's iteration callback that stops it once ``deadline`` (a ``time.perf_counter()``
+    instant, or None) has passed. A transcribed NLP's solver takes seconds to minutes to build
+    (the HCW design's collocation on 160 intervals: about 200 s, its expanded Hessian), so its
+    deadline is not an option fixed when it is built (``max_wall_time``, a new solver each time
+    the time left falls by a power of TIMED_STEP) but this clock, set before every run."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self.deadline: float | None = None
+        self._sizes = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg) -> list:
+        return [1.0 if self.deadline is not None and time.perf_counter() >= self.deadline else 0.0]
+
+    def status(self, stats: dict) -> str:
+        """IPOPT's status of a run, a stop by this clock reported as a wall-time limit's."""
+        status = str(stats.get("return_status"))
+        if status == "User_Requested_Stop" and self.deadline is not None and time.perf_counter() >= self.deadline:
+            return WALL_TIME_STATUS
+        return status
+
 #: ``nlp_solver: auto`` solves an NLP whose phases are all closed forms, with at most this many
 #: variables, by CasADi's SQP method first (IPOPT's fixed cost, about 0.3 ms an iteration here,
 #: was most of a dumbbell solve) ...
@@ -408,6 +451,7 @@ class DesignNLP:
         self._sqp: ca.Function | None = None
         self._name, self._jit = name, options.jit and shooting_rk
         self._elastic: tuple[dict, dict] | None = None  # the elastic NLP and its IPOPT options
+        self._clocks: dict[str, _Clock] = {}
         self.setup_time = time.perf_counter() - t0
 
     def _parameter_env(self, P, theta, z) -> dict:
@@ -521,6 +565,7 @@ class DesignNLP:
             timed = numeric(self._solver_of(role, {"ipopt.mumps_scaling": 0}, deadline))
             res = timed.named(**args)
             stats = timed.stats()
+        stats = dict(stats, return_status=self._status(role, stats))
         return self._result(res, stats, setting, lbx, ubx, fscale, time.perf_counter() - t0, start)
 
     def _result(self, res: dict, stats: dict, setting: Setting, lbx: np.ndarray, ubx: np.ndarray, fscale: float,
@@ -617,18 +662,38 @@ class DesignNLP:
         is one: an uncompiled collocation NLP takes seconds to build (its expanded Hessian),
         and a solve under a deadline never builds the untimed solver."""
         extra = dict(extra or {})
-        if deadline is not None:
+        clock = self._clock_of(role)
+        if clock is not None:
+            clock.deadline = deadline
+        elif deadline is not None:
             left = max(deadline - time.perf_counter(), 1e-3)
             extra["ipopt.max_wall_time"] = TIMED_STEP ** math.ceil(math.log(left, TIMED_STEP))
         key = (role, tuple(sorted(extra.items())))
         if key not in self._variants:
             opts = dict(self._options_of(role), **extra)
+            if clock is not None:
+                opts["iteration_callback"] = clock
             if role == "elastic":
                 built = nlp_solver("elastic", self._elastic_problem()[0], opts, jit=False)
             else:
                 built = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
             self._variants[key] = built[0]
         return self._variants[key]
+
+    def _clock_of(self, role: str) -> _Clock | None:
+        """The clock of a role's solvers where they are expensive to build (an uncompiled
+        transcribed NLP: collocation, CVODES shooting), else None (a wall-time option)."""
+        if not self.graph.transcribed or (self._library is not None and role != "elastic"):
+            return None
+        if role not in self._clocks:
+            nlp = self._elastic_problem()[0] if role == "elastic" else self._nlp
+            self._clocks[role] = _Clock(f"clock_{role}", nlp["x"].numel(), nlp["g"].numel(), nlp["p"].numel())
+        return self._clocks[role]
+
+    def _status(self, role: str, stats: dict) -> str:
+        """A run's IPOPT status (a stop by the role's clock reported as a wall-time limit's)."""
+        clock = self._clocks.get(role)
+        return clock.status(stats) if clock is not None else str(stats.get("return_status"))
 
     @property
     def n_elastic(self) -> int:
@@ -687,7 +752,8 @@ class DesignNLP:
             lbg=lbg,
             ubg=ubg,
         )
-        stats = solver.stats()
+        stats = dict(solver.stats())
+        stats["return_status"] = self._status("elastic", stats)
         w = np.asarray(res["x"]).ravel()[: self.nw]
         w[: self.nz] = np.clip(w[: self.nz], lbx[: self.nz], ubx[: self.nz])  # IPOPT relaxes bounds by ~1e-8
         q, f, lhs = self.evaluate(setting, w)
