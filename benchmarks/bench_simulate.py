@@ -13,29 +13,19 @@ with launchopt's CVODES throw (largest deviation of a quantity relative to max(1
 (the 15 most expensive calls by cumulative time) and prints the time spent in each CasADi
 Function per run.
 
-Where the time of the HCW simulation goes (``--profile``: cProfile, and the time inside each
-CasADi Function; 44-73 ms per run measured here on the shared 2-core machine, against the
-issue tracker's target of 20 ms): about 85 % is spent inside CasADi Function calls, the rest
-in Python around them.
+Where the time of the HCW simulation goes (``--profile``; 15-16 ms per run measured here on
+the shared 2-core machine, against the issue tracker's target of 20 ms): about 11 ms inside
+CasADi Functions, the rest in Python around them.
 
-- ``trajectory()`` after the integration is the largest part, about half: ``path_extremes``
-  and ``_phase_record`` map every history over the output grid (the launch phases are
-  reported every 1e-3 s: 677 + 976 samples) in CasADi's SX virtual machine, and each force
-  history (``sling_tension``, ``normal_force``: about 500 SX instructions each) is evaluated
-  three times, once for its ``min_`` quantity, once for its ``max_`` and once for the phase's
-  record (``payload_height`` twice); energies, drawing points and centre of mass add about
-  1 ms per phase.
-- ``run_phases``: CVODES itself about 7 ms, of which 5 ms are the first windows of the two
-  launch phases, each integrated over 2 s at the 1e-3 output spacing (2000 points) although
-  lift-off comes 0.68 s after the start and the release 0.97 s after lift-off (the phases are
-  integrated well past their events), and 1.5 ms the 18 one-step calls of the Newton event
-  location; evaluating the event function (the normal force, about 550 instructions) on
-  those 2001-sample windows costs another 6 ms.
+- CVODES at 1e-12: about 8 ms in 13 calls, through the phases' compiled right-hand sides
+  (:func:`launchopt.codegen.hot`). The largest are the first windows of the two launch phases
+  (1000 and 500 output points, 2.6 and 2.3 ms): each is integrated past its event (lift-off
+  comes 0.68 s after the start, the release 0.97 s after lift-off), then the event is located
+  inside its step by Newton (one-step advances, 0.5 ms of RK4 nudges).
+- The phases' records (energies, drawing points, forces on the 677 and 976 output samples)
+  are compiled too: 0.4 ms each; the event and its guard on the windows' samples 0.3 ms.
 - ``validate``, the stiffness checks (a 6x6 Jacobian's eigenvalues per phase) and the
   definition's cache look-up are below 1 ms together.
-
-So the target is not met (about 2-3x over); the histories' repeated interpreted evaluation
-and the integration past the events are where the time is, not CVODES.
 
 Run: ``python benchmarks/bench_simulate.py [--repeat N] [--profile]``.
 """

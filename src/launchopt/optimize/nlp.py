@@ -91,6 +91,7 @@ class _Clock(ca.Callback):
             return WALL_TIME_STATUS
         return status
 
+
 #: ``nlp_solver: auto`` solves an NLP whose phases are all closed forms, with at most this many
 #: variables, by CasADi's SQP method first (IPOPT's fixed cost, about 0.3 ms an iteration here,
 #: was most of a dumbbell solve) ...
@@ -655,8 +656,9 @@ class DesignNLP:
 
     def _solver_of(self, role: str, extra: dict | None = None, deadline: float | None = None) -> ca.Function:
         """This NLP's IPOPT for a role (see :meth:`_options_of`) with other IPOPT options
-        ``extra`` and, by ``deadline``, the time left as its ``max_wall_time``, rounded up to a
-        power of TIMED_STEP (so that a solve builds few of them).
+        ``extra``, stopping by ``deadline``: a transcribed NLP's by its clock (:class:`_Clock`,
+        set here), any other's by the time left as its ``max_wall_time``, rounded up to a power
+        of TIMED_STEP (so that a solve builds few of them).
 
         Each is built once, when it is first asked for, from the compiled library when there
         is one: an uncompiled collocation NLP takes seconds to build (its expanded Hessian),
