@@ -121,8 +121,8 @@ def hot(function: ca.Function, jacobian: bool = False) -> ca.Function:
     if entry is None:
         key = _key(function.serialize().encode() + (b" jacobian" if jacobian else b"")) if compiler() else None
         entry = _HOT[id(function)] = [function, 0, None, key]  # the Function is kept: its id stays its own
-        library = cache_dir() / f"{function.name()}_{key}.so"
-        if key is not None and library.exists():
+        library = cache_dir() / f"{function.name()}_{key}.so" if key is not None else None
+        if library is not None and library.exists():
             entry[2] = ca.external(function.name(), str(library))
     entry[1] += 1
     if entry[2] is None and entry[1] >= HOT_CALLS and entry[3] is not None:

@@ -158,8 +158,6 @@ class TimeLimitReached(Exception):
     """The solve's ``time_limit`` ran out (raised inside a solve, reported by :func:`solve_design`)."""
 
 
-
-
 class _Context:
     """What one solve works with: the problem, its setting, its bounds, the NLPs it built,
     its deadline and what it found so far."""
