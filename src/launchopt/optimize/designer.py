@@ -402,10 +402,10 @@ def _needs_refinement(verified: _Verified, options: SolverOptions) -> bool:
     return verified.worst > options.verify_tol or verified.path_violation > FEASIBILITY_TOL
 
 
-#: The largest refinement of a collocation mesh in one step (RK4 shooting: 16). Building an
-#: expanded collocation NLP grows faster than its mesh (the HCW design: 40 intervals 5 s, 80
-#: about 20 s, 160 about 200 s, most of it the Hessian's symbolic derivation): a mesh refined
-#: 8x at once (its error estimate) never finished building within 30 minutes.
+#: The largest refinement of a collocation mesh in one step (RK4 shooting: 16). An IPOPT
+#: iteration on an uncompiled collocation NLP costs more than its mesh grows (the HCW design:
+#: 0.16 s on 40 intervals; on 160, MUMPS's factorization of the KKT system alone took
+#: minutes): its error estimate asked for 4.3x and the power of two above it was 8x.
 COLLOCATION_REFINEMENT = 4
 
 

@@ -55,10 +55,11 @@ WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
 
 class _Clock(ca.Callback):
     """IPOPT's iteration callback that stops it once ``deadline`` (a ``time.perf_counter()``
-    instant, or None) has passed. A transcribed NLP's solver takes seconds to minutes to build
-    (the HCW design's collocation on 160 intervals: about 200 s, its expanded Hessian), so its
+    instant, or None) has passed. A transcribed NLP's solver takes seconds to build (the HCW
+    design's collocation: 6 s on 40 intervals, 25 s on 160, its expanded Hessian), so its
     deadline is not an option fixed when it is built (``max_wall_time``, a new solver each time
-    the time left falls by a power of TIMED_STEP) but this clock, set before every run."""
+    the time left falls by a power of TIMED_STEP) but this clock, set before every run. It is
+    consulted between iterations: one long iteration (a large KKT factorization) runs on."""
 
     def __init__(self, name: str, nx: int, ng: int, np_: int):
         ca.Callback.__init__(self)
