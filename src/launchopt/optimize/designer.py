@@ -740,16 +740,13 @@ def _start_dips(ctx: _Context, z: np.ndarray, runs) -> tuple[tuple[int, int], ..
         return ()
     P = problem.inputs(z)
     closed = ctx.options.flight == "exact"
+    states = {k: X for k, (_, X) in enumerate(runs)}
     out, held = [], set()
     for j, con in enumerate(problem.design.path_constraints):
         sign = -1.0 if con.op == ">=" else 1.0
         found = []
-        for k, ph in enumerate(definition.phases):
-            if ph.name not in con.phases or con.history not in ph.histories or len(runs[k][0]) < 3:
-                continue
-            values = np.asarray(mapped(ph.histories[con.history], len(runs[k][0]))(runs[k][1].T, P)).ravel()
-            at = int(np.argmax(sign * values))
-            meshed = not (closed and ph.exact is not None)
+        for k, _, values, at in _history_samples(definition, con, states, P):
+            meshed = not (closed and definition.phases[k].exact is not None)
             found.append((float(sign * values[at]), k, meshed and 0 < at < len(values) - 1))
         if found:
             _, k, inside = max(found)
@@ -1149,6 +1146,19 @@ def _resimulate(ctx: _Context, nlp: DesignNLP, run: RawResult, histories: bool =
     )
 
 
+def _history_samples(definition, con, states: dict, P):
+    """(phase, its states, the path constraint's history on them, the sample of its extreme)
+    for every phase the constraint ``con`` covers that ``states`` (phase -> sampled states,
+    one row per sample) holds with two samples or more."""
+    sign = -1.0 if con.op == ">=" else 1.0
+    for k, ph in enumerate(definition.phases):
+        X = states.get(k)
+        if ph.name not in con.phases or con.history not in ph.histories or X is None or X.shape[0] < 2:
+            continue
+        values = np.asarray(mapped(ph.histories[con.history], X.shape[0])(X.T, P)).ravel()
+        yield k, X, values, int(np.argmax(sign * values))
+
+
 def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[float, float, int | None, bool]:
     """The extreme a path constraint bounds over its phases, refined between the samples; the
     largest magnitude of the history there (its scale); the phase of the extreme and whether
@@ -1158,19 +1168,13 @@ def _phase_extreme(problem: DesignProblem, traj: Trajectory, P, con) -> tuple[fl
     definition = problem.definition
     sign = -1.0 if con.op == ">=" else 1.0
     found, magnitude = [], 0.0
-    for k, ph in enumerate(definition.phases):
-        if ph.name not in con.phases or con.history not in ph.histories:
-            continue
-        phase = traj.phases[k]
-        X = np.hstack([phase.q, phase.qdot])
-        if X.shape[0] < 2:
-            continue
-        fn = ph.histories[con.history]
-        values = np.asarray(mapped(fn, X.shape[0])(X.T, P)).ravel()
+    states = {k: np.hstack([phase.q, phase.qdot]) for k, phase in enumerate(traj.phases)}
+    for k, X, values, at in _history_samples(definition, con, states, P):
+        ph = definition.phases[k]
         magnitude = max(magnitude, float(np.max(np.abs(values))))
         prop = propagator(ph.ode, VERIFY_INTEGRATOR)
-        at = int(np.argmax(sign * values))
-        extreme = _refined_extreme(prop, fn, P, phase.t, X, values, sign, prop.stiff(X[0], P))
+        extreme = _refined_extreme(prop, ph.histories[con.history], P, traj.phases[k].t, X, values, sign,
+                                   prop.stiff(X[0], P))
         found.append((sign * extreme, extreme, k, 0 < at < len(values) - 1))
     if not found:
         return math.nan, magnitude, None, False
