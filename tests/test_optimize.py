@@ -125,6 +125,11 @@ def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():
     assert design_nlp(dumbbell, transcribed)._ipopt_options["ipopt.hessian_approximation"] == "limited-memory"
     collocated = dataclasses.replace(trebuchet.options, transcription="collocation", intervals=10)
     assert design_nlp(trebuchet, collocated)._ipopt_options["ipopt.hessian_approximation"] == "exact"
+    # a small collocation NLP is expanded to SX (cheap to build, a tenth of the Hessian's cost),
+    # a large one kept as MX maps of one interval (expanded, the HCW's 160 intervals took 18 s)
+    assert design_nlp(trebuchet, collocated)._ipopt_options["expand"] is True
+    fine = dataclasses.replace(collocated, intervals=200)
+    assert design_nlp(trebuchet, fine)._ipopt_options["expand"] is False
     auto = load("dumbbell_min_pulse").solve(sensitivities=False)
     lbfgs = load("dumbbell_min_pulse").solve(sensitivities=False, hessian="limited-memory")
     assert auto.status == lbfgs.status == "optimal"
@@ -670,12 +675,16 @@ def test_out_of_reach_range_reports_the_longest_range_in_the_bounds():
 
 @pytest.mark.parametrize("method", [{"transcription": "collocation"}, {"integrator": "cvodes"}],
                          ids=["collocation", "cvodes"])
-@pytest.mark.parametrize("name", ["dumbbell_min_pulse", "floating_arm_release", "vehicle_trebuchet_release"])
+@pytest.mark.parametrize("name", ["dumbbell_min_pulse", "floating_arm_release", "vehicle_trebuchet_release",
+                                  "vehicle_trebuchet_counterweight", "vehicle_trebuchet_design",
+                                  "peers/pytrebuchet_hcw_design", "peers/pytrebuchet_hcw_design_taut"])
 def test_every_transcription_reaches_the_pinned_optimum_with_its_defaults(name, method):
     """solve(transcription="collocation") and solve(integrator="cvodes") with the intervals
     they take by default (40, 4) reach the file's pinned values (independent searches and
-    closed forms) at its own parameters. M2's collocation refines to 80 intervals, where
-    MUMPS's automatic scaling once failed IPOPT's first step (Restoration_Failed)."""
+    closed forms) at its own parameters, every design among them. The HCW designs'
+    collocation refines to 160 intervals, whose KKT system MUMPS factorized for minutes with
+    its own scaling (off in collocation now); the M1 design's 40 intervals put its optimum on
+    a lower peak, and the refinement polishes from the global search's start too."""
     from launchopt.checking import found_value
 
     problem = load(name)

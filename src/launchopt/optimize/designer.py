@@ -298,8 +298,10 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
     starts = _starts(ctx, warm)
     runs = []
     follow = problem.design.names.index(problem.release_variable) if problem.release_variable else None
+    origins = {}  # a run's start: (design, bracket), for its refinement (see _refined)
     for label, nlp, w0, bracket, previous in starts:
         run = _polish(ctx, nlp, w0, label, bracket, previous, follow if bracket is not None else None)
+        origins[label] = (np.clip(w0[: nlp.nz] * ctx.setting.scales, ctx.lb, ctx.ub), bracket)
         if nlp.dips and not (run.success or run.stalled):  # the dip the start showed did not hold: the mesh alone
             z = np.clip(w0[: nlp.nz] * ctx.setting.scales, ctx.lb, ctx.ub)
             nlp, w_plain = _start_nlp(ctx, z, dips=False)
@@ -354,9 +356,7 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
         refinements += 1
         options = options.refined(_refinement_factor(verified.worst, options))
         finer = ctx.nlp(best.branch, options, nlp.dips)
-        _, _, guess_runs = ctx.guess_run(best.z)
-        run = _polish(ctx, finer, finer.initial_w(ctx.setting, best.z, best.durations, guess_runs),
-                      f"refined {options.steps}", _trust_region(best.z, ctx.lb, ctx.ub))
+        run = _refined(ctx, finer, best, verified.worst, origins.get(best.start), follow, options)
         iterations += run.iterations
         if not (run.success or run.stalled):  # the coarse optimum is an artefact of its mesh (e.g. just beyond reach)
             sol = _no_solution(ctx, finer, [run], starts, t0, iterations)
@@ -366,6 +366,43 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
         verified = _verify(ctx, nlp, best, histories)
     sol = _report(ctx, nlp, best, verified, time.perf_counter() - t0, iterations, len(runs) + refinements, options)
     return replace(sol, ipopt_time=ctx.ipopt_time)  # every IPOPT run's time
+
+
+#: A coarse mesh whose quantities deviate from the re-simulation by more than this (relative)
+#: may have moved a design's optimum to another peak: the M1 design's peaks lie 2e-5 apart.
+PEAK_SEPARATION = 1e-5
+
+
+def _refined(ctx: _Context, finer: DesignNLP, best: RawResult, worst: float, origin, follow: int | None,
+             options: SolverOptions) -> RawResult:
+    """The optimum on a finer mesh: polished from the coarse optimum, in a small trust region,
+    and, where the coarse mesh deviated by more than PEAK_SEPARATION (``worst``) and its
+    optimum lies outside that region around its start (``origin``: the start's design and
+    bracket, found by the global search on simulations), from the start too, as the start
+    was first polished: the coarse mesh may have moved the optimum to another peak (the M1
+    design in collocation: on 40 intervals, off by 6e-4, from l4 = 1.132 to a peak at 1.144
+    that lies 5e-3 below it on a fine mesh). The better of the two."""
+    label = f"refined {options.steps}" if options.transcription == "multiple_shooting" else \
+        f"refined {options.intervals} intervals"
+    _, _, guess_runs = ctx.guess_run(best.z)
+    run = _polish(ctx, finer, finer.initial_w(ctx.setting, best.z, best.durations, guess_runs), label,
+                  _trust_region(best.z, ctx.lb, ctx.ub))
+    if origin is None or not worst > PEAK_SEPARATION:
+        return run
+    z, bracket = origin
+    low, high = _trust_region(z, ctx.lb, ctx.ub)
+    if np.all((best.z >= low) & (best.z <= high)):
+        return run
+    _, durations, runs = ctx.guess_run(z)
+    if durations is None:
+        return run
+    again = _polish(ctx, finer, ctx.start_w(finer, z, durations, runs), f"{label}, from {best.start}", bracket,
+                    follow=follow if bracket is not None else None)
+    again.iterations += run.iterations
+    if again.success and (not run.success or ctx.sign * again.objective < ctx.sign * run.objective):
+        return again
+    run.iterations = again.iterations
+    return run
 
 
 def _dips(ctx: _Context, nlp: DesignNLP, verified: _Verified) -> tuple[tuple[int, int], ...]:

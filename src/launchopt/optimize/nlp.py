@@ -29,7 +29,7 @@ import numpy as np
 from ..codegen import compiled_function, nlp_solver, numeric
 from ..throw import ThrowDefinition
 from .spec import Design, DesignProblem, SolverOptions
-from .transcription import Transcription, exact_phase, split_phase, transcription, window_phase
+from .transcription import Collocation, Transcription, exact_phase, split_phase, transcription, window_phase
 
 #: Bounds of a free phase duration.
 MIN_DURATION, MAX_DURATION = 1e-6, 1e4
@@ -272,6 +272,27 @@ class _Rows:
     user: slice = field(default_factory=lambda: slice(0, 0))
 
 
+#: Expand a collocation NLP to SX when its transcribed ODEs hold at most this many instructions
+#: in all (collocation points x instructions of the phase's ODE): expanded, its Hessian costs a
+#: tenth of the MX one's per evaluation, but it takes about 1.6 us per instruction of the Hessian
+#: to build. The floating arm on 40 intervals (23k): 0.5 s to build, 0.8 ms a Hessian (MX: 7.7);
+#: the HCW on 160 intervals (534k): 18 s to build, 40 ms a Hessian (MX: 1 s and 270 ms).
+EXPAND_INSTRUCTIONS = 60_000
+
+
+def mesh_options(options: SolverOptions, tr: Transcription) -> dict:
+    """The options of an NLP's solver that depend on its transcription ``tr`` (after the throw
+    is transcribed). Collocation: MUMPS without its own scaling of the KKT system (IPOPT scales
+    the NLP already; with it, the first factorization of the HCW design's 160-interval KKT
+    system asked for 16 times the memory its analysis had estimated and ran for minutes, and
+    its iterations on 40 intervals cost 30 ms instead of 5); the NLP expanded to SX where it is
+    small (EXPAND_INSTRUCTIONS), else left as MX, a map of one interval's SX Function per phase
+    (:class:`~launchopt.optimize.transcription.Collocation`)."""
+    if not isinstance(tr, Collocation):
+        return {}
+    return {"ipopt.mumps_scaling": 0, "expand": tr.instructions <= EXPAND_INSTRUCTIONS}
+
+
 def hessian_of(options: SolverOptions, graphs: list[ThrowGraph]) -> str:
     """IPOPT's Hessian for these options and transcribed throws: ``auto`` is exact where no
     phase is transcribed on a mesh (every phase a closed form or a release window: a few
@@ -429,8 +450,7 @@ class DesignNLP:
             "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
             "show_eval_warnings": False,  # IPOPT backs off from NaN trial points by itself
             "calc_lam_p": False,  # not used; its "failed to calculate" warnings were noise
-            # collocation is algebra only: expanded to SX, its sparse derivatives are cheap
-            "expand": options.transcription == "collocation",
+            **mesh_options(options, tr),
         }
         # compiled: RK shooting. CVODES cannot be compiled, and collocation's expanded sparse
         # code compiles for longer than it saves

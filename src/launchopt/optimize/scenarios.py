@@ -34,7 +34,7 @@ from ..codegen import nlp_solver
 from ..errors import InvalidThrow, SimulationError
 from ..simulate.run import run_phases, simulate, validate
 from .designer import ACTIVE_TOL, FEASIBILITY_TOL, GUESS_INTEGRATOR, VERIFY_INTEGRATOR, _describe, setting_of
-from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, hessian_of, state_guess, transcribe
+from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, hessian_of, mesh_options, state_guess, transcribe
 from .sensitivity import bound_derivatives, kkt_sensitivity
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
@@ -137,7 +137,7 @@ class ScenarioNLP:
                  "ipopt.hessian_approximation": hessian_of(options, [graph for _, graph in self.layout]),
                  "ipopt.constr_viol_tol": 1e-10, "ipopt.acceptable_iter": 0, "error_on_fail": False,
                  "show_eval_warnings": False, "calc_lam_p": False,
-                 "expand": options.transcription == "collocation"}
+                 **mesh_options(options, tr)}
         jit = options.jit and options.transcription == "multiple_shooting" and options.integrator == "rk"
         self.solver, _ = nlp_solver(f"robust_{_c_name(problem.name)}{'_elastic' if elastic else ''}", self.nlp, ipopt,
                                     jit=jit)

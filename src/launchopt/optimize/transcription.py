@@ -174,33 +174,47 @@ class Collocation:
             for j in range(d + 1):
                 self.C[r, j] = deriv(tau[j])
         self.tau = tau
+        self._intervals: dict[str, ca.Function] = {}
+        self.instructions = 0  # of the ODEs collocated so far (points x instructions of each)
+
+    def _interval(self, f: ca.Function) -> ca.Function:
+        """One interval as a Function ``(x_start, points (nx x d), P, h) -> (defects, states)``:
+        the ``d`` collocation defects stacked, and the states it knows (its points, then its
+        end). In SX with the ODE inlined (MX calling a large ODE), mapped over the mesh by
+        :meth:`phase`: the NLP's graph is one call, and its derivatives are those of one
+        interval, mapped."""
+        key = f.name()
+        if key not in self._intervals:
+            d = self.degree
+            sym = ca.SX.sym if f.n_instructions() < INLINE_INSTRUCTIONS else ca.MX.sym
+            xk, pts = sym("x", f.size1_in(0)), sym("points", f.size1_in(0), d)
+            P, h = sym("P", f.size1_in(1)), sym("h")
+            X = [xk] + [pts[:, j] for j in range(d)]
+            defects = [sum(self.C[r, j] * X[r] for r in range(d + 1)) - h * f(X[j], P) for j in range(1, d + 1)]
+            end = sum(self.E[r] * X[r] for r in range(d + 1))
+            self._intervals[key] = ca.Function(f"{key}_colloc", [xk, pts, P, h],
+                                               [ca.vertcat(*defects), ca.horzcat(pts, end)])
+        return self._intervals[key]
 
     def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
         n, d, nx = self.intervals, self.degree, x0.numel()
         mesh = graded(n, grading)
         points = ca.MX.sym(f"{name}_colloc", nx, n * d)
         starts = ca.MX.sym(f"{name}_starts", nx, n - 1) if n > 1 else None
-        fmap = f.map(n * d)
-        rates = fmap(points, ca.repmat(P, 1, n * d))
-        defects, path, end = [], [x0], None
-        for k in range(n):
-            h = D * (mesh[k + 1] - mesh[k])
-            xk = x0 if k == 0 else starts[:, k - 1]
-            X = [xk] + [points[:, k * d + j] for j in range(d)]
-            for j in range(1, d + 1):
-                slope = sum(self.C[r, j] * X[r] for r in range(d + 1))
-                defects.append(slope - h * rates[:, k * d + j - 1])
-            end = sum(self.E[r] * X[r] for r in range(d + 1))
-            if k + 1 < n:
-                defects.append(starts[:, k] - end)
-            path.extend(X[1:])
-            path.append(end)
+        firsts = x0 if starts is None else ca.horzcat(x0, starts)
+        h = D * ca.DM(np.diff(mesh)).T
+        collocated, known = self._interval(f).map(n)(firsts, points, ca.repmat(P, 1, n), h)
+        self.instructions += n * d * f.n_instructions()
+        ends = known[:, d::d + 1]  # the end of every interval
+        # per interval: its collocation defects, then the continuity of the next interval's start
+        defects = collocated[:, -1] if n == 1 else ca.vertcat(
+            ca.vec(ca.vertcat(collocated[:, :-1], starts - ends[:, :-1])), collocated[:, -1])
         col_taus = (mesh[:-1, None] + np.diff(mesh)[:, None] * self.tau[None, 1:]).ravel()
         variables, taus = [points], [col_taus]
         if starts is not None:
             variables.append(starts)
             taus.append(mesh[1:-1])
-        return PhaseResult(end, ca.horzcat(*path), variables, taus, ca.vertcat(*defects), [""] * len(variables))
+        return PhaseResult(ends[:, -1], ca.horzcat(x0, known), variables, taus, defects, [""] * len(variables))
 
 
 #: States of a closed-form flight known to the NLP for path constraints (besides its apex).
