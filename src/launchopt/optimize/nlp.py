@@ -274,9 +274,10 @@ class _Rows:
 
 #: Expand a collocation NLP to SX when its transcribed ODEs hold at most this many instructions
 #: in all (collocation points x instructions of the phase's ODE): expanded, its Hessian costs a
-#: tenth of the MX one's per evaluation, but it takes about 1.6 us per instruction of the Hessian
-#: to build. The floating arm on 40 intervals (23k): 0.5 s to build, 0.8 ms a Hessian (MX: 7.7);
-#: the HCW on 160 intervals (534k): 18 s to build, 40 ms a Hessian (MX: 1 s and 270 ms).
+#: fifth to a tenth of the MX one's per evaluation, but it takes about 1.7 us per instruction of
+#: the Hessian to build. The floating arm on 40 intervals (23k): 0.5 s to build, 0.8 ms a Hessian
+#: (MX: 0.06 s and 7.7 ms); the HCW on 160 intervals (534k): 19 s to build, 48 ms a Hessian (MX:
+#: 1 s and 280 ms, and the solve takes fewer than 70 iterations there).
 EXPAND_INSTRUCTIONS = 60_000
 
 
@@ -286,8 +287,8 @@ def mesh_options(options: SolverOptions, tr: Transcription) -> dict:
     the NLP already; with it, the first factorization of the HCW design's 160-interval KKT
     system asked for 16 times the memory its analysis had estimated and ran for minutes, and
     its iterations on 40 intervals cost 30 ms instead of 5); the NLP expanded to SX where it is
-    small (EXPAND_INSTRUCTIONS), else left as MX, a map of one interval's SX Function per phase
-    (:class:`~launchopt.optimize.transcription.Collocation`)."""
+    small (EXPAND_INSTRUCTIONS), else left as MX (each phase's ODE one map over its collocation
+    points, :class:`~launchopt.optimize.transcription.Collocation`)."""
     if not isinstance(tr, Collocation):
         return {}
     return {"ipopt.mumps_scaling": 0, "expand": tr.instructions <= EXPAND_INSTRUCTIONS}

@@ -156,7 +156,12 @@ class CvodesShooting:
 
 
 class Collocation:
-    """Direct collocation at the Legendre points of ``degree`` on ``intervals`` intervals."""
+    """Direct collocation at the Legendre points of ``degree`` on ``intervals`` intervals.
+
+    A phase's ODE is one map over its ``intervals x degree`` points; the defects, the
+    intervals' ends and the states in time order are linear in the NLP's variables and are
+    written as a few matrix operations (not one per interval), so that an MX NLP stays
+    small and what depends on a phase's end only does not differentiate through its mesh."""
 
     def __init__(self, options: SolverOptions):
         self.intervals, self.degree = options.intervals, options.degree
@@ -174,27 +179,15 @@ class Collocation:
             for j in range(d + 1):
                 self.C[r, j] = deriv(tau[j])
         self.tau = tau
-        self._intervals: dict[str, ca.Function] = {}
         self.instructions = 0  # of the ODEs collocated so far (points x instructions of each)
 
-    def _interval(self, f: ca.Function) -> ca.Function:
-        """One interval as a Function ``(x_start, points (nx x d), P, h) -> (defects, states)``:
-        the ``d`` collocation defects stacked, and the states it knows (its points, then its
-        end). In SX with the ODE inlined (MX calling a large ODE), mapped over the mesh by
-        :meth:`phase`: the NLP's graph is one call, and its derivatives are those of one
-        interval, mapped."""
-        key = f.name()
-        if key not in self._intervals:
-            d = self.degree
-            sym = ca.SX.sym if f.n_instructions() < INLINE_INSTRUCTIONS else ca.MX.sym
-            xk, pts = sym("x", f.size1_in(0)), sym("points", f.size1_in(0), d)
-            P, h = sym("P", f.size1_in(1)), sym("h")
-            X = [xk] + [pts[:, j] for j in range(d)]
-            defects = [sum(self.C[r, j] * X[r] for r in range(d + 1)) - h * f(X[j], P) for j in range(1, d + 1)]
-            end = sum(self.E[r] * X[r] for r in range(d + 1))
-            self._intervals[key] = ca.Function(f"{key}_colloc", [xk, pts, P, h],
-                                               [ca.vertcat(*defects), ca.horzcat(pts, end)])
-        return self._intervals[key]
+    def _order(self, n: int) -> ca.DM:
+        """The permutation that puts ``[points, ends]`` (every interval's ``d`` points, then
+        every interval's end) in time order: each interval's points, then its end."""
+        d = self.degree
+        order = np.array([[k * d + j for j in range(d)] + [n * d + k] for k in range(n)]).ravel()
+        return ca.DM(ca.Sparsity.triplet(n * (d + 1), n * (d + 1), order.tolist(), list(range(n * (d + 1)))),
+                     np.ones(n * (d + 1)))
 
     def phase(self, name, f, P, x0, D, grading: float = 1.0) -> PhaseResult:
         n, d, nx = self.intervals, self.degree, x0.numel()
@@ -203,12 +196,21 @@ class Collocation:
         starts = ca.MX.sym(f"{name}_starts", nx, n - 1) if n > 1 else None
         firsts = x0 if starts is None else ca.horzcat(x0, starts)
         h = D * ca.DM(np.diff(mesh)).T
-        collocated, known = self._interval(f).map(n)(firsts, points, ca.repmat(P, 1, n), h)
+        # the ODE mapped over every collocation point, the rest linear in matrix form (a few MX
+        # operations per phase): the Hessian's colours are those of one point's ODE
+        rates = f.map(n * d)(points, ca.repmat(P, 1, n * d))
         self.instructions += n * d * f.n_instructions()
-        ends = known[:, d::d + 1]  # the end of every interval
+        X = [firsts] + [points[:, j::d] for j in range(d)]  # nx x n each: every interval's r-th point
+        steps = ca.repmat(h, nx, 1)
+        collocated = ca.vertcat(*[sum(self.C[r, j] * X[r] for r in range(d + 1)) - steps * rates[:, j - 1::d]
+                                  for j in range(1, d + 1)])  # nx d x n: every interval's defects
+        # the ends are linear in the variables too: what depends on a phase's end only (an
+        # event, the range) does not differentiate through the intervals
+        ends = sum(self.E[r] * X[r] for r in range(d + 1))
         # per interval: its collocation defects, then the continuity of the next interval's start
         defects = collocated[:, -1] if n == 1 else ca.vertcat(
             ca.vec(ca.vertcat(collocated[:, :-1], starts - ends[:, :-1])), collocated[:, -1])
+        known = ca.mtimes(ca.horzcat(points, ends), self._order(n))
         col_taus = (mesh[:-1, None] + np.diff(mesh)[:, None] * self.tau[None, 1:]).ravel()
         variables, taus = [points], [col_taus]
         if starts is not None:
