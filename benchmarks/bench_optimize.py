@@ -34,6 +34,9 @@ local method from the guess may stop on a lower peak than launchopt's scanned, m
 solve (the release-timed trebuchets have several): the last column says so, and says when
 the scipy way ends infeasible.
 
+``--transcription collocation`` (or ``cvodes``) solves launchopt's side in that
+transcription, its other options their defaults (the scipy way does not change).
+
 ``--profile NAME`` instead profiles one solve of that problem (after a first one) with
 cProfile and prints the top calls by cumulative time, then times another solve Function by
 Function (:mod:`functiontimes`).
@@ -308,15 +311,20 @@ class _NLPClock:
             setattr(DesignNLP, name, method)
 
 
-def launchopt_runs(problem: launchopt.Problem, repeat: int) -> LaunchoptResult:
+#: ``--transcription``: the solver options of each way of transcribing (their defaults otherwise).
+TRANSCRIPTIONS = {"default": {}, "collocation": {"transcription": "collocation"}, "cvodes": {"integrator": "cvodes"}}
+
+
+def launchopt_runs(problem: launchopt.Problem, repeat: int, options: dict | None = None) -> LaunchoptResult:
+    options = options or {}
     t0 = time.perf_counter()
-    first = problem.solve()
+    first = problem.solve(**options)
     first_wall = time.perf_counter() - t0
     walls, ipopts, calls, sols = [], [], [], []
     for _ in range(repeat):
         with _NLPClock() as clock:
             t0 = time.perf_counter()
-            sol = problem.solve()
+            sol = problem.solve(**options)
             walls.append(time.perf_counter() - t0)
         calls.append(clock.elapsed)
         ipopts.append(sol.ipopt_time)
@@ -406,6 +414,9 @@ def main() -> None:
     parser.add_argument("--only", action="append", metavar="NAME", help="only this problem (its file's stem)")
     parser.add_argument("--skip-scipy", action="store_true", help="leave out the scipy way")
     parser.add_argument("--profile", metavar="NAME", help="profile one solve of this problem instead")
+    parser.add_argument("--transcription", choices=sorted(TRANSCRIPTIONS), default="default",
+                        help="launchopt's transcription (its other options their defaults): the default (RK4 "
+                             "shooting), collocation, or CVODES shooting")
     args = parser.parse_args()
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()), flush=True)
     problems = design_problems()
@@ -421,14 +432,16 @@ def main() -> None:
             parser.error(f"--only {', '.join(unknown)}: no such design problem; "
                          f"known: {', '.join(map(stem, problems))}")
         problems = [rel for rel in problems if stem(rel) in args.only]
-    print(f"launchopt: set-up of the first solve, then medians of {args.repeat} solves; scipy way: minimize with "
+    options = TRANSCRIPTIONS[args.transcription]
+    print(f"launchopt ({args.transcription} transcription): set-up of the first solve, then medians of "
+          f"{args.repeat} solves; scipy way: minimize with "
           "finite differences over solve_ivp DOP853 (rtol = atol = 1e-10) from the file's guess, timed once\n")
     print("| problem | setup s | solve s | ipopt_time s | NLP calls s | iters | status | objective | agreement | "
           "scipy method | scipy s | simulations | scipy objective | scipy / launchopt | scipy way |")
     print("| --- " * 15 + "|", flush=True)
     for rel in problems:
         problem = launchopt.load(ROOT / "problems" / rel)
-        mine = launchopt_runs(problem, args.repeat)
+        mine = launchopt_runs(problem, args.repeat, options)
         head = (f"| {stem(rel)} | {mine.setup:.3f} | {mine.wall:.3f} | {mine.ipopt:.3f} | {mine.nlp_calls:.3f} | "
                 f"{mine.iterations} | {mine.status} | {mine.objective:.10g} |")
         if args.skip_scipy:
