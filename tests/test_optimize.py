@@ -17,6 +17,7 @@ import launchopt
 from conftest import PROBLEMS, G
 from launchopt import flight
 from launchopt.optimize import Solution, design_nlp
+from launchopt.optimize.spec import SolverOptions
 
 
 def load(name: str, **overrides) -> launchopt.Problem:
@@ -110,6 +111,33 @@ TRANSCRIPTIONS = {
     "cvodes": dict(integrator="cvodes", intervals=2, flight="transcribed"),
     "collocation_exact": dict(transcription="collocation", intervals=60, hessian="exact", flight="transcribed"),
 }
+
+
+def test_a_large_collocation_nlp_differentiated_by_parts_has_the_whole_lagrangians_derivatives():
+    """A collocation NLP kept as MX (the HCW's three phases on 20 intervals, and the taut
+    design's path constraint and split) gives IPOPT its Jacobian and Hessian part by part,
+    each on its own graph: at random points (random multipliers) they equal CasADi's own
+    derivatives of the whole constraint vector and Lagrangian."""
+    import casadi as ca
+
+    rng = np.random.default_rng(7)
+    for stem in ("pytrebuchet_hcw_design", "pytrebuchet_hcw_design_taut"):
+        problem = launchopt.load(PROBLEMS / "peers" / f"{stem}.yaml")
+        options = SolverOptions(transcription="collocation", intervals=20)
+        nlp = design_nlp(problem.design_problem(options), options, dips=((0, 1),) if "taut" in stem else ())
+        assert nlp._ipopt_options["expand"] is False
+        x, p, f, g = (nlp._nlp[k] for k in ("x", "p", "f", "g"))
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        whole_jac = ca.Function("J", [x, p], [g, ca.jacobian(g, x)])
+        whole_hess = ca.Function("H", [x, p, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])])
+        for _ in range(2):
+            xv, pv = rng.uniform(0.2, 1.0, x.numel()), rng.uniform(0.5, 1.5, p.numel())
+            lv = [rng.normal(), rng.normal(size=g.numel())]
+            for mine, theirs in ((nlp._ipopt_options["jac_g"](xv, pv), whole_jac(xv, pv)),
+                                 ([nlp._ipopt_options["hess_lag"](xv, pv, *lv)], [whole_hess(xv, pv, *lv)])):
+                for a, b in zip(mine, theirs):
+                    a, b = np.asarray(ca.densify(a)), np.asarray(ca.densify(b))
+                    assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b))), stem
 
 
 def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():

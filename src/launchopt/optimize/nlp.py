@@ -142,6 +142,7 @@ class ThrowGraph:
     free: list[int]                       # indices of the phases with a free duration
     split_states: dict[int, ca.MX] = field(default_factory=dict)  # split phase index -> state at the split
     transcribed: list[int] = field(default_factory=list)  # phases transcribed on a mesh (not closed forms or windows)
+    phase_defects: list[ca.MX] = field(default_factory=list)  # each phase's part of ``defects``, in order
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
@@ -202,7 +203,7 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
     quantities = {name: q[i] for i, name in enumerate(definition.point_quantity_names)}
     col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
     return ThrowGraph(quantities, col(events), col(directions), col(durations), col(defects), variables, taus,
-                      paths, free, split_states=split_states, transcribed=transcribed)
+                      paths, free, split_states=split_states, transcribed=transcribed, phase_defects=defects)
 
 
 @dataclass
@@ -273,11 +274,11 @@ class _Rows:
 
 
 #: Expand a collocation NLP to SX when its transcribed ODEs hold at most this many instructions
-#: in all (collocation points x instructions of the phase's ODE): expanded, its Hessian costs a
-#: fifth to a tenth of the MX one's per evaluation, but it takes about 1.7 us per instruction of
-#: the Hessian to build. The floating arm on 40 intervals (23k): 0.5 s to build, 0.8 ms a Hessian
-#: (MX: 0.06 s and 7.7 ms); the HCW on 160 intervals (534k): 19 s to build, 48 ms a Hessian (MX:
-#: 1 s and 280 ms, and the solve takes fewer than 70 iterations there).
+#: in all (collocation points x instructions of the phase's ODE): expanded, its Hessian costs
+#: less per evaluation, but it takes about 1.7 us per instruction of the Hessian to build. The
+#: floating arm on 40 intervals (23k): 0.5 s to build, then 0.05 s a solve (MX, differentiated
+#: by parts: 0.1 s and 0.08 s); the HCW on 160 intervals (534k): 19 s to build, 48 ms a Hessian
+#: (MX by parts: 0.5 s and 94 ms).
 EXPAND_INSTRUCTIONS = 60_000
 
 
@@ -288,10 +289,36 @@ def mesh_options(options: SolverOptions, tr: Transcription) -> dict:
     system asked for 16 times the memory its analysis had estimated and ran for minutes, and
     its iterations on 40 intervals cost 30 ms instead of 5); the NLP expanded to SX where it is
     small (EXPAND_INSTRUCTIONS), else left as MX (each phase's ODE one map over its collocation
-    points, :class:`~launchopt.optimize.transcription.Collocation`)."""
+    points, :class:`~launchopt.optimize.transcription.Collocation`) and differentiated by parts
+    (:func:`jacobian_by_parts`, :func:`hessian_by_parts`, set by :class:`DesignNLP`)."""
     if not isinstance(tr, Collocation):
         return {}
     return {"ipopt.mumps_scaling": 0, "expand": tr.instructions <= EXPAND_INSTRUCTIONS}
+
+
+def jacobian_by_parts(w: ca.MX, p: ca.MX, blocks: list[ca.MX]) -> ca.Function:
+    """IPOPT's constraints ``g`` (the ``blocks`` stacked) and their Jacobian, block by block,
+    each on its own graph (see :func:`hessian_by_parts`; the HCW's 160 intervals: 28 ms
+    instead of 36)."""
+    return ca.Function("nlp_jac_g", [w, p], [ca.vertcat(*blocks), ca.vertcat(*[ca.jacobian(b, w) for b in blocks])],
+                       ["x", "p"], ["g", "jac_g_x"])
+
+
+def hessian_by_parts(w: ca.MX, p: ca.MX, f: ca.MX, blocks: list[ca.MX], rest: list[ca.MX]) -> ca.Function:
+    """IPOPT's Hessian of the Lagrangian ``f + lam_g . g`` (``g`` = the ``blocks``, then the
+    ``rest``, stacked) as a sum of Hessians, one per block and one of ``f`` and the rest, each
+    differentiated on its own graph. CasADi's own colours the whole Lagrangian at once, and
+    each of its directions then sweeps every phase's mesh: on the HCW's 160 collocation
+    intervals that cost 280 ms a Hessian, by parts (a block per phase) 94 ms."""
+    ng = sum(b.numel() for b in blocks + rest)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
+    H, o = ca.MX(w.numel(), w.numel()), 0
+    for b in blocks:
+        H += ca.hessian(ca.dot(lam_g[o:o + b.numel()], b), w)[0]
+        o += b.numel()
+    H += ca.hessian(lam_f * f + ca.dot(lam_g[o:], ca.vertcat(*rest)), w)[0]
+    return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
+                       ["triu_hess_gamma_x_x"])
 
 
 def hessian_of(options: SolverOptions, graphs: list[ThrowGraph]) -> str:
@@ -453,6 +480,11 @@ class DesignNLP:
             "calc_lam_p": False,  # not used; its "failed to calculate" warnings were noise
             **mesh_options(options, tr),
         }
+        if ipopt.get("expand") is False:  # a large collocation NLP: its derivatives by parts
+            blocks = [d for d in graph.phase_defects if d.numel()] + [col(stationary)] + parts[1:]
+            ipopt["jac_g"] = jacobian_by_parts(w, pvec, blocks)
+            if ipopt["ipopt.hessian_approximation"] == "exact":
+                ipopt["hess_lag"] = hessian_by_parts(w, pvec, nlp["f"], blocks[:-len(parts)], blocks[-len(parts):])
         # compiled: RK shooting. CVODES cannot be compiled, and collocation's expanded sparse
         # code compiles for longer than it saves
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
