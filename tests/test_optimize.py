@@ -153,8 +153,8 @@ def test_auto_hessian_is_exact_only_where_every_phase_is_a_closed_form():
     assert design_nlp(dumbbell, transcribed)._ipopt_options["ipopt.hessian_approximation"] == "limited-memory"
     collocated = dataclasses.replace(trebuchet.options, transcription="collocation", intervals=10)
     assert design_nlp(trebuchet, collocated)._ipopt_options["ipopt.hessian_approximation"] == "exact"
-    # a small collocation NLP is expanded to SX (cheap to build, a tenth of the Hessian's cost),
-    # a large one kept as MX maps of one interval (expanded, the HCW's 160 intervals took 18 s)
+    # a small collocation NLP is expanded to SX (cheap to build, its Hessian cheaper), a large
+    # one kept as MX and differentiated by parts (expanded, the HCW's 160 intervals took 19 s)
     assert design_nlp(trebuchet, collocated)._ipopt_options["expand"] is True
     fine = dataclasses.replace(collocated, intervals=200)
     assert design_nlp(trebuchet, fine)._ipopt_options["expand"] is False
