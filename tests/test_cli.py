@@ -24,6 +24,23 @@ def run(capsys, *argv):
     return code, out, err
 
 
+def test_solve_takes_solver_keys_from_the_command_line(capsys):
+    """``--solver transcription=collocation`` solves M2's release in collocation: the same
+    optimum as the file's pinned value (an independent sympy + DOP853 scan), and the report
+    says which transcription it was."""
+    import launchopt
+
+    path = ROOT / "problems" / "floating_arm_release.yaml"
+    problem = launchopt.load(path)
+    named = problem.named_values()
+    (case,) = [c for c in problem.expect if all(named.get(k) == v for k, v in c.overrides.items())]
+    code, out, _ = run(capsys, "solve", path, "--solver", "transcription=collocation", "--solver", "time_limit=none")
+    assert code == 0, out
+    assert re.search(r"transcription\s+collocation degree=3 intervals=\d+", out), out
+    found = float(re.search(r"maximize range = ([0-9.]+)", out).group(1))
+    assert case.values["range"].holds(found), (found, case.values["range"].value)
+
+
 def test_models_lists_every_builtin_and_presets(capsys):
     code, out, _ = run(capsys, "models")
     assert code == 0
@@ -74,6 +91,15 @@ def test_simulate_trebuchet_json_has_release(tmp_path, capsys):
         (["simulate", PAPER / "dumbbell.yaml", "--set", "K=1+"], r"malformed expression"),
         (["simulat", "x.yaml"], r"invalid choice"),
         (["simulate"], r"required"),
+        (["solve", ROOT / "problems" / "dumbbell_min_pulse.yaml", "--solver", "transcription=colocation"],
+         r"--solver: unknown transcription 'colocation'; expected one of .*'collocation'"),
+        (["solve", ROOT / "problems" / "dumbbell_min_pulse.yaml", "--solver", "stepz=3"],
+         r"--solver stepz: no such solver key; keys: transcription, .*steps"),
+        (["solve", ROOT / "problems" / "dumbbell_min_pulse.yaml", "--solver", "steps=many"],
+         r"--solver steps: expected an integer, got 'many'"),
+        (["solve", ROOT / "problems" / "dumbbell_min_pulse.yaml", "--solver", "steps"], r"expected KEY=VALUE"),
+        (["solve", ROOT / "problems" / "dumbbell_min_pulse.yaml", "--solver", "steps=0"],
+         r"--solver: steps must be a positive integer, got 0"),
     ],
 )
 def test_bad_input_exit_2_one_line(capsys, argv, pattern):

@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     solve = sub.add_parser("solve", help="solve the design block of a problem file (IPOPT), verified by re-simulation")
     solve.add_argument("file", help="problem file (YAML) with a design block")
     solve.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a named parameter")
+    solve.add_argument("--solver", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a key of the file's solver block (transcription=collocation, steps=600, "
+                            "time_limit=none ...)")
     solve.add_argument("--json", metavar="PATH", help="write the solution as JSON (reload with Solution.load)")
     solve.add_argument("--plot", metavar="PATH", help="write the optimal throw's picture (PNG)")
     _animation_options(solve)
@@ -122,6 +125,48 @@ def parse_sets(items: Sequence[str]) -> dict[str, str]:
         if not sep or not name.strip() or not value.strip():
             raise ProblemError(f"--set {shorten(item)!r}: expected NAME=VALUE, e.g. --set K=5")
         out[name.strip()] = value.strip()
+    return out
+
+
+def parse_solver(items: Sequence[str], problem: Problem) -> dict:
+    """``["transcription=collocation", "steps=600"]`` -> the solver options they change,
+    each value read as its key's type and the options checked together."""
+    import dataclasses
+
+    from .optimize.spec import SolverOptions
+
+    fields = {f.name: f for f in dataclasses.fields(SolverOptions)}
+    out: dict = {}
+    for item in items:
+        key, sep, text = (part.strip() for part in item.partition("="))
+        if not sep or not key or not text:
+            raise ProblemError(f"--solver {shorten(item)!r}: expected KEY=VALUE, "
+                               "e.g. --solver transcription=collocation")
+        if key not in fields:
+            raise ProblemError(f"--solver {shorten(key)}: no such solver key; keys: {', '.join(fields)}")
+        default = getattr(SolverOptions(), key)
+        kind = ("true or false" if isinstance(default, bool) else "an integer" if isinstance(default, int)
+                else "a number of seconds or none" if key == "time_limit" else "a number")
+        try:
+            if key == "time_limit" and text.lower() in ("none", "null"):
+                value = None
+            elif isinstance(default, bool):
+                if text.lower() not in ("true", "false", "yes", "no", "1", "0"):
+                    raise ValueError(text)
+                value = text.lower() in ("true", "yes", "1")
+            elif isinstance(default, int):
+                value = int(text)
+            elif isinstance(default, float) or key == "time_limit":
+                value = float(text)
+            else:
+                value = text
+        except ValueError:
+            raise ProblemError(f"--solver {key}: expected {kind}, got {shorten(text)!r}") from None
+        out[key] = value
+    try:
+        problem.solver_options.changed(**out)
+    except (TypeError, ValueError) as err:
+        raise ProblemError(f"--solver: {err}") from None
     return out
 
 
@@ -376,8 +421,9 @@ def _solve(args) -> int:
     problem = load(args.file, parse_sets(args.set), "--set")
     if problem.design is None:
         raise ProblemError(f"{args.file}: has no design block: nothing to solve (use 'launchopt simulate')")
+    options = parse_solver(args.solver, problem)
     print(f"{problem.name}: solving ...", file=sys.stderr, flush=True)
-    sol = problem.solve()
+    sol = problem.solve(**options)
     written = _write("--json", json_path, lambda p: save_solution(sol, p, problem)) if json_path else []
     if plot_path and sol.trajectory is not None:
         from .plots import save_throw_plots
