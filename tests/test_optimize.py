@@ -621,6 +621,28 @@ def test_a_collocation_nlp_stops_at_its_deadline_with_the_one_solver_it_built():
     assert nlp._solver_of("base", deadline=now + 1.0) is nlp._solver_of("base", deadline=now + 600.0)
 
 
+def test_a_design_scanned_again_in_one_solve_is_the_same_scan():
+    """A solve keeps its release scans by design (the other variables: a climb starts at a
+    sampled design, a start at a climb's top): the scan at the same lengths with another
+    release value, from the cache, equals a fresh one of another solve (the scan sets the
+    release itself), and a backoff of the path constraints scans afresh."""
+    from launchopt.optimize import designer as d
+
+    dp = load("vehicle_trebuchet_design").design_problem()
+    r = dp.design.names.index("t_release")
+    z = np.array(dp.guess, float)
+    ctx = d._Context(dp, dp.options)
+    first = d._scan_candidates(ctx, None, z, r, 3)
+    other = z.copy()
+    other[r] = 0.3
+    assert d._scan_candidates(ctx, None, other, r, 3) == first
+    assert d._scan_candidates(d._Context(dp, dp.options), None, other, r, 3) == first
+    assert len(ctx.scans) == 1
+    ctx.back_off(np.zeros(0))
+    d._scan_candidates(ctx, None, z, r, 3)
+    assert len(ctx.scans) == 2
+
+
 @pytest.mark.parametrize("value", [0, -1, "soon"])
 def test_a_bad_time_limit_is_bad_input(value):
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text() + f"\nsolver: {{time_limit: {value}}}\n"

@@ -174,6 +174,9 @@ class _Context:
         self.iterations, self.ipopt_time = 0, 0.0  # of every run (a time-out's report)
         self.best_run: tuple[DesignNLP, RawResult] | None = None  # the best successful run so far
         self.verified: tuple | None = None  # (nlp, run, _Verified, options) of the last verification
+        # scans of designs (no NLP given) by (the other variables, release index, count, backoffs so far)
+        self.scans: dict[tuple, tuple] = {}
+        self.backoffs = 0
 
     def check(self) -> None:
         """Raise :class:`TimeLimitReached` once the deadline has passed."""
@@ -200,6 +203,7 @@ class _Context:
         backoff = self.setting.backoff if self.setting.backoff.size == len(gaps) else np.zeros(len(gaps))
         gaps = np.where(np.isfinite(gaps), gaps, 0.0)
         self.setting = replace(self.setting, backoff=backoff + BACKOFF_MARGIN * gaps + 1e-9)
+        self.backoffs += 1  # the scans' merits read the setting
 
     def nlp(self, branch: Branch, options: SolverOptions | None = None, dips: tuple = ()) -> DesignNLP:
         t0 = time.perf_counter()
@@ -977,6 +981,18 @@ def _scan_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int
     A first scan over the bounds finds the peaks; a second, finer one around each of the
     best ``count`` reads its top to a tenth of the first's spacing (a climb compares designs
     by these tops)."""
+    # the scan sets the release itself: a design is the other variables
+    key = (tuple(np.delete(np.asarray(z, float), r)), r, count, ctx.backoffs) if nlp is None else None
+    if key in ctx.scans:  # a climb starts at a sampled design, a start at a climb's top: scanned already
+        return list(ctx.scans[key])
+    found = _scanned_candidates(ctx, nlp, z, r, count)
+    if key is not None:
+        ctx.scans[key] = tuple(found)
+    return found
+
+
+def _scanned_candidates(ctx: _Context, nlp: DesignNLP | None, z, r: int, count: int):
+    """:func:`_scan_candidates`, scanned."""
     scanned = _release_scan(ctx, nlp, z, r)
     if scanned is None:
         return []
