@@ -304,11 +304,11 @@ def _solve_design(ctx: _Context, warm: Solution | None, options: SolverOptions, 
     follow = problem.design.names.index(problem.release_variable) if problem.release_variable else None
     origins = {}  # a run's start: (design, bracket), for its refinement (see _refined)
     for label, nlp, w0, bracket, previous in starts:
+        z0 = np.clip(w0[: nlp.nz] * ctx.setting.scales, ctx.lb, ctx.ub)
+        origins[label] = (z0, bracket)
         run = _polish(ctx, nlp, w0, label, bracket, previous, follow if bracket is not None else None)
-        origins[label] = (np.clip(w0[: nlp.nz] * ctx.setting.scales, ctx.lb, ctx.ub), bracket)
         if nlp.dips and not (run.success or run.stalled):  # the dip the start showed did not hold: the mesh alone
-            z = np.clip(w0[: nlp.nz] * ctx.setting.scales, ctx.lb, ctx.ub)
-            nlp, w_plain = _start_nlp(ctx, z, dips=False)
+            nlp, w_plain = _start_nlp(ctx, z0, dips=False)
             again = _polish(ctx, nlp, w_plain, f"{label}, on the mesh", bracket, None,
                             follow if bracket is not None else None)
             again.iterations += run.iterations
