@@ -135,7 +135,7 @@ def parse_solver(items: Sequence[str], problem: Problem) -> dict:
 
     from .optimize.spec import SolverOptions
 
-    fields = {f.name: f for f in dataclasses.fields(SolverOptions)}
+    fields = [f.name for f in dataclasses.fields(SolverOptions)]
     out: dict = {}
     for item in items:
         key, sep, text = (part.strip() for part in item.partition("="))

@@ -135,14 +135,18 @@ class ThrowGraph:
     events: ca.MX                         # each free phase's event at its end (== 0)
     directions: ca.MX                     # each event's direction and guard at the phase's end (>= 0)
     durations: ca.MX                      # durations left to time-ended phases (>= 0)
-    defects: ca.MX
+    phase_defects: list[ca.MX]            # each phase's defects (== 0), in order (empty for a closed form)
     variables: list[ca.MX]
     taus: list[tuple[int, np.ndarray, str]]  # phase index, normalized times, segment of each variable block
     paths: dict[int, ca.MX]               # phase index -> states along it
     free: list[int]                       # indices of the phases with a free duration
     split_states: dict[int, ca.MX] = field(default_factory=dict)  # split phase index -> state at the split
     transcribed: list[int] = field(default_factory=list)  # phases transcribed on a mesh (not closed forms or windows)
-    phase_defects: list[ca.MX] = field(default_factory=list)  # each phase's part of ``defects``, in order
+
+    @property
+    def defects(self) -> ca.MX:
+        """Every phase's defects, stacked."""
+        return ca.vertcat(*self.phase_defects) if self.phase_defects else ca.MX(0, 1)
 
 
 def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.MX, branch: Branch,
@@ -202,8 +206,8 @@ def transcribe(definition: ThrowDefinition, tr: Transcription, P: ca.MX, D: ca.M
     q = definition.quantities(*starts, *ends, *times, P)
     quantities = {name: q[i] for i, name in enumerate(definition.point_quantity_names)}
     col = lambda parts: ca.vertcat(*parts) if parts else ca.MX(0, 1)  # noqa: E731
-    return ThrowGraph(quantities, col(events), col(directions), col(durations), col(defects), variables, taus,
-                      paths, free, split_states=split_states, transcribed=transcribed, phase_defects=defects)
+    return ThrowGraph(quantities, col(events), col(directions), col(durations), defects, variables, taus,
+                      paths, free, split_states=split_states, transcribed=transcribed)
 
 
 @dataclass
@@ -480,11 +484,12 @@ class DesignNLP:
             "calc_lam_p": False,  # not used; its "failed to calculate" warnings were noise
             **mesh_options(options, tr),
         }
-        if ipopt.get("expand") is False:  # a large collocation NLP: its derivatives by parts
-            blocks = [d for d in graph.phase_defects if d.numel()] + [col(stationary)] + parts[1:]
-            ipopt["jac_g"] = jacobian_by_parts(w, pvec, blocks)
+        if ipopt.get("expand") is False:  # a large collocation NLP: its derivatives by parts, in g's order
+            meshes = [d for d in graph.phase_defects if d.numel()]
+            rest = [col(stationary)] + parts[1:]
+            ipopt["jac_g"] = jacobian_by_parts(w, pvec, meshes + rest)
             if ipopt["ipopt.hessian_approximation"] == "exact":
-                ipopt["hess_lag"] = hessian_by_parts(w, pvec, nlp["f"], blocks[:-len(parts)], blocks[-len(parts):])
+                ipopt["hess_lag"] = hessian_by_parts(w, pvec, nlp["f"], meshes, rest)
         # compiled: RK shooting. CVODES cannot be compiled, and collocation's expanded sparse
         # code compiles for longer than it saves
         shooting_rk = options.transcription == "multiple_shooting" and options.integrator == "rk"
