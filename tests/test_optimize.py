@@ -273,7 +273,7 @@ def test_the_release_window_reaches_the_whole_launch_optimum_more_exactly(name):
     ctx = _Context(dp, dp.options)
     setting = setting_of(dp)
     t = sol.variables["t_release"]
-    w = np.array([t / setting.scales[0], sol.quantities["flight_time"]])
+    w = np.concatenate([[t / setting.scales[0], sol.quantities["flight_time"]], np.zeros(whole.n_epigraph)])
     boxed = (np.array([t - 5e-3]), np.array([t + 5e-3]))
     run = ctx.solve(whole, *boxed, w)  # the whole launch, started at the window's optimum
     assert run.success
@@ -466,6 +466,26 @@ def test_compiled_nlp_is_cached_on_disk(tmp_path, monkeypatch):
 def design_optimum():
     problem = load("vehicle_trebuchet_design")
     return problem, problem.solve()
+
+
+def test_a_shooting_objective_of_the_throw_is_a_variable_held_by_one_constraint(design_optimum):
+    """In RK shooting the M1 design's range is a variable of its NLP, held to the throw's by
+    one constraint (its gradient then comes with the constraints' Jacobian): at the optimum
+    that variable is the range over its scale, negated (a maximum), and that constraint's
+    multiplier is -1, the objective's own weight in the Lagrangian. An objective of the
+    design variables alone (the counterweight's m1) stays the NLP's objective, and so does a
+    collocated one (its ends are linear in its variables)."""
+    problem, sol = design_optimum
+    assert sol.status == "optimal", sol.message
+    w, lam_g = np.asarray(sol.warm["w"], float), np.asarray(sol.warm["lam_g"], float)
+    assert design_nlp(problem.design_problem()).n_epigraph == 1
+    assert rel(w[-1], -sol.quantities["range"] / float(sol.warm["fscale"])) < 1e-8  # the verified range
+    assert abs(lam_g[-1] + 1.0) < 1e-8
+    assert design_nlp(load("vehicle_trebuchet_counterweight").design_problem()).n_epigraph == 0
+    release = load("vehicle_trebuchet_release").design_problem()
+    assert design_nlp(release).n_epigraph == 1
+    collocated = dataclasses.replace(release.options, transcription="collocation", intervals=10)
+    assert design_nlp(release, collocated).n_epigraph == 0
 
 
 def test_trebuchet_design_is_a_local_optimum_in_fact(design_optimum):

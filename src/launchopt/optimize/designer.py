@@ -552,7 +552,7 @@ def windowed(problem: DesignProblem, nlp: DesignNLP) -> bool:
     return (list(problem.design.names) == [problem.release_variable] and len(phases) == 2
             and phases[0].end == "time" and nlp.branch.active[0] and not nlp.dips and not launch_paths
             and o.flight == "exact" and phases[-1].exact is not None and o.transcription == "multiple_shooting"
-            and o.integrator == "rk" and nlp.nw == nlp.nz + nlp.nD)
+            and o.integrator == "rk" and nlp.nw == nlp.nz + nlp.nD + nlp.n_epigraph)
 
 
 #: The end of the label of a run on a release window.
@@ -582,7 +582,7 @@ def _window_polish(ctx: _Context, nlp: DesignNLP, w0, label: str, box) -> tuple[
         return w0, None
     if not (math.isfinite(landing) and landing > 0):
         return w0, None
-    w0 = np.concatenate([z / setting.scales, [landing]])
+    w0 = np.concatenate([z / setting.scales, [landing], np.zeros(nlp.n_epigraph)])
     window = ctx.window_nlp(nlp)
     window.anchor = np.concatenate([[t[-1]], X[-1]])
     run = ctx.solve(window, lo, hi, w0, start=f"{label}{WINDOW_LABEL}")

@@ -451,15 +451,28 @@ class DesignNLP:
         region = col([margins[i] * s for i, s in enumerate(branch.signs)]) if branch.signs else ca.MX(0, 1)
 
         internal = col([ca.vec(v) for v in graph.variables])
-        w = ca.vertcat(zhat, D, S, internal)
+        # shooting, an objective of the throw (its range, not m1): the objective is a variable
+        # held to the throw's by a constraint (its epigraph), so that its gradient comes out of
+        # the constraints' Jacobian, whose forward sweeps run anyway, instead of a reverse
+        # sweep of the whole shooting chain of its own (the taut HCW: 41 ms for the Jacobian
+        # with the objective's row, 41 without, 21 for the gradient alone, in CasADi's virtual
+        # machine). A release window has it where its NLP has: it stands for it, variable for variable.
+        self.sign = sign
+        of_throw = bool(design.objective.names & set(self.quantity_names) - set(design.names))
+        self.n_epigraph = int(options.transcription == "multiple_shooting" and of_throw
+                              and (bool(graph.transcribed) or window))
+        v = ca.MX.sym("v", self.n_epigraph)
+        w = ca.vertcat(zhat, D, S, internal, v)
+        epigraph = v - sign * f_raw / fscale if self.n_epigraph else ca.MX(0, 1)
         defects = ca.vertcat(graph.defects, *stationary)  # the split of a dip where its history is stationary
-        parts = [defects, graph.events, graph.directions, graph.durations, region, g_user, path]
+        parts = [defects, graph.events, graph.directions, graph.durations, region, g_user, path, epigraph]
         lower = [np.zeros(defects.numel()), np.zeros(graph.events.numel()),
                  np.zeros(graph.directions.numel()), np.zeros(graph.durations.numel()),
-                 np.zeros(region.numel()), np.array(self.lbg_user), np.zeros(path.numel())]
+                 np.zeros(region.numel()), np.array(self.lbg_user), np.zeros(path.numel()), np.zeros(self.n_epigraph)]
         upper = [np.zeros(defects.numel()), np.zeros(graph.events.numel()),
                  np.full(graph.directions.numel(), np.inf), np.full(graph.durations.numel(), np.inf),
-                 np.full(region.numel(), np.inf), np.array(self.ubg_user), np.full(path.numel(), np.inf)]
+                 np.full(region.numel(), np.inf), np.array(self.ubg_user), np.full(path.numel(), np.inf),
+                 np.zeros(self.n_epigraph)]
         offsets = np.cumsum([0] + [g.numel() for g in parts])
         self.rows = _Rows(slice(0, int(offsets[1])), slice(int(offsets[5]), int(offsets[6])))
         self.n_user = len(design.constraints)
@@ -471,7 +484,7 @@ class DesignNLP:
         self.nS = len(self.dips)
         self.internal_sizes = [v.numel() for v in graph.variables]
         pvec = ca.vertcat(theta, scales, fscale, backoff, anchor)
-        nlp = {"x": w, "p": pvec, "f": sign * f_raw / fscale, "g": g}
+        nlp = {"x": w, "p": pvec, "f": ca.sum1(v) if self.n_epigraph else sign * f_raw / fscale, "g": g}
         ipopt = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": options.tol,
             "ipopt.max_iter": options.max_iter, "ipopt.hessian_approximation": hessian_of(options, [graph]),
@@ -545,6 +558,7 @@ class DesignNLP:
                 sigma = splits[k]
                 taus = sigma * taus if segment == "a" else sigma + (1 - sigma) * taus
             parts.append(state_guess(runs, k, taus, nx).ravel(order="F"))
+        parts.append(np.zeros(self.n_epigraph))  # the objective's variable: set by each solve
         return np.concatenate([np.asarray(p, float).ravel() for p in parts])
 
     def _split_guess(self, j: int, k: int, runs, P: np.ndarray) -> float:
@@ -577,7 +591,7 @@ class DesignNLP:
         return q, float(f[0]), g
 
     def _bounds(self, setting: Setting, lbz, ubz, durations=None) -> tuple[np.ndarray, np.ndarray]:
-        n_internal = self.nw - self.nz - self.nD - self.nS
+        n_internal = self.nw - self.nz - self.nD - self.nS  # the epigraph's variable among them: free
         lbd, ubd = durations if durations is not None else (np.full(self.nD, MIN_DURATION),
                                                             np.full(self.nD, MAX_DURATION))
         lbx = np.concatenate([lbz / setting.scales, np.maximum(lbd, MIN_DURATION), np.full(self.nS, MIN_SPLIT),
@@ -601,12 +615,17 @@ class DesignNLP:
         fscale = max(abs(f0), 1e-6) if math.isfinite(f0) else 1.0
         lbx, ubx = self._bounds(setting, lbz, ubz, durations)
         w0 = np.clip(w0, lbx, ubx)
+        if self.n_epigraph:  # the objective's variable at the start's objective
+            w0[-1] = self.sign * f0 / fscale if math.isfinite(f0) else 0.0
         args = dict(x0=w0, p=self._parameters(setting, fscale), lbx=lbx, ubx=ubx,
                     lbg=self.lbg, ubg=self.ubg)
         role = "base"
         if warm is not None and warm.lam_g is not None and warm.lam_g.size == self.lbg.size:
-            ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale
-            args.update(lam_g0=warm.lam_g * ratio, lam_x0=warm.lam_x * ratio)
+            ratio = warm.fscale / fscale  # multipliers scale with 1 / fscale ...
+            lam_g0 = warm.lam_g * ratio
+            epigraph = slice(lam_g0.size - self.n_epigraph, None)
+            lam_g0[epigraph] = warm.lam_g[epigraph]  # ... the epigraph's is -1 whatever the scale
+            args.update(lam_g0=lam_g0, lam_x0=warm.lam_x * ratio)
             role = "warm"
         t0 = time.perf_counter()
         if self.sqp_first:
@@ -707,10 +726,11 @@ class DesignNLP:
         the optimum: no gradient-based scaling pass, which costs a Jacobian per solve);
         ``elastic`` (:meth:`elastic_solver`)."""
         if role == "warm":
-            return dict(self._ipopt_options, **{"ipopt.warm_start_init_point": "yes",
-                                                "ipopt.nlp_scaling_method": "none",
-                                                "ipopt.warm_start_bound_push": 1e-9,
-                                                "ipopt.warm_start_mult_bound_push": 1e-9})
+            warm = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                    "ipopt.warm_start_mult_bound_push": 1e-9}
+            if not self.n_epigraph:
+                warm["ipopt.nlp_scaling_method"] = "none"
+            return dict(self._ipopt_options, **warm)
         return self._elastic_problem()[1] if role == "elastic" else self._ipopt_options
 
     def _solver_of(self, role: str, extra: dict | None = None, deadline: float | None = None) -> ca.Function:
@@ -776,7 +796,7 @@ class DesignNLP:
             path = parts[6]
             if path.numel():  # one slack per path constraint, over all its mesh points
                 path = path + ca.vec(s[2 * n:][self.path_owners.tolist()])
-            g = ca.vertcat(*parts[:5], g_user - s[:n] + s[n:2 * n], path)
+            g = ca.vertcat(*parts[:5], g_user - s[:n] + s[n:2 * n], path, parts[7])
             weights = ca.vertcat(ca.DM.ones(2 * n), ca.DM.ones(npath))
             nlp = {"x": ca.vertcat(w, s), "p": pvec, "f": ca.dot(weights, s), "g": g}
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
@@ -791,7 +811,7 @@ class DesignNLP:
         by ``deadline`` if given."""
         solver = self._solver_of("elastic", deadline=deadline)
         n, m = self.n_user, self.n_elastic
-        _, _, lhs0 = self.evaluate(setting, w0)
+        _, f0, lhs0 = self.evaluate(setting, w0)
         s0 = np.concatenate(
             [
                 np.maximum(lhs0 - np.asarray(self.ubg_user), 0),
@@ -802,8 +822,11 @@ class DesignNLP:
         lbx, ubx = self._bounds(setting, lbz, ubz)
         lbx, ubx = np.concatenate([lbx, np.zeros(m)]), np.concatenate([ubx, np.full(m, np.inf)])
         end = self.rows.user.start
-        lbg = np.concatenate([self.lbg[:end], self.lbg_user, np.zeros(self.n_path)])
-        ubg = np.concatenate([self.ubg[:end], self.ubg_user, np.full(self.n_path, np.inf)])
+        lbg = np.concatenate([self.lbg[:end], self.lbg_user, np.zeros(self.n_path + self.n_epigraph)])
+        ubg = np.concatenate([self.ubg[:end], self.ubg_user, np.full(self.n_path, np.inf), np.zeros(self.n_epigraph)])
+        if self.n_epigraph:  # the objective's variable (fscale 1) at the start's objective
+            w0 = np.asarray(w0, float).copy()
+            w0[-1] = self.sign * f0 if math.isfinite(f0) else 0.0
         t0 = time.perf_counter()
         res = solver(
             x0=np.clip(np.append(w0, s0), lbx, ubx),
