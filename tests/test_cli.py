@@ -375,3 +375,40 @@ def test_other_casadi_output_passes(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_run", prints)
     code, out, err = run(capsys, "models")
     assert code == 0 and err == 'CasADi - 2026-01-01 00:00:00 NOTICE("something\nelse") [x.cpp:1]\nCasADi - unfinished'
+
+
+#: The pieces CasADi 3.8 writes for the inputs of a failed call (an integrator inside a
+#: Function, cut short by a Ctrl-C in its right-hand side), a matrix input on rows of its own.
+DUMP = ("Function ", "sens_launch", " (", "0x5612424e8010", ")", "\n", "Input ", "0", " (", "x0", "): ", "[",
+        "-0.429204", ", ", "2", "]", "\n", "Input ", "1", " (", "z0", "): ", "0", "x", "1", "\n", "Input ", "2", " (",
+        "p", "): ", "\n", "[[", "50", ", ", "1", "], ", "\n", " [", "0.65", ", ", "0", "]]", "\n")
+
+
+@pytest.mark.parametrize("after", ["launchopt: interrupted\n", ""], ids=["followed", "last"])
+def test_casadi_input_dumps_of_failed_calls_are_hidden(monkeypatch, capsys, after):
+    """launchopt reports a failure itself (or retries it): the inputs CasADi prints of the
+    calls it cut short are noise, hidden like its warnings; what follows them passes."""
+    from launchopt import cli
+
+    def dumps(args):
+        sys.stderr.write("solving ...\n")
+        for piece in DUMP + tuple(p.replace("sens_launch", "flow_launch") for p in DUMP):  # nested calls
+            sys.stderr.write(piece)
+        for piece in after:
+            sys.stderr.write(piece)
+        sys.stderr.write("Function words that are no dump\n")
+        return 0
+
+    monkeypatch.setattr(cli, "_run", dumps)
+    assert run(capsys, "models")[1:] == ("", "solving ...\n" + after + "Function words that are no dump\n")
+    code, out, err = run(capsys, "--debug", "models")
+    assert err.endswith("launchopt: note: 2 warnings hidden: CasADi: the inputs of a failed call of sens_launch; "
+                        "CasADi: the inputs of a failed call of flow_launch\n"), err
+
+    def ends_with_a_dump(args):
+        for piece in ("ours\n",) + DUMP[:-3]:  # the process ends inside the dump's last input
+            sys.stderr.write(piece)
+        return 0
+
+    monkeypatch.setattr(cli, "_run", ends_with_a_dump)
+    assert run(capsys, "models")[1:] == ("", "ours\n")

@@ -99,8 +99,7 @@ def test_bad_step_budgets_are_bad_input(value, pattern, tmp_path, capsys):
 def _interrupted_run(argv: list[str], after: float) -> tuple[int, str]:
     """Run ``launchopt ARGV`` in a subprocess, send it SIGINT ``after`` s after it has imported
     launchopt, and return its exit code and stderr."""
-    script = ("import sys; from launchopt.cli import main; print('ready', flush=True); "
-              "sys.exit(main(sys.argv[1:]))")
+    script = "from launchopt.cli import entry; print('ready', flush=True); entry()"  # the console script's way
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     proc = subprocess.Popen([sys.executable, "-c", script, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env=env, text=True)
@@ -128,7 +127,7 @@ def test_ctrl_c_during_a_solve_is_an_interrupt(tmp_path):
     """Wherever it lands (the release scan's CVODES, IPOPT, a verification), CasADi must not turn it
     into a failure, an internal error or a finished solve."""
     path = with_solver(tmp_path, ROOT / "problems" / "vehicle_trebuchet_counterweight.yaml",
-                       "{starts: 100, jit: false}")  # many starts: it runs for a minute
+                       "{starts: 1000, jit: false}")  # many starts: it runs for minutes
     code, err = _interrupted_run(["solve", str(path)], after=6.0)
     assert code == 130 and err.endswith("\nlaunchopt: interrupted\n") and "failed" not in err, (code, err)
 

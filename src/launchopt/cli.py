@@ -13,6 +13,7 @@ import json
 import math
 import os
 import re
+import signal
 import sys
 import traceback
 import warnings
@@ -493,19 +494,31 @@ def _run(args) -> int:
 #: How CasADi's SUNDIALS interface starts the report of a callback that raised ('rhs failed: ').
 _CALLBACK_FAILED = re.compile(r"[a-zA-Z]\w{0,20} failed: ")
 
+#: The inputs CasADi prints of a numeric call that failed (a nested integrator cut short by a
+#: Ctrl-C, say): a head line, then one line per input, a matrix's rows on lines of their own.
+_DUMP_HEAD = re.compile(r"Function \S+ \(0x[0-9a-fA-F]+\)")
+_DUMP_LINE = re.compile(r"Input \d+ \(.*\): |\s*\[|\s*$|NULL$")
+
 
 class _QuietStderr:
     """``sys.stderr`` while a command runs: CasADi's warnings, which its C++ core prints through
     ``sys.stderr`` in pieces (``CasADi - <time> WARNING("...") [file.cpp:line]``), are kept in
-    :attr:`warnings` instead of shown; everything else passes at once."""
+    :attr:`warnings` instead of shown, and so are the inputs it prints of a call that failed
+    (launchopt reports the failure itself, or retries); everything else passes at once."""
 
     def __init__(self, stream):
         self.stream = stream
         self.pending: list[str] | None = None
+        self.dump: list[str] | None = None  # the unfinished line of an input dump being held back
         self.warnings: list[str] = []
 
     def write(self, text: str) -> int:
+        if self.dump is not None:
+            return self._dumped(text)
         if self.pending is None:
+            if text and ("Function ".startswith(text) or text.startswith("Function ")):
+                self.dump = []
+                return self._dumped(text)
             if not text.startswith("CasADi - ") and not _CALLBACK_FAILED.match(text):
                 return self.stream.write(text)
             self.pending = []
@@ -525,11 +538,40 @@ class _QuietStderr:
                 self.stream.write(block)
         return len(text)
 
+    def _dumped(self, text: str) -> int:
+        """Hold back an input dump, line by line: the first line that is not one of its own
+        ends it and is written as any other text."""
+        self.dump.append(text)
+        block = "".join(self.dump)
+        head, newline, rest = block.partition("\n")
+        if not newline:  # the head line is still being written
+            if not "Function ".startswith(head[:9]):
+                self.dump = None
+                self.stream.write(block)
+            return len(text)
+        if not _DUMP_HEAD.fullmatch(head):  # not a dump after all
+            self.dump = None
+            self.stream.write(block)
+            return len(text)
+        lines = rest.split("\n")
+        for k, line in enumerate(lines[:-1]):
+            if not _DUMP_LINE.match(line):  # the dump ended before this line
+                self.dump = None
+                self.warnings.append(f"the inputs of a failed call of {head.split()[1]}")
+                self.write("\n".join(lines[k:]))
+                return len(text)
+        self.dump = [head + "\n", lines[-1]]  # its complete lines dropped, the head kept
+        return len(text)
+
     def close_block(self) -> None:
-        """Show what was held back of a message that never ended."""
+        """Show what was held back of a message that never ended (not an input dump's end)."""
         if self.pending:
             self.stream.write("".join(self.pending))
-        self.pending = None
+        if self.dump is not None and "\n" in "".join(self.dump):
+            self.warnings.append(f"the inputs of a failed call of {self.dump[0].split()[1]}")
+        elif self.dump:
+            self.stream.write("".join(self.dump))
+        self.pending = self.dump = None
 
     def __getattr__(self, name):  # flush, fileno, isatty, encoding, ... of the real stream
         return getattr(self.stream, name)
@@ -623,5 +665,9 @@ def _main(argv: list[str], debug: bool) -> int:
 
 
 def entry() -> None:
-    """Console-script entry point."""
-    sys.exit(main())
+    """Console-script entry point. Once the command is done, a Ctrl-C is ignored: it would
+    only cut the interpreter's clean-up short (at its end Python resets SIGINT to its
+    default, and the process would die of the signal after its work was written)."""
+    code = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code)

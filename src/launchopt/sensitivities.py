@@ -20,6 +20,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from . import interrupts
 from .errors import InvalidThrow, SimulationError
 from .simulate.sensitivity import throw_sensitivity
 
@@ -152,6 +153,7 @@ def with_sensitivities(problem, design_problem, sol):
         try:
             kkt = design_sensitivity(design_problem, sol)
         except (KeyError, np.linalg.LinAlgError, RuntimeError):
+            interrupts.check()  # a Ctrl-C that CasADi turned into a failure is not a missing derivative
             kkt = None
         return solution_sensitivities(problem, design_problem, sol, kkt)
 
@@ -187,6 +189,7 @@ def solve_robust(problem, design_problem, warm, trajectory: bool, sensitivities:
             kkt = sum(dz[:, :, s] @ parameter_jacobian(case, names, design_problem.named)
                       for s, case in enumerate(cases))
         except (KeyError, np.linalg.LinAlgError, RuntimeError):
+            interrupts.check()  # a Ctrl-C that CasADi turned into a failure is not a missing derivative
             kkt = None
         out = solution_sensitivities(problem, design_problem, sol, None)
         if kkt is not None:

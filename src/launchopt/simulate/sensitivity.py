@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .. import interrupts
 from ..errors import SimulationError
 from ..throw import ThrowDefinition
 from .integrators import IntegratorOptions
@@ -72,7 +73,7 @@ def _flow(definition: ThrowDefinition, k: int, stiff: bool) -> ca.Function:
     x, P, T = ca.MX.sym("x", ph.nx), ca.MX.sym("P", definition.P.numel()), ca.MX.sym("T")
     dae = {"x": x, "p": ca.vertcat(P, T), "ode": T * ph.ode(x, P)}
     opts = {"abstol": SENSITIVITY_TOL, "reltol": SENSITIVITY_TOL, "max_num_steps": 1000000, "fsens_err_con": True,
-            "show_eval_warnings": False}
+            "show_eval_warnings": False, "disable_internal_warnings": True}
     if not stiff:
         opts.update({"linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"})
     F = ca.integrator(f"sens_{ph.name}", "cvodes", dae, 0.0, 1.0, opts)
@@ -126,7 +127,8 @@ def throw_sensitivity(definition: ThrowDefinition, P: np.ndarray) -> ThrowSensit
         try:
             q, qP, qD, rP, rD = (np.asarray(a) for a in fn(P, D))
             break
-        except RuntimeError:  # Adams failed (a stiff phase): BDF
+        except RuntimeError:  # Adams failed (a stiff phase): BDF; or a Ctrl-C cut it short
+            interrupts.check()
             if stiff:
                 raise SimulationError("the forward sensitivities of the throw could not be integrated") from None
     jac = qP - qD @ np.linalg.solve(rD, rP) if len(free) else qP
