@@ -22,6 +22,10 @@ problems/peers/pytrebuchet_hcw_design.yaml and _design_taut.yaml):
   - the paper's problems: SLSQP (ftol 1e-10, at most 200 iterations) on variables scaled by
     their bounds and the objective scaled by its value at the guess, the file's constraints
     as SLSQP constraints;
+  - a release time that is the only design variable, where SLSQP from the guess stops on a
+    lower peak (M1's release): also a grid over the release, then SLSQP from its best point,
+    the coarsest grid of 10, 20, 40, ... points whose polish reaches launchopt's optimum (the
+    scipy way at its cheapest there; each grid timed on its own);
   - the HCW designs as pytrebuchet's DesignOptimizer does it: ``minimize(-range)``, unscaled,
     scipy's default options; the plain design by L-BFGS-B (scipy's choice for bounds alone)
     and by SLSQP; the taut one by SLSQP with the physical tension constraint: the minimum
@@ -263,11 +267,57 @@ def scipy_pytrebuchet(problem: launchopt.Problem, method: str) -> ScipyResult:
     return _result(way, method, elapsed, res.x, res.message)
 
 
-def scipy_runs(rel: str, problem: launchopt.Problem) -> list[ScipyResult]:
+#: Grids over the release that the scipy way tries, coarsest first (see :func:`scipy_grid_slsqp`).
+GRIDS = (10, 20, 40, 80, 160, 320)
+
+
+def scipy_grid_slsqp(problem: launchopt.Problem, optimum: float) -> ScipyResult:
+    """The scipy way for a release time that is the only design variable, where SLSQP from the
+    guess stops on a lower peak: a grid over the release's bounds, then SLSQP (as
+    :func:`scipy_slsqp_scaled`) from the grid's best point. Each grid of GRIDS is run on its own,
+    coarsest first, and the first whose polish reaches launchopt's ``optimum`` (to 1e-6) is
+    reported: the scipy way at its cheapest for this problem (a finer grid may still miss the
+    peak that a coarser one hit)."""
+    for n in GRIDS:
+        last = _grid_run(problem, n)
+        if reaches(last, optimum):
+            break
+    return last
+
+
+def _grid_run(problem: launchopt.Problem, n: int) -> ScipyResult:
+    """A grid of ``n`` release times, then SLSQP from its best point (see :func:`scipy_grid_slsqp`)."""
+    way = ScipyWay(problem)
+    lb, ub = way.lower, way.upper
+    t0 = time.perf_counter()
+    grid = np.linspace(lb[0], ub[0], n)
+    values = [(PENALTY if env is None else way.objective(env)) for env in (way.env(np.array([t])) for t in grid)]
+    start = np.array([grid[int(np.argmin(values))]])
+    scale, fscale = ub, max(abs(min(values)), 1e-6)
+
+    def objective(z):
+        env = way.env(z * scale)
+        return PENALTY if env is None else way.objective(env) / fscale
+
+    res = minimize(objective, start / scale, method="SLSQP", bounds=list(zip(lb / scale, ub / scale)),
+                   options={"ftol": TOL, "maxiter": 200})
+    return _result(way, f"grid of {n} + SLSQP", time.perf_counter() - t0, res.x * scale, res.message)
+
+
+def reaches(result: ScipyResult, optimum: float) -> bool:
+    """Whether a scipy-way run ends feasible at launchopt's optimum (to 1e-6, relative)."""
+    return result.violation <= 1e-6 and abs(result.objective - optimum) <= 1e-6 * max(1.0, abs(optimum))
+
+
+def scipy_runs(rel: str, problem: launchopt.Problem, optimum: float) -> list[ScipyResult]:
     if rel in PEERS:
         methods = ["SLSQP"] if problem.design.path_constraints else ["L-BFGS-B", "SLSQP"]
         return [scipy_pytrebuchet(problem, m) for m in methods]
-    return [scipy_slsqp_scaled(problem)]
+    runs = [scipy_slsqp_scaled(problem)]
+    only_release = list(problem.design.names) == ["t_release"] and not problem.design.constraints
+    if only_release and not reaches(runs[0], optimum):  # SLSQP from the guess stopped on a lower peak
+        runs.append(scipy_grid_slsqp(problem, optimum))
+    return runs
 
 
 # -- launchopt ---------------------------------------------------------------------------------
@@ -450,7 +500,7 @@ def main() -> None:
         head += f" {agreement(problem, mine)} |"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # finite differences across a failing throw, bounds at the edge
-            results = scipy_runs(rel, problem)
+            results = scipy_runs(rel, problem, mine.objective)
         for k, r in enumerate(results):
             row = head if k == 0 else "|" + " |" * 9
             print(f"{row} {r.method} | {r.time:.2f} | {r.simulations} | {r.objective:.10g} | "
