@@ -101,6 +101,7 @@ class Launch:
     dense: tuple               # (times, states) of the release phase, densely sampled
     needed: frozenset          # the path quantities the design uses
     histories: dict = field(default_factory=dict)  # (history, phase) -> its values along the run, once
+    events: tuple | None = None  # a release event's values at level 0 and its guard's along the run
 
 
 #: A release scan's launch run holds at most this many times ``samples`` (a release window far
@@ -131,6 +132,7 @@ def scan_launch(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sam
     if not ph.takes_place(P):
         raise SimulationError(f"the release phase {ph.name!r} does not take place")
     prop = propagator(ph.ode, SCAN_INTEGRATOR)
+    events = None
     if ph.end == "time":
         # one run up to hi, sampled so that [max(lo, t0), hi] holds `samples` points
         first = max(lo, t0)
@@ -141,8 +143,8 @@ def scan_launch(problem: DesignProblem, z: np.ndarray, lo: float, hi: float, sam
         else:
             dense = (np.array([t0]), x0[None, :])
     else:
-        dense = _event_run(prop, ph, P, index, x0, t0, np.linspace(lo, hi, samples))
-    return Launch(problem, P, index, release, pre, t0, x0, dense, _needed(problem))
+        *dense, events = _event_run(prop, ph, P, index, x0, t0, np.linspace(lo, hi, samples))
+    return Launch(problem, P, index, release, pre, t0, x0, tuple(dense), _needed(problem), events=events)
 
 
 def _needed(problem: DesignProblem) -> frozenset:
@@ -180,7 +182,7 @@ def scan_at(launch: Launch, values: np.ndarray) -> Scan:
     if ph.end == "time":
         times, X, values = _at_times(ph, P, launch.dense, values)
     else:
-        times, X, values = _crossings(ph, P, index, launch.dense, values)
+        times, X, values = _crossings(ph, P, index, launch.dense, values, events=launch.events)
     n = len(values)
     if n == 0:
         raise SimulationError("no candidate release in the bounds")
@@ -257,10 +259,12 @@ def _at_times(ph, P, dense, times: np.ndarray):
 
 def _event_run(prop, ph, P, index: int, x0, t0: float, levels: np.ndarray):
     """The release phase run densely, window by window, until every level of its event has
-    been crossed (or the phase's time limit): (times, states)."""
+    been crossed (or the phase's time limit): (times, states, event samples), the event
+    samples those of :func:`_event_samples` (each window's evaluated once, as it is run)."""
     step = min(SCAN_INTEGRATOR.launch_step, 1e-3)
     window, limit = 1.0, SCAN_INTEGRATOR.max_phase_time
     T, X = np.array([t0]), x0[None, :]
+    events = _event_samples(ph, P, index, X)
     while T[-1] - t0 < limit:
         n = max(2, int(round(window / step)))
         Xw = prop.grid(X[-1], P, window, n)
@@ -268,21 +272,43 @@ def _event_run(prop, ph, P, index: int, x0, t0: float, levels: np.ndarray):
             break
         T = np.concatenate([T, T[-1] + np.linspace(0.0, window, n + 1)[1:]])
         X = np.vstack([X, Xw[1:]])
-        if len(_crossings(ph, P, index, (T, X), levels, states=False)[2]) == len(levels):
+        if events is not None:
+            more = _event_samples(ph, P, index, Xw[1:])
+            events = (np.concatenate([events[0], more[0]]),
+                      None if events[1] is None else np.hstack([events[1], more[1]]))
+        if len(_crossings(ph, P, index, (T, X), levels, states=False, events=events)[2]) == len(levels):
             break
-    return T, X
+    return T, X, events
 
 
-def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True):
+def _event_samples(ph, P, index: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """The release event at level 0 and its guard (guards x samples, or None) at the states
+    ``X`` (samples x states), where the event is affine in its level and the guard ignores it
+    (every level's crossings are then read off these); else None."""
+    slope, guard_fixed = _level_structure(ph, index)
+    if slope is None or not guard_fixed:
+        return None
+    P0 = P.copy()
+    P0[index] = 0.0
+    E = np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P0)).ravel()
+    if ph.guard is None:
+        return E, None
+    return E, np.asarray(mapped(hot(ph.guard), X.shape[0])(X.T, P)).reshape(-1, X.shape[0])
+
+
+def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True, events=None):
     """The first crossing of the release event at each of its ``levels`` along the launch's
     run (in the event's direction, where its guard holds): (times, states, levels) of the
-    levels crossed (linear in the event between samples, cubic Hermite in the state)."""
+    levels crossed (linear in the event between samples, cubic Hermite in the state).
+    ``events``: the run's event samples (:func:`_event_samples`), evaluated already."""
     T, X = dense
     m = len(levels)
     if len(T) < 2 or m == 0:
         return np.zeros(0), np.zeros((X.shape[1], 0)), np.zeros(0)
     slope, guard_fixed = _level_structure(ph, index)
-    if slope is not None:  # g(x, level) = g(x, 0) + slope * level: one evaluation per sample
+    if events is not None:  # g(x, level) = g(x, 0) + slope * level, g(x, 0) read off the run
+        G = events[0][:, None] + slope * levels[None, :]
+    elif slope is not None:  # one evaluation per sample
         P0 = P.copy()
         P0[index] = 0.0
         G = np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
@@ -294,7 +320,9 @@ def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True
         G = G.reshape(X.shape[0], m)
     d = ph.direction
     guard = None
-    if ph.guard is not None:  # crossings where the guard fails do not count
+    if events is not None and events[1] is not None:
+        guard = events[1][:, :, None]
+    elif ph.guard is not None:  # crossings where the guard fails do not count
         if guard_fixed:
             guard = np.asarray(mapped(hot(ph.guard), X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
         else:
