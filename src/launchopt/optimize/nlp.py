@@ -723,8 +723,10 @@ class DesignNLP:
 
     def _options_of(self, role: str) -> dict:
         """IPOPT's options for a role: ``base``; ``warm``, started from given multipliers (near
-        the optimum: no gradient-based scaling pass, which costs a Jacobian per solve);
-        ``elastic`` (:meth:`elastic_solver`)."""
+        the optimum: no gradient-based scaling pass, which costs a Jacobian per solve, except
+        with an epigraph: unscaled, the M1 design's warm re-solves at tol 1e-12 stalled at a
+        dual infeasibility of 2.5e-11, scaled they converge in 15-20 iterations); ``elastic``
+        (:meth:`elastic_solver`)."""
         if role == "warm":
             warm = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                     "ipopt.warm_start_mult_bound_push": 1e-9}
