@@ -416,14 +416,14 @@ def verdict(problem: launchopt.Problem, mine: LaunchoptResult, theirs: ScipyResu
 
 #: Functions whose cumulative time the profile reports, and what they stand for.
 BREAKDOWN = {
-    ("designer", "_starts"): "starts: release scans, sampled designs, climbs",
-    ("designer", "_scan_candidates"): "  release scans of candidate designs",
-    ("designer", "_climb"): "  Nelder-Mead climb on the scanned range",
+    ("search", "starts"): "starts: release scans, sampled designs, climbs",
+    ("search", "scan_candidates"): "  release scans of candidate designs",
+    ("search", "_climb"): "  Nelder-Mead climb on the scanned range",
     ("scan", "scan_launch"): "  launch phases integrated for a scan",
     ("designer", "_polish"): "IPOPT polishes (NLP evaluations included)",
     ("nlp", "solve"): "  IPOPT calls",
     ("designer", "_rescan"): "release scans at converged designs",
-    ("designer", "_verify"): "CVODES verification",
+    ("verify", "verify"): "CVODES verification",
     ("designer", "_report"): "report",
     ("run", "run_phases"): "simulations (run_phases, anywhere)",
 }

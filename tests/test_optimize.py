@@ -223,9 +223,9 @@ def test_a_closed_form_flight_adds_no_variables_and_matches_its_transcription(na
     fine = design_nlp(dp, dataclasses.replace(shot, intervals=1, flight="transcribed"))
     z = np.clip(dp.guess, dp.lower, dp.upper)
     traj = problem.simulate(dict(zip(dp.design.names, z)), launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12))
-    from launchopt.optimize.designer import _Context, setting_of
+    from launchopt.optimize.context import Context, setting_of
 
-    ctx = _Context(dp, dp.options)
+    ctx = Context(dp, dp.options)
     _, durations, runs = ctx.guess_run(z)  # the closed-form landing, with no flight integration
     assert rel(durations[-1], traj.flight_time) < 1e-7  # (the launch integrated to 1e-9)
     setting = setting_of(dp)
@@ -260,7 +260,8 @@ def test_the_release_window_reaches_the_whole_launch_optimum_more_exactly(name):
     optimum as the whole launch on a 300-step RK4 mesh (the single-shooting NLP, and 4-interval
     multiple shooting), its quantities closer to the CVODES re-simulation than that mesh's,
     and the window's NLP at an anchor moved within the bracket gives the same throw."""
-    from launchopt.optimize.designer import VERIFY_INTEGRATOR, _Context, design_nlp, setting_of, windowed
+    from launchopt.optimize.context import Context, design_nlp, setting_of, windowed
+    from launchopt.optimize.verify import VERIFY_INTEGRATOR
     from launchopt.simulate.run import run_phases
 
     problem = load(name)
@@ -270,7 +271,7 @@ def test_the_release_window_reaches_the_whole_launch_optimum_more_exactly(name):
     dp = problem.design_problem()
     whole = design_nlp(dp)
     assert windowed(dp, whole) and not windowed(dp, design_nlp(dp, dataclasses.replace(dp.options, intervals=4)))
-    ctx = _Context(dp, dp.options)
+    ctx = Context(dp, dp.options)
     setting = setting_of(dp)
     t = sol.variables["t_release"]
     w = np.concatenate([[t / setting.scales[0], sol.quantities["flight_time"]], np.zeros(whole.n_epigraph)])
@@ -444,18 +445,18 @@ def test_solution_saves_and_reloads(tmp_path):
 
 def test_compiled_nlp_is_cached_on_disk(tmp_path, monkeypatch):
     from launchopt import codegen
-    from launchopt.optimize import designer
+    from launchopt.optimize import context
 
     if codegen.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("LAUNCHOPT_CACHE", str(tmp_path))
-    monkeypatch.setattr(designer, "_NLPS", {})  # NLPs built earlier in this process are not this test's
+    monkeypatch.setattr(context, "_NLPS", {})  # NLPs built earlier in this process are not this test's
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text()
     first = launchopt.loads(text, name="cache_probe").solve()
     libraries = list(tmp_path.glob("*.so"))
     assert len(libraries) >= 1
     mtimes = {p: p.stat().st_mtime_ns for p in libraries}
-    monkeypatch.setattr(designer, "_NLPS", {})  # as in a new process: built again, its library loaded
+    monkeypatch.setattr(context, "_NLPS", {})  # as in a new process: built again, its library loaded
     second = launchopt.loads(text, name="cache_probe").solve()
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.so")} == mtimes  # loaded, not rebuilt
     assert second.setup_time < first.setup_time
@@ -622,7 +623,7 @@ def test_a_collocation_nlp_stops_at_its_deadline_with_the_one_solver_it_built():
     one (a deadline far off) converges, and one solver serves every deadline."""
     import time
 
-    from launchopt.optimize.designer import _Context
+    from launchopt.optimize.context import Context
     from launchopt.optimize.nlp import WALL_TIME_STATUS
 
     problem = load("dumbbell_min_pulse")
@@ -630,7 +631,7 @@ def test_a_collocation_nlp_stops_at_its_deadline_with_the_one_solver_it_built():
                                                                flight="transcribed"))
     nlp = design_nlp(dp)
     assert nlp.graph.transcribed
-    ctx = _Context(dp, dp.options)
+    ctx = Context(dp, dp.options)
     _, durations, runs = ctx.guess_run(dp.guess)
     w0 = ctx.start_w(nlp, dp.guess, durations, runs)
     late = nlp.solve(ctx.setting, ctx.lb, ctx.ub, w0, deadline=time.perf_counter() - 1.0)
@@ -646,20 +647,20 @@ def test_a_design_scanned_again_in_one_solve_is_the_same_scan():
     sampled design, a start at a climb's top): the scan at the same lengths with another
     release value, from the cache, equals a fresh one of another solve (the scan sets the
     release itself), and a backoff of the path constraints scans afresh."""
-    from launchopt.optimize import designer as d
+    from launchopt.optimize import context, search
 
     dp = load("vehicle_trebuchet_design").design_problem()
     r = dp.design.names.index("t_release")
     z = np.array(dp.guess, float)
-    ctx = d._Context(dp, dp.options)
-    first = d._scan_candidates(ctx, None, z, r, 3)
+    ctx = context.Context(dp, dp.options)
+    first = search.scan_candidates(ctx, None, z, r, 3)
     other = z.copy()
     other[r] = 0.3
-    assert d._scan_candidates(ctx, None, other, r, 3) == first
-    assert d._scan_candidates(d._Context(dp, dp.options), None, other, r, 3) == first
+    assert search.scan_candidates(ctx, None, other, r, 3) == first
+    assert search.scan_candidates(context.Context(dp, dp.options), None, other, r, 3) == first
     assert len(ctx.scans) == 1
     ctx.back_off(np.zeros(0))
-    d._scan_candidates(ctx, None, z, r, 3)
+    search.scan_candidates(ctx, None, z, r, 3)
     assert len(ctx.scans) == 2
 
 

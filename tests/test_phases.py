@@ -305,11 +305,11 @@ def test_a_start_holds_the_dip_of_its_simulation_exactly_from_the_first_solve():
     and holds the tension's minimum exactly from the first solve, the split starting at the
     simulated dip. At the file's guess the least tension is at the phase's start: no split.
     A ceiling on a closed-form flight is exact already: the dumbbell's NLP is not split."""
-    from launchopt.optimize import designer as d
+    from launchopt.optimize import context, search
 
     problem = launchopt.load(TAUT)
     dp = problem.design_problem()
-    ctx = d._Context(dp, dp.options)
+    ctx = context.Context(dp, dp.options)
     names = [ph.name for ph in dp.definition.phases]
     (case,) = problem.expect
     optimum = np.array([case.values[n].value for n in dp.design.names])
@@ -317,19 +317,19 @@ def test_a_start_holds_the_dip_of_its_simulation_exactly_from_the_first_solve():
         sling = problem.simulate(dict(zip(dp.design.names, z)), TIGHT).phase("sling")
         k = int(np.argmin(sling.forces["sling_tension"]))
         assert (0 < k < len(sling.t) - 1) == interior  # by an independent simulation
-        nlp, w0 = d._start_nlp(ctx, z)
+        nlp, w0 = search.start_nlp(ctx, z)
         assert nlp.dips == (((0, names.index("sling")),) if interior else ())
         if interior:
             sigma = w0[nlp.nz + nlp.nD]  # the split, in the sling phase's normalized time
             at = sling.t[0] + sigma * (sling.t[-1] - sling.t[0])
             assert abs(at - sling.t[k]) < (sling.t[-1] - sling.t[0]) / 100, (at, sling.t[k])
-            assert d._start_nlp(ctx, z, dips=False)[0].dips == ()
+            assert search.start_nlp(ctx, z, dips=False)[0].dips == ()
 
     text = (PROBLEMS / "dumbbell_min_pulse.yaml").read_text().split("expect:")[0]
     ceiling = launchopt.loads(text.replace("revolutions >= turns]", "revolutions >= turns, {path: height <= 12}]"))
     cp = ceiling.design_problem()
     assert cp.design.path_constraints
-    nlp, _ = d._start_nlp(d._Context(cp, cp.options), cp.guess)
+    nlp, _ = search.start_nlp(context.Context(cp, cp.options), cp.guess)
     assert nlp.dips == () and not nlp.graph.transcribed
 
 
@@ -340,11 +340,12 @@ def test_a_polish_ends_each_launch_phase_at_the_first_crossing_of_its_event():
     191.7 that no simulation makes. Each launch phase's duration now stays near the start's
     first crossing: the polished design's phases last what its CVODES simulation's last, and
     its range is the simulation's."""
+    from launchopt.optimize import context
     from launchopt.optimize import designer as d
 
     problem = launchopt.load(PEERS / "pytrebuchet_hcw_design.yaml")
     dp = problem.design_problem()
-    ctx = d._Context(dp, dp.options)
+    ctx = context.Context(dp, dp.options)
     z = np.array([0.5864659690856937, 5.376506299442724, 0.678078981732265])
     box = (np.array([-np.inf, -np.inf, 0.6702807020956946]), np.array([np.inf, np.inf, 0.6858772613688354]))
     branch, durations, runs = ctx.guess_run(z)

@@ -33,12 +33,14 @@ import numpy as np
 from ..codegen import nlp_solver
 from ..errors import InvalidThrow, SimulationError
 from ..simulate.run import run_phases, simulate, validate
-from .designer import ACTIVE_TOL, FEASIBILITY_TOL, GUESS_INTEGRATOR, VERIFY_INTEGRATOR, _describe, setting_of
+from .context import GUESS_INTEGRATOR, setting_of
+from .designer import ACTIVE_TOL, _describe
 from .nlp import MAX_DURATION, MIN_DURATION, Branch, _mx, branch_at, hessian_of, mesh_options, state_guess, transcribe
 from .sensitivity import bound_derivatives, kkt_sensitivity
 from .solution import ConstraintReport, Solution
 from .spec import DesignProblem, SolverOptions
 from .transcription import transcription
+from .verify import FEASIBILITY_TOL, VERIFY_INTEGRATOR
 
 
 def depends_on_scenario(problem: DesignProblem) -> bool:

@@ -134,7 +134,7 @@ def design_sensitivity(problem, sol) -> np.ndarray:
     of the NLP that produced it (its mesh and branch are in ``sol.warm``)."""
     from dataclasses import replace
 
-    from .designer import design_nlp, setting_of
+    from .context import design_nlp, setting_of
     from .nlp import Branch
 
     warm = sol.warm

@@ -345,7 +345,7 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 def _prepare(problem: Problem) -> None:
     """Build the problem's NLP and the solvers a solve starts with (loaded from the disk cache
     when compiled before), so that forked workers start with them."""
-    from ..optimize.designer import design_nlp
+    from ..optimize.context import design_nlp
 
     if problem.design is not None:
         design = problem.design_problem()
