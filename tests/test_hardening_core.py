@@ -267,6 +267,37 @@ def test_refined_meshes_stop_at_the_limits():
     assert SolverOptions(steps=300).refined(4).steps == 1200  # below the limits nothing changes
 
 
+def test_a_path_constraint_that_no_design_meets_is_out_of_reach_with_its_best():
+    """M1's release with the payload held at least 100 high through the whole launch: it starts
+    at -2.12 and first falls, so no release time meets that. A design with path constraints only
+    once never reached the elastic NLP (it has one slack per path constraint) and ended
+    'failed'; it is out of reach. The lowest point of the launch only falls as the release
+    comes later, so the best is the earliest release, and its value is the least payload
+    height of a dense, tight re-simulation of the launch (an output every 0.1 ms), which lies
+    no higher than where the payload starts."""
+    import numpy as np
+
+    from conftest import PROBLEMS
+
+    text = (PROBLEMS / "vehicle_trebuchet_release.yaml").read_text().split("expect:")[0]
+    text = text.replace("  maximize: range\n", "  maximize: range\n  subject_to: [{path: payload_height >= 100, "
+                        "over: launch}]\n")
+    problem = launchopt.loads(text)
+    sol = problem.solve(trajectory=False, sensitivities=False)
+    assert sol.status == "out_of_reach", sol.message
+    assert "min_payload_height >= 100 (best achievable" in sol.message, sol.message
+    (report,) = sol.constraints
+    lower, _, _ = problem.variable_bounds()
+    assert abs(sol.variables["t_release"] - lower[0]) < 1e-9
+    traj = problem.simulate(sol.variables, launchopt.IntegratorOptions(rtol=1e-12, atol=1e-12, output_step=1e-4))
+    definition, P = problem.definition(), problem.design_problem().inputs(np.array([sol.variables["t_release"]]))
+    launch = traj.phase("launch")
+    X = np.hstack([launch.q, launch.qdot])
+    heights = np.asarray(definition.phases[0].histories["payload_height"].map(X.shape[0])(X.T, P)).ravel()
+    assert abs(report.lhs - heights.min()) < 1e-9 * max(1.0, abs(heights.min())), (report.lhs, heights.min())
+    assert report.lhs <= heights[0] + 1e-12
+
+
 def test_out_of_reach_is_claimed_only_where_the_mesh_resolves_the_miss():
     """The paper-convention dumbbell asked for 10000 (at most about 1000 within its bounds).
     Its flight in closed form resolves any miss: out of reach, with the longest throw in the

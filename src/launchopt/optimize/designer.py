@@ -593,12 +593,12 @@ def _no_solution(ctx: Context, nlp: DesignNLP, runs, starts, t0, iterations, see
             resimulated=bool(verified and verified.trajectory is not None),
         )
 
-    if nlp.n_user == 0:  # nothing the design must reach: the solver itself failed
+    if nlp.n_elastic == 0:  # nothing the design must reach: the solver itself failed
         return plain("failed", f"IPOPT failed ({_reached(seed)}) from every start", seed)
     w0 = seed.w if seed is not None else starts[0][2]
     elastic = _elastic(ctx, nlp, ctx.lb, ctx.ub, w0)
     iterations += elastic.iterations
-    if seeds and not _elastic_reached(nlp, elastic):
+    if seeds and not _elastic_reached(ctx, nlp, elastic):
         for _, other, w_start, box, _ in starts:
             if other.options != nlp.options or other.n_user != nlp.n_user:
                 continue
@@ -607,7 +607,7 @@ def _no_solution(ctx: Context, nlp: DesignNLP, runs, starts, t0, iterations, see
             iterations += found.iterations
             if found.success and (not elastic.success or found.max_violation < elastic.max_violation):
                 nlp, elastic = other, found
-    if _elastic_reached(nlp, elastic):
+    if _elastic_reached(ctx, nlp, elastic):
         retry = ctx.solve(nlp, ctx.lb, ctx.ub, elastic.w, start="from the elastic solution")
         iterations += retry.iterations
         if retry.success:
@@ -623,7 +623,11 @@ def _no_solution(ctx: Context, nlp: DesignNLP, runs, starts, t0, iterations, see
         )
     if elastic.success:
         verified = verify(ctx, nlp, elastic)
-        if verified.path_violation > FEASIBILITY_TOL and ctx.elastic_backoffs < BACKOFFS and verified.trajectory:
+        on_mesh = nlp.path_shortfalls(ctx.setting, elastic.w)
+        scales = _path_scales(ctx, nlp, elastic)
+        met_on_mesh = bool(np.all(on_mesh <= FEASIBILITY_TOL * scales))
+        if verified.path_violation > FEASIBILITY_TOL and met_on_mesh and ctx.elastic_backoffs < BACKOFFS \
+                and verified.trajectory:
             ctx.elastic_backoffs += 1  # a path constraint broken between mesh points: hold it further inside
             ctx.back_off(verified.path_gaps)
             return _no_solution(ctx, nlp, [elastic], starts, t0, iterations, seeds=False)
@@ -635,6 +639,11 @@ def _no_solution(ctx: Context, nlp: DesignNLP, runs, starts, t0, iterations, see
         unresolved = [c.text for i, c in enumerate(cons) if verified.trajectory is not None
                       and c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))
                       and not abs(float(elastic.lhs[i]) - float(verified.lhs[i])) < c.violation]
+        paths = _path_reports(ctx, nlp, elastic, q)
+        gaps = verified.path_gaps if verified.path_gaps is not None else np.full(len(paths), np.nan)
+        path_missed = [i for i, gap in enumerate(gaps) if not gap <= FEASIBILITY_TOL * scales[i]]
+        unresolved += [paths[i].text for i in path_missed if verified.trajectory is None
+                       or not abs(on_mesh[i] - gaps[i]) < gaps[i]]
         if unresolved:
             return plain("failed", f"{'; '.join(unresolved)} looks out of reach, but the NLP's mesh does not resolve "
                          "the throw at the closest design it found (the CVODES re-simulation differs by more than "
@@ -650,11 +659,12 @@ def _no_solution(ctx: Context, nlp: DesignNLP, runs, starts, t0, iterations, see
             f"{c.text} ({best} {c.lhs:.8g})"
             for c in cons
             if c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))
-        ]
+        ] + [f"{paths[i].text} ({best} {paths[i].lhs:.8g} over {'/'.join(con.phases)})"
+             for i, con in enumerate(problem.design.path_constraints) if i in path_missed]
         message = "out of reach within the bounds: " + "; ".join(missed)
         if not resolved:
             message += "; refine the mesh (solver.steps or solver.intervals) to find the best value"
-        return plain("out_of_reach", message, elastic, verified, cons)
+        return plain("out_of_reach", message, elastic, verified, cons + paths)
     best = seed or elastic
     message = f"IPOPT failed ({_reached(seed) if seed else elastic.status}); the elastic problem failed too"
     return plain(
@@ -675,11 +685,23 @@ def _elastic(ctx: Context, nlp: DesignNLP, lb, ub, w0) -> RawResult:
     return elastic
 
 
-def _elastic_reached(nlp: DesignNLP, elastic: RawResult) -> bool:
-    """Whether the elastic NLP met every constraint (to FEASIBILITY_TOL)."""
+def _elastic_reached(ctx: Context, nlp: DesignNLP, elastic: RawResult) -> bool:
+    """Whether the elastic NLP met every constraint (to FEASIBILITY_TOL), its path constraints
+    at the mesh points."""
     total = float(sum(max(0.0, v) for v in _violations(nlp, elastic.lhs)))
     scale = max([1.0] + [abs(v) for v in elastic.lhs])
-    return elastic.success and total <= FEASIBILITY_TOL * scale
+    paths = nlp.path_shortfalls(ctx.setting, elastic.w) <= FEASIBILITY_TOL * _path_scales(ctx, nlp, elastic)
+    return elastic.success and total <= FEASIBILITY_TOL * scale and bool(np.all(paths))
+
+
+def _path_scales(ctx: Context, nlp: DesignNLP, run: RawResult) -> np.ndarray:
+    """max(1, |bound|) of each path constraint at the run's design (what its shortfall is
+    measured against)."""
+    if not ctx.problem.design.path_constraints:
+        return np.zeros(0)
+    qv = np.array([run.quantities.get(k, math.nan) for k in nlp.quantity_names])
+    bounds = np.asarray(numeric(nlp.path_bounds).values(qv, run.z, ctx.setting.theta)[0]).ravel()
+    return np.maximum(1.0, np.abs(np.nan_to_num(bounds, nan=0.0)))
 
 
 def _reached(run: RawResult) -> str:

@@ -517,6 +517,7 @@ class DesignNLP:
             self.quantity_fn = compiled_function(self.quantity_fn)
         self.objective_fn = ca.Function("objective", args, [f_raw])
         self._nlp_parts = (w, pvec, g_user, parts, sign)
+        self._path_rows: ca.Function | None = None  # the path constraints' rows (see path_shortfalls)
         self._nlp, self._ipopt_options = nlp, ipopt
         # tiny and algebraic (no mesh, no window): the SQP method first
         self.sqp_first = (options.nlp_solver == "auto" and not graph.transcribed and not window
@@ -583,6 +584,19 @@ class DesignNLP:
     def _parameters(self, setting: Setting, fscale: float) -> np.ndarray:
         """The NLP's parameter vector: the setting's, then the window's anchor."""
         return np.concatenate([setting.parameters(fscale, len(self.design.path_constraints)), self.anchor])
+
+    def path_shortfalls(self, setting: Setting, w: np.ndarray) -> np.ndarray:
+        """How far each path constraint falls short of its bound (>= 0) at the mesh points of
+        ``w``, its backoff included: the largest shortfall over its points."""
+        out = np.zeros(len(self.design.path_constraints))
+        if not self.n_path:
+            return out
+        if self._path_rows is None:
+            w_sym, pvec, _, parts, _ = self._nlp_parts
+            self._path_rows = ca.Function("path_rows", [w_sym, pvec], [parts[6]])
+        rows = np.asarray(numeric(self._path_rows).values(w, self._parameters(setting, 1.0))[0]).ravel()
+        np.maximum.at(out, self.path_owners, -rows)
+        return out
 
     def evaluate(self, setting: Setting, w: np.ndarray) -> tuple[dict[str, float], float, np.ndarray]:
         """Quantities, objective and constraint sides at ``w``."""
@@ -757,7 +771,7 @@ class DesignNLP:
             if clock is not None:
                 opts["iteration_callback"] = clock
             if role == "elastic":
-                built = nlp_solver("elastic", self._elastic_problem()[0], opts, jit=False)
+                built = nlp_solver(f"{self._name}_elastic", self._elastic_problem()[0], opts, jit=self._jit)
             else:
                 built = nlp_solver(self._name, self._nlp, opts, jit=self._jit, library=self._library)
             self._variants[key] = built[0]
@@ -798,7 +812,8 @@ class DesignNLP:
             path = parts[6]
             if path.numel():  # one slack per path constraint, over all its mesh points
                 path = path + ca.vec(s[2 * n:][self.path_owners.tolist()])
-            g = ca.vertcat(*parts[:5], g_user - s[:n] + s[n:2 * n], path, parts[7])
+            users = g_user - s[:n] + s[n:2 * n] if n else g_user  # (path constraints only: no user slacks)
+            g = ca.vertcat(*parts[:5], users, path, parts[7])
             weights = ca.vertcat(ca.DM.ones(2 * n), ca.DM.ones(npath))
             nlp = {"x": ca.vertcat(w, s), "p": pvec, "f": ca.dot(weights, s), "g": g}
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
