@@ -59,7 +59,6 @@ RESCANS = 10
 #: Half-width of the default trust region, as a fraction of each variable's range, and how
 #: many times it may move.
 TRUST_REGION = 0.05
-
 TRUST_STEPS = 20
 
 

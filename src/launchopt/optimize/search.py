@@ -24,7 +24,7 @@ from .scan import EVENT_LEVELS, halton, local_optima, release_grid, scan_at, sca
 from .solution import Solution
 from .verify import history_samples
 
-#: Local optima of the release scan that seed IPOPT runs (first start), at most ...
+#: Local optima of the release scan that seed IPOPT runs (first start), at most (see SCAN_MARGIN).
 SCAN_CANDIDATES = 3
 
 #: Half-width of the bracket around a scanned peak, in scan spacings.
@@ -36,8 +36,9 @@ BRACKET = 3
 SAMPLES_PER_START = 16
 MIN_SAMPLES_PER_VARIABLE = 24
 
-#: ... and only those whose scanned merit is within this fraction of the best one's (the scan's
-#: spacing resolves a peak's value far better than that; distinct peaks differ by more).
+#: Scanned peaks are candidates only where their merit is within this fraction of the best
+#: one's (the scan's spacing resolves a peak's value far better than that; distinct peaks
+#: differ by more).
 SCAN_MARGIN = 0.01
 
 
