@@ -639,10 +639,10 @@ def _no_solution(ctx: Context, nlp: DesignNLP, runs, starts, t0, iterations, see
                       and c.violation > FEASIBILITY_TOL * max(1, abs(c.rhs))
                       and not abs(float(elastic.lhs[i]) - float(verified.lhs[i])) < c.violation]
         paths = _path_reports(ctx, nlp, elastic, q)
-        gaps = verified.path_gaps if verified.path_gaps is not None else np.full(len(paths), np.nan)
+        gaps = verified.path_gaps if verified.path_gaps is not None else on_mesh  # (no re-simulation: the mesh's)
         path_missed = [i for i, gap in enumerate(gaps) if not gap <= FEASIBILITY_TOL * scales[i]]
-        unresolved += [paths[i].text for i in path_missed if verified.trajectory is None
-                       or not abs(on_mesh[i] - gaps[i]) < gaps[i]]
+        unresolved += [paths[i].text for i in path_missed if verified.trajectory is not None
+                       and not abs(on_mesh[i] - gaps[i]) < gaps[i]]
         if unresolved:
             return plain("failed", f"{'; '.join(unresolved)} looks out of reach, but the NLP's mesh does not resolve "
                          "the throw at the closest design it found (the CVODES re-simulation differs by more than "
