@@ -272,6 +272,25 @@ def test_design_files_reach_their_global_optima(path, solved):
         assert expected.holds(found_value(solution, name)), (name, found_value(solution, name), expected.value)
 
 
+def test_a_warm_start_does_not_keep_the_design_on_a_peak_that_fell_behind():
+    """Swept over its arm's mass, the HCW design's best peak changes: at 8 kg it lies at
+    f = 0.64, at 10 kg at the file's pinned optimum (f = 0.59, from the independent global
+    search), where the peak at f = 0.64 has fallen to 161.078 (where pytrebuchet's L-BFGS-B
+    also stops). A warm start from the 8 kg optimum follows its own peak; the global search
+    runs beside it, and the 10 kg solve reaches the pinned optimum (a sweep once reported
+    161.078 there, 'optimal')."""
+    from launchopt.checking import found_value
+
+    problem = launchopt.load(DESIGN)
+    light = problem.with_parameters({"arm_mass": "8"}).solve(trajectory=False, sensitivities=False)
+    assert light.status == "optimal" and light.variables["f"] > 0.62, light.variables
+    sol = problem.solve(warm=light, trajectory=False, sensitivities=False)
+    assert sol.status == "optimal", sol.message
+    (case,) = problem.expect
+    for name, expected in case.values.items():
+        assert expected.holds(found_value(sol, name)), (name, found_value(sol, name), expected.value)
+
+
 def test_solve_json_reports_lift_off_and_the_least_sling_tension(solved):
     for stem in ("pytrebuchet_hcw_design", "pytrebuchet_hcw_design_taut"):
         q = solved[stem][1]["quantities"]

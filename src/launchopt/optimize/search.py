@@ -64,30 +64,55 @@ def bracket(z: np.ndarray, r: int, value: float, spacing: float):
 
 
 def starts(ctx: Context, warm: Solution | None) -> list[tuple]:
-    """(label, NLP, initial variable vector, box or None, warm run or None) of every IPOPT run."""
+    """(label, NLP, initial variable vector, box or None, warm run or None) of every IPOPT run.
+
+    A warm start follows its own peak. Where the release is scanned and the design has more
+    variables (a trebuchet's lengths), a change of the parameters may lower that peak below
+    another one (the HCW design swept over its arm's mass: from 9 kg on, the peak at f = 0.64
+    falls below the one at f = 0.59), so the global search runs too and the warm start is one
+    start among its tops."""
     problem = ctx.problem
     names = list(problem.design.names)
-    guess = np.clip(problem.guess, ctx.lb, ctx.ub)
-    if warm is not None and warm.variables:
-        z = np.array([warm.variables.get(n, g) for n, g in zip(names, guess)])
-        branch = branch_at(problem.definition, problem.inputs(z))
-        nlp = ctx.nlp(branch)
-        w = np.asarray(warm.warm.get("w", []), dtype=float)
-        if w.size == nlp.nw and _same_branch(warm.warm.get("branch"), branch):
-            w = w.copy()  # the warm NLP's own variables: no simulation of the guess is needed
-            w[: nlp.nz] = z / ctx.setting.scales
-            if windowed(problem, nlp):  # the release window, bracketed around the warm release
-                r = names.index(problem.release_variable)
-                return [("warm", nlp, w, bracket(z, r, z[r], scan_spacing(ctx, r)), None)]
-            return [("warm", nlp, w, None, _previous_run(warm, nlp))]
-        branch, durations, runs = ctx.guess_run(z)
-        nlp = ctx.nlp(branch)
-        return [("warm", nlp, ctx.start_w(nlp, z, durations, runs), None, None)]
     r = names.index(problem.release_variable) if problem.release_variable in names and scannable(problem) else None
-    count = ctx.options.starts
     # a trebuchet with more to choose than the release: sample many designs, scan the release
     # of each, and start IPOPT from the best `starts` of them (and from the few that climbed)
     explore = r is not None and len(names) > 1
+    if warm is not None and warm.variables:
+        followed = _warm_start(ctx, warm)
+        return followed + _global_starts(ctx, r, explore) if explore else followed
+    return _global_starts(ctx, r, explore)
+
+
+def _warm_start(ctx: Context, warm: Solution) -> list[tuple]:
+    """The warm start (see :func:`starts`): the warm NLP's own variables where it is this
+    NLP's, else a simulation of its design."""
+    problem = ctx.problem
+    names = list(problem.design.names)
+    guess = np.clip(problem.guess, ctx.lb, ctx.ub)
+    z = np.array([warm.variables.get(n, g) for n, g in zip(names, guess)])
+    branch = branch_at(problem.definition, problem.inputs(z))
+    nlp = ctx.nlp(branch)
+    w = np.asarray(warm.warm.get("w", []), dtype=float)
+    if w.size == nlp.nw and _same_branch(warm.warm.get("branch"), branch):
+        w = w.copy()  # the warm NLP's own variables: no simulation of the guess is needed
+        w[: nlp.nz] = z / ctx.setting.scales
+        if windowed(problem, nlp):  # the release window, bracketed around the warm release
+            r = names.index(problem.release_variable)
+            return [("warm", nlp, w, bracket(z, r, z[r], scan_spacing(ctx, r)), None)]
+        return [("warm", nlp, w, None, _previous_run(warm, nlp))]
+    branch, durations, runs = ctx.guess_run(z)
+    nlp = ctx.nlp(branch)
+    return [("warm", nlp, ctx.start_w(nlp, z, durations, runs), None, None)]
+
+
+def _global_starts(ctx: Context, r: int | None, explore: bool) -> list[tuple]:
+    """The starts of the global search (see :func:`starts`): the guess and Halton points, or,
+    with ``explore``, the tops that the sampled designs' climbs reached; ``r``: the scanned
+    release's index (None: none is scanned)."""
+    problem = ctx.problem
+    names = list(problem.design.names)
+    guess = np.clip(problem.guess, ctx.lb, ctx.ub)
+    count = ctx.options.starts
     sampled = max(count * SAMPLES_PER_START, MIN_SAMPLES_PER_VARIABLE * (len(names) - 1)) if explore else count
     points = [guess]
     if sampled > 1:
