@@ -291,6 +291,25 @@ def test_a_warm_start_does_not_keep_the_design_on_a_peak_that_fell_behind():
         assert expected.holds(found_value(sol, name)), (name, found_value(sol, name), expected.value)
 
 
+def test_the_taut_optimum_has_sensitivities_that_match_re_solves():
+    """The taut HCW's NLP splits the sling phase at its tension's dip: its sensitivities are
+    those of that NLP (the split kept with the optimum; rebuilt without it, the KKT system did
+    not fit the optimum's variables and the sensitivities were missing). d z* / d arm_mass
+    against (z*(m + h) - z*(m - h)) / 2h, re-solved warm at tol 1e-12 on the same mesh."""
+    problem = launchopt.load(TAUT)
+    sol = problem.solve()
+    assert sol.status == "optimal" and sol.warm["dips"], sol.message
+    derivatives = sol.sensitivities["parameters"]
+    mesh = {k: int(v) for k, v in sol.warm["mesh"].items()}
+    m, h = problem.named_values()["arm_mass"], 1e-3
+    moved = [problem.with_parameters({"arm_mass": repr(m + side * h)}).solve(
+        warm=sol, trajectory=False, sensitivities=False, tol=1e-12, **mesh) for side in (1, -1)]
+    assert all(other.status == "optimal" for other in moved), [other.message for other in moved]
+    for var in problem.design.names:
+        fd = (moved[0].variables[var] - moved[1].variables[var]) / (2 * h)
+        assert abs(derivatives[var]["arm_mass"] - fd) <= 1e-5 * abs(fd), (var, derivatives[var]["arm_mass"], fd)
+
+
 def test_solve_json_reports_lift_off_and_the_least_sling_tension(solved):
     for stem in ("pytrebuchet_hcw_design", "pytrebuchet_hcw_design_taut"):
         q = solved[stem][1]["quantities"]

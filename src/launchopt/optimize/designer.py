@@ -497,7 +497,9 @@ def _branch_record(branch: Branch | None) -> dict:
     return {"active": [bool(a) for a in branch.active], "signs": [int(s) for s in branch.signs]}
 
 
-def _warm_record(best: RawResult, options: SolverOptions) -> dict:
+def _warm_record(best: RawResult, options: SolverOptions, dips: tuple = ()) -> dict:
+    """What a warm start, a sensitivity or a reload needs of the optimum's NLP run (``dips``:
+    the path constraints its NLP held exactly, by constraint and phase)."""
     return {
         "w": best.w,
         "durations": best.durations,
@@ -507,6 +509,7 @@ def _warm_record(best: RawResult, options: SolverOptions) -> dict:
         "fscale": best.fscale,
         "mesh": {"steps": options.steps, "intervals": options.intervals},
         "branch": _branch_record(best.branch),
+        "dips": [[int(j), int(k)] for j, k in dips],
     }
 
 
@@ -552,7 +555,7 @@ def _report(
         transcription=_describe(options, ctx.problem.definition, best.start.endswith(WINDOW_LABEL)),
         starts=starts,
         trajectory=verified.trajectory,
-        warm=_warm_record(best, options),
+        warm=_warm_record(best, options, nlp.dips),
         parameters=dict(zip(ctx.problem.named, map(float, ctx.setting.theta))),
         resimulated=verified.trajectory is not None,
     )

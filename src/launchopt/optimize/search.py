@@ -91,7 +91,7 @@ def _warm_start(ctx: Context, warm: Solution) -> list[tuple]:
     guess = np.clip(problem.guess, ctx.lb, ctx.ub)
     z = np.array([warm.variables.get(n, g) for n, g in zip(names, guess)])
     branch = branch_at(problem.definition, problem.inputs(z))
-    nlp = ctx.nlp(branch)
+    nlp = ctx.nlp(branch, dips=tuple((int(j), int(k)) for j, k in warm.warm.get("dips", [])))
     w = np.asarray(warm.warm.get("w", []), dtype=float)
     if w.size == nlp.nw and _same_branch(warm.warm.get("branch"), branch):
         w = w.copy()  # the warm NLP's own variables: no simulation of the guess is needed

@@ -143,7 +143,8 @@ def design_sensitivity(problem, sol) -> np.ndarray:
     record = warm.get("branch") or {}
     branch = Branch(tuple(bool(a) for a in record["active"]), tuple(int(s) for s in record["signs"])) if record \
         else None
-    nlp = design_nlp(problem, options, branch)
+    dips = tuple((int(j), int(k)) for j, k in warm.get("dips", []))  # the split phases of its NLP
+    nlp = design_nlp(problem, options, branch, dips)
     setting = setting_of(problem)
     w = np.asarray(warm["w"], float)
     lam_g, lam_x = np.asarray(warm["lam_g"], float), np.asarray(warm["lam_x"], float)
