@@ -16,7 +16,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from ..codegen import mapped
+from ..codegen import hot, mapped
 from ..errors import InvalidThrow, SimulationError
 from .context import Context, windowed
 from .nlp import Branch, DesignNLP, RawResult, branch_at
@@ -537,14 +537,14 @@ def _scan_merit(ctx: Context, nlp: DesignNLP, z, r: int, scan) -> tuple[np.ndarr
     Z = np.repeat(np.asarray(z, float)[:, None], n, axis=1)
     Z[r] = scan.values
     T = np.repeat(ctx.setting.theta[:, None], n, axis=1)
-    f, g = mapped(nlp.criteria, n)(Q, Z, T)
+    f, g = mapped(hot(nlp.criteria), n)(Q, Z, T)  # every scan of every design: compiled once hot
     f, g = np.asarray(f).ravel(), np.asarray(g).reshape(-1, n)
     lbg, ubg = np.array(nlp.lbg_user)[:, None], np.array(nlp.ubg_user)[:, None]
     viol = np.sum(np.maximum(0, g - ubg) + np.maximum(0, lbg - g), axis=0) if g.size else np.zeros(n)
     margin = np.min(np.minimum(ubg - g, g - lbg), axis=0) if g.size else np.zeros(n)
     paths = problem.design.path_constraints
     if paths:
-        bounds = np.asarray(mapped(nlp.path_bounds, n)(Q, Z, T)).reshape(-1, n)
+        bounds = np.asarray(mapped(hot(nlp.path_bounds), n)(Q, Z, T)).reshape(-1, n)
         for i, con in enumerate(paths):
             over = [q.get(f"{con.quantity}@{phase}") for phase in con.phases]
             over = [v for v in over if v is not None]
