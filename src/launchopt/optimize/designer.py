@@ -475,8 +475,7 @@ def _path_reports(ctx: Context, nlp: DesignNLP, run: RawResult, q: dict) -> tupl
     design = ctx.problem.design
     if not design.path_constraints:
         return ()
-    qv = np.array([q.get(k, run.quantities.get(k, math.nan)) for k in nlp.quantity_names])
-    bounds = np.asarray(nlp.path_bounds(qv, run.z, ctx.setting.theta)).ravel()
+    bounds = _path_bounds(ctx, nlp, run, q)
     for i, con in enumerate(design.path_constraints):
         value = q.get(f"{con.quantity} over {'/'.join(con.phases)}", math.nan)
         active = math.isfinite(value) and abs(value - bounds[i]) <= 1e-4 * max(1.0, abs(bounds[i]))
@@ -701,9 +700,14 @@ def _path_scales(ctx: Context, nlp: DesignNLP, run: RawResult) -> np.ndarray:
     measured against)."""
     if not ctx.problem.design.path_constraints:
         return np.zeros(0)
-    qv = np.array([run.quantities.get(k, math.nan) for k in nlp.quantity_names])
-    bounds = np.asarray(numeric(nlp.path_bounds).values(qv, run.z, ctx.setting.theta)[0]).ravel()
-    return np.maximum(1.0, np.abs(np.nan_to_num(bounds, nan=0.0)))
+    return np.maximum(1.0, np.abs(np.nan_to_num(_path_bounds(ctx, nlp, run, {}), nan=0.0)))
+
+
+def _path_bounds(ctx: Context, nlp: DesignNLP, run: RawResult, q: dict) -> np.ndarray:
+    """Each path constraint's bound at the run's design, its quantities read from ``q`` where
+    it has them (a re-simulation's), else the run's."""
+    qv = np.array([q.get(k, run.quantities.get(k, math.nan)) for k in nlp.quantity_names])
+    return np.asarray(numeric(nlp.path_bounds).values(qv, run.z, ctx.setting.theta)[0]).ravel()
 
 
 def _reached(run: RawResult) -> str:

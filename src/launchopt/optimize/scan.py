@@ -288,12 +288,21 @@ def _event_samples(ph, P, index: int, X: np.ndarray) -> tuple[np.ndarray, np.nda
     slope, guard_fixed = _level_structure(ph, index)
     if slope is None or not guard_fixed:
         return None
+    return _event_at_zero(ph, P, index, X), _fixed_guard(ph, P, X)
+
+
+def _event_at_zero(ph, P, index: int, X: np.ndarray) -> np.ndarray:
+    """The release event at level 0 at the states ``X`` (samples x states)."""
     P0 = P.copy()
     P0[index] = 0.0
-    E = np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P0)).ravel()
+    return np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P0)).ravel()
+
+
+def _fixed_guard(ph, P, X: np.ndarray) -> np.ndarray | None:
+    """The guard, which ignores the level, at the states ``X``: guards x samples (None: no guard)."""
     if ph.guard is None:
-        return E, None
-    return E, np.asarray(mapped(hot(ph.guard), X.shape[0])(X.T, P)).reshape(-1, X.shape[0])
+        return None
+    return np.asarray(mapped(hot(ph.guard), X.shape[0])(X.T, P)).reshape(-1, X.shape[0])
 
 
 def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True, events=None):
@@ -306,12 +315,12 @@ def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True
     if len(T) < 2 or m == 0:
         return np.zeros(0), np.zeros((X.shape[1], 0)), np.zeros(0)
     slope, guard_fixed = _level_structure(ph, index)
+    if events is None:
+        events = _event_samples(ph, P, index, X)
     if events is not None:  # g(x, level) = g(x, 0) + slope * level, g(x, 0) read off the run
         G = events[0][:, None] + slope * levels[None, :]
-    elif slope is not None:  # one evaluation per sample
-        P0 = P.copy()
-        P0[index] = 0.0
-        G = np.asarray(mapped(hot(ph.event), X.shape[0])(X.T, P0)).reshape(-1, 1) + slope * levels[None, :]
+    elif slope is not None:  # one evaluation per sample (the guard depends on the level)
+        G = _event_at_zero(ph, P, index, X)[:, None] + slope * levels[None, :]
     else:
         Pl = np.repeat(P[:, None], m, axis=1)
         Pl[index] = levels
@@ -320,11 +329,11 @@ def _crossings(ph, P, index: int, dense, levels: np.ndarray, states: bool = True
         G = G.reshape(X.shape[0], m)
     d = ph.direction
     guard = None
-    if events is not None and events[1] is not None:
-        guard = events[1][:, :, None]
-    elif ph.guard is not None:  # crossings where the guard fails do not count
-        if guard_fixed:
-            guard = np.asarray(mapped(hot(ph.guard), X.shape[0])(X.T, P)).reshape(-1, X.shape[0], 1)
+    if ph.guard is not None:  # crossings where the guard fails do not count
+        if events is not None:
+            guard = events[1][:, :, None]
+        elif guard_fixed:
+            guard = _fixed_guard(ph, P, X)[:, :, None]
         else:
             Pl = np.repeat(P[:, None], m, axis=1)
             Pl[index] = levels
